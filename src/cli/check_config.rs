@@ -1,0 +1,101 @@
+//! `swarmrig check-config FILE`: validate a lab file and print a one-screen summary.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+
+use crate::config::{self, Overrides, Settings};
+
+/// Arguments.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The lab config (TOML).
+    pub file: PathBuf,
+}
+
+/// Run.
+pub fn run(args: Args) -> Result<()> {
+    let s = config::load(&args.file, &Overrides::default())?;
+    print!("{}", summary(&s));
+    Ok(())
+}
+
+/// The one-screen summary.
+pub fn summary(s: &Settings) -> String {
+    let mut out = String::new();
+    let mut line = |l: String| {
+        out.push_str(&l);
+        out.push('\n');
+    };
+    line(format!("{}: OK (lab `{}`)", s.path.display(), s.lab));
+    line(format!(
+        "arena      {} m × {} m, margin {} m",
+        s.arena.width, s.arena.height, s.arena.margin
+    ));
+    line(format!(
+        "camera     {}{}{}",
+        s.camera.source,
+        s.camera
+            .size
+            .map(|(w, h)| format!(", {w}×{h}"))
+            .unwrap_or_default(),
+        match &s.camera.calibration {
+            Some(p) if p.is_file() => format!(", calibration {}", p.display()),
+            Some(p) => format!(", calibration {} (missing!)", p.display()),
+            None => ", no calibration".into(),
+        }
+    ));
+    let d = &s.detector;
+    line(format!(
+        "detector   {} decimate {} sigma {} refine_edges {} threads {}",
+        d.family, d.quad_decimate, d.quad_sigma, d.refine_edges, d.threads
+    ));
+    let c = &s.controller;
+    line(format!(
+        "controller {:?} at {} Hz, max speed {} m/s, max accel {} m/s²",
+        c.kind, c.rate_hz, c.max_speed, c.max_accel
+    ));
+    line(format!(
+        "drive      {:?}, offset {} m",
+        s.drive.mapping, s.drive.offset
+    ));
+    line(format!(
+        "safety     loss {} ms, camera stall {} ms, min separation {} m",
+        s.safety.loss_timeout.as_millis(),
+        s.safety.camera_stall.as_millis(),
+        s.safety.min_separation
+    ));
+    if let Some(k) = s.links.force {
+        line(format!("links      all forced to {}", k.as_str()));
+    }
+    for (k, t) in s.teams.iter().enumerate() {
+        let members: Vec<_> = s
+            .robots
+            .iter()
+            .filter(|r| r.team == k)
+            .map(|r| r.name.as_str())
+            .collect();
+        line(format!(
+            "team {:<6} goal ({}, {}) colour {} — {} robots: {}",
+            t.name,
+            t.goal[0],
+            t.goal[1],
+            t.colour,
+            members.len(),
+            members.join(" ")
+        ));
+    }
+    line(format!("robots     {}", s.robots.len()));
+    for (i, r) in s.robots.iter().enumerate() {
+        line(format!(
+            "  {:<10} tag {:>3} team {:<4} {:<7} marker {:.3} m  {}",
+            r.name,
+            r.tag,
+            s.teams[r.team].name,
+            r.model.as_str(),
+            r.marker_height,
+            s.effective_link(i).describe()
+        ));
+    }
+    out
+}

@@ -1,0 +1,103 @@
+//! The command line: one subcommand per file, parsed with clap.
+//!
+//! Subcommands return `anyhow::Result`; [`exit_code`] maps the error chain to
+//! the process exit code (2 for bad input, 1 for other failures) and `main`
+//! prints the chain with `{:#}`.
+
+mod check_config;
+mod detect;
+mod fixture;
+mod replay;
+mod run;
+mod session;
+
+use clap::{Parser, Subcommand, ValueEnum};
+
+/// Command-line interface.
+#[derive(Debug, Parser)]
+#[command(
+    name = "swarmrig",
+    version,
+    about = "Overhead-camera swarm-robotics lab server"
+)]
+pub struct Cli {
+    /// More log output on stderr (-v debug, -vv trace).
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub verbose: u8,
+    /// Only warnings and errors on stderr.
+    #[arg(short, long, global = true)]
+    pub quiet: bool,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Validate a lab config and print a summary.
+    CheckConfig(check_config::Args),
+    /// Detect AprilTags in images or videos.
+    Detect(detect::Args),
+    /// Fixture tools: render synthetic footage with ground truth.
+    #[command(subcommand)]
+    Fixture(fixture::Command),
+    /// Replay recorded footage through the pipeline.
+    Replay(replay::Args),
+    /// Run a live lab session.
+    Run(run::Args),
+}
+
+/// Output format of reports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Default)]
+pub enum Format {
+    /// Human-readable text.
+    #[default]
+    Text,
+    /// JSON.
+    Json,
+}
+
+/// An error that is the user's input, not a failure (exit code 2).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct BadInput(pub String);
+
+/// Run the parsed command.
+pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::CheckConfig(a) => check_config::run(a),
+        Command::Detect(a) => detect::run(a),
+        Command::Fixture(c) => fixture::run(c),
+        Command::Replay(a) => replay::run(a),
+        Command::Run(a) => run::run(a),
+    }
+}
+
+/// Exit code for an error: 2 when the chain holds a bad-input error.
+pub fn exit_code(err: &anyhow::Error) -> u8 {
+    for cause in err.chain() {
+        let bad = cause.is::<BadInput>()
+            || cause.is::<crate::config::ConfigError>()
+            || cause.is::<crate::fixture::ScenarioError>()
+            || matches!(
+                cause.downcast_ref::<crate::camera::CameraError>(),
+                Some(
+                    crate::camera::CameraError::Read { .. }
+                        | crate::camera::CameraError::Parse { .. }
+                        | crate::camera::CameraError::NoPose(_)
+                )
+            )
+            || matches!(
+                cause.downcast_ref::<crate::frames::FrameError>(),
+                Some(crate::frames::FrameError::Open { .. })
+            )
+            || cause
+                .downcast_ref::<crate::runtime::RuntimeError>()
+                .is_some_and(|e| e.is_bad_input());
+        if bad {
+            return 2;
+        }
+    }
+    1
+}

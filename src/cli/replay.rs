@@ -1,0 +1,83 @@
+//! `swarmrig replay VIDEO --config FILE [--calibration FILE] [--speed 1|max] [--dry-run]`:
+//! recorded footage through the same pipeline as a live session.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+
+use super::{session, BadInput, Format};
+use crate::config::{self, Overrides};
+use crate::link::LinkKind;
+use crate::runtime::{SessionOptions, Speed};
+
+/// Arguments.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// A video file, an image folder, or a fixture folder (holding `video.avi`
+    /// and `camera.toml`). Defaults to the config's camera source.
+    pub video: Option<PathBuf>,
+    /// The lab config.
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Calibration file; overrides the config (and a fixture folder's `camera.toml`).
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+    /// Pacing: a multiple of real time (`1`, `0.5`, `4`) or `max`.
+    #[arg(long, default_value = "1", value_parser = parse_speed)]
+    pub speed: Speed,
+    /// Print commands instead of transmitting them.
+    #[arg(long, conflicts_with = "sim")]
+    pub dry_run: bool,
+    /// Drive simulated robots.
+    #[arg(long)]
+    pub sim: bool,
+    /// Summary format (text on stderr, or JSON as the last stdout line).
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+/// Parse `--speed`.
+pub fn parse_speed(s: &str) -> Result<Speed, String> {
+    if s == "max" {
+        return Ok(Speed::Max);
+    }
+    match s.parse::<f64>() {
+        Ok(k) if k.is_finite() && k > 0.0 => Ok(Speed::Realtime(k)),
+        _ => Err(format!("expected a positive number or `max`, got `{s}`")),
+    }
+}
+
+/// Run.
+pub fn run(args: Args) -> Result<()> {
+    let mut overrides = Overrides {
+        calibration: args.calibration.clone(),
+        ..Default::default()
+    };
+    if let Some(v) = &args.video {
+        if !v.exists() {
+            return Err(BadInput(format!("{}: no such file or folder", v.display())).into());
+        }
+        let fixture_video = v.join("video.avi");
+        if v.is_dir() && fixture_video.is_file() {
+            overrides.source = Some(fixture_video.to_string_lossy().into_owned());
+            let cam = v.join("camera.toml");
+            if overrides.calibration.is_none() && cam.is_file() {
+                tracing::info!(calibration = %cam.display(), "using the fixture's own calibration");
+                overrides.calibration = Some(cam);
+            }
+        } else {
+            overrides.source = Some(v.to_string_lossy().into_owned());
+        }
+    }
+    if args.dry_run {
+        overrides.force_link = Some(LinkKind::DryRun);
+    } else if args.sim {
+        overrides.force_link = Some(LinkKind::Sim);
+    }
+    let settings = config::load(&args.config, &overrides)?;
+    let opts = SessionOptions {
+        speed: args.speed,
+        ..Default::default()
+    };
+    session::run_blocking(settings, opts, args.format)
+}

@@ -1,0 +1,40 @@
+//! `swarmrig run --config FILE [--dry-run]`: a live lab session from the
+//! configured camera.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+
+use super::{session, Format};
+use crate::config::{self, Overrides};
+use crate::link::LinkKind;
+use crate::runtime::{SessionOptions, Speed};
+
+/// Arguments.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The lab config.
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Print commands instead of transmitting them.
+    #[arg(long)]
+    pub dry_run: bool,
+    /// Summary format.
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+/// Run.
+pub fn run(args: Args) -> Result<()> {
+    let overrides = Overrides {
+        force_link: args.dry_run.then_some(LinkKind::DryRun),
+        ..Default::default()
+    };
+    let settings = config::load(&args.config, &overrides)?;
+    let opts = SessionOptions {
+        // Live sources pace themselves; recorded ones configured as the camera play in real time.
+        speed: Speed::Realtime(1.0),
+        ..Default::default()
+    };
+    session::run_blocking(settings, opts, args.format)
+}

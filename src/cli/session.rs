@@ -1,0 +1,44 @@
+//! Glue shared by `run` and `replay`: start the runtime, open links, run a
+//! session, print its summary.
+
+use anyhow::Result;
+
+use super::Format;
+use crate::config::Settings;
+use crate::link::dry_run;
+use crate::runtime::{self, shutdown, RuntimeError, SessionOptions, ShutdownController, Summary};
+
+fn print_summary(summary: &Summary, format: Format) -> Result<()> {
+    match format {
+        Format::Text => eprint!("{summary}"),
+        Format::Json => println!("{}", serde_json::to_string(summary)?),
+    }
+    Ok(())
+}
+
+/// Run one session to its end and print the summary.
+pub fn run_blocking(settings: Settings, opts: SessionOptions, format: Format) -> Result<()> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    rt.block_on(async move {
+        let sink = dry_run::stdout_sink();
+        let mut links = runtime::open_links(&settings, &sink)?;
+        let ctl = ShutdownController::new();
+        shutdown::spawn_signal_listener(ctl.trigger());
+        let (sd, done) = ctl.subscribe();
+        let result = runtime::run_session(&settings, &mut links, &opts, sd).await;
+        drop(done);
+        ctl.wait().await;
+        match result {
+            Ok(summary) => print_summary(&summary, format),
+            Err(RuntimeError::Aborted { summary, source }) => {
+                print_summary(&summary, format)?;
+                Err(anyhow::Error::new(*source)
+                    .context("session aborted; every robot was sent stop"))
+            }
+            Err(e) => Err(e.into()),
+        }
+    })
+}

@@ -1,0 +1,169 @@
+//! Controllers: the tracked world in, one desired planar velocity per robot out.
+//!
+//! Controllers are pure: no I/O, time comes in as `dt`. The runtime builds the
+//! [`World`] from the tracks each control tick; robots that are lost or
+//! stopped for safety are marked inactive and get no velocity.
+
+use crate::config::{ControllerKind, ControllerSettings};
+use crate::geometry::{Pose2, Vec2};
+
+/// One robot as the controller sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotState {
+    /// Pose on the floor.
+    pub pose: Pose2,
+    /// Estimated velocity, m/s.
+    pub velocity: Vec2,
+    /// Team index.
+    pub team: usize,
+    /// Whether the robot takes part in this tick.
+    pub active: bool,
+}
+
+/// A team goal.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Goal {
+    /// Position, metres.
+    pub position: Vec2,
+    /// Arrival radius, metres.
+    pub radius: f64,
+}
+
+/// Everything a controller may look at in one tick.
+#[derive(Debug, Clone, Copy)]
+pub struct World<'a> {
+    /// All robots, in configuration order.
+    pub robots: &'a [RobotState],
+    /// Goals by team index.
+    pub goals: &'a [Goal],
+}
+
+/// A swarm controller.
+pub trait Controller: Send {
+    /// Short name for logs and summaries.
+    fn name(&self) -> &'static str;
+    /// Desired velocity per robot (zero for inactive robots).
+    fn step(&mut self, world: &World<'_>, dt: f64) -> Vec<Vec2>;
+}
+
+/// Build the configured controller.
+pub fn build(settings: &ControllerSettings, robots: usize) -> Box<dyn Controller> {
+    match settings.kind {
+        ControllerKind::GoToGoal => Box::new(GoToGoal::new(settings, robots)),
+    }
+}
+
+/// Straight to the team goal: proportional, speed- and acceleration-limited,
+/// zero inside the goal radius.
+#[derive(Debug, Clone)]
+pub struct GoToGoal {
+    gain: f64,
+    max_speed: f64,
+    max_accel: f64,
+    last: Vec<Vec2>,
+}
+
+impl GoToGoal {
+    /// A go-to-goal controller for `robots` robots.
+    pub fn new(s: &ControllerSettings, robots: usize) -> Self {
+        Self {
+            gain: s.gain,
+            max_speed: s.max_speed,
+            max_accel: s.max_accel,
+            last: vec![Vec2::zeros(); robots],
+        }
+    }
+}
+
+/// Limit `v` to `max` in norm.
+pub fn clamp_norm(v: Vec2, max: f64) -> Vec2 {
+    let n = v.norm();
+    if n > max && n > 0.0 {
+        v * (max / n)
+    } else {
+        v
+    }
+}
+
+impl Controller for GoToGoal {
+    fn name(&self) -> &'static str {
+        "go-to-goal"
+    }
+
+    fn step(&mut self, world: &World<'_>, dt: f64) -> Vec<Vec2> {
+        let out: Vec<Vec2> = world
+            .robots
+            .iter()
+            .zip(&self.last)
+            .map(|(r, last)| {
+                if !r.active {
+                    return Vec2::zeros();
+                }
+                let goal = world.goals[r.team];
+                let to_goal = goal.position - r.pose.position();
+                let wanted = if to_goal.norm() <= goal.radius {
+                    Vec2::zeros()
+                } else {
+                    clamp_norm(to_goal * self.gain, self.max_speed)
+                };
+                last + clamp_norm(wanted - last, self.max_accel * dt)
+            })
+            .collect();
+        self.last.clone_from(&out);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn settings() -> ControllerSettings {
+        ControllerSettings {
+            kind: ControllerKind::GoToGoal,
+            rate_hz: 20.0,
+            max_speed: 0.1,
+            max_accel: 1.0,
+            gain: 1.0,
+            sensing_radius: 0.5,
+        }
+    }
+
+    #[test]
+    fn heads_for_the_goal_limited_and_stops_inside_radius() {
+        let mut c = GoToGoal::new(&settings(), 2);
+        let robots = [
+            RobotState {
+                pose: Pose2::new(0.0, 0.0, 0.0),
+                velocity: Vec2::zeros(),
+                team: 0,
+                active: true,
+            },
+            RobotState {
+                pose: Pose2::new(1.0, 0.99, 0.0),
+                velocity: Vec2::zeros(),
+                team: 0,
+                active: true,
+            },
+        ];
+        let goals = [Goal {
+            position: Vec2::new(1.0, 1.0),
+            radius: 0.05,
+        }];
+        let world = World {
+            robots: &robots,
+            goals: &goals,
+        };
+        let mut v = Vec::new();
+        for _ in 0..10 {
+            v = c.step(&world, 0.05);
+        }
+        assert!((v[0].norm() - 0.1).abs() < 1e-9);
+        assert!((v[0].x - v[0].y).abs() < 1e-9);
+        assert_eq!(v[1], Vec2::zeros());
+        // Acceleration limit: first step from rest is at most max_accel·dt.
+        let mut c = GoToGoal::new(&settings(), 2);
+        let v = c.step(&world, 0.05);
+        assert!(v[0].norm() <= 0.05 + 1e-12);
+    }
+}

@@ -1,0 +1,216 @@
+//! Drive: planar velocities from the controller become unicycle commands
+//! (v, ω) and then wheel speeds for each robot's hardware model.
+//!
+//! Two mappings ([`crate::config::Mapping`]):
+//! - **offset point** (static): steer a point `l` ahead of the axle,
+//!   `v = cosθ ẋ + sinθ ẏ`, `ω = (−sinθ ẋ + cosθ ẏ)/l`;
+//! - **dynamic feedback linearisation** (De Luca, Oriolo, Vendittelli 2000):
+//!   an extra state ξ = v per robot, `ξ̇ = u₁cosθ + u₂sinθ`,
+//!   `ω = (u₂cosθ − u₁sinθ)/ξ`, with `u = a_d + k_d (v_d − ṗ)`.
+//!
+//! Singularity policy of the DFL (ξ = 0):
+//! - a desired speed below `xi_min` means *stop*: ξ is reset to 0;
+//! - starting from rest (ξ < `xi_min`) with a desired velocity ahead of the
+//!   robot (within ±60°), ξ is re-initialised to the desired velocity's
+//!   component along the heading, at least `xi_min`;
+//! - with the desired velocity more than 60° off the heading the robot turns
+//!   in place (v = 0, ω proportional to the heading error) until it is within
+//!   that cone, then re-initialises as above;
+//! - while moving, ξ never drops below `xi_min` (the floor), so ω stays bounded.
+
+mod model;
+
+pub use model::{ModelKind, RobotModel, WheelCommand};
+
+use crate::config::{DriveSettings, Mapping};
+use crate::geometry::{wrap_angle, Pose2, Vec2};
+
+/// Cone (radians) inside which the DFL starts moving instead of turning in place.
+pub const START_CONE: f64 = std::f64::consts::FRAC_PI_3;
+/// Gain of the turn-in-place heading controller, 1/s.
+pub const TURN_GAIN: f64 = 3.0;
+
+/// Static offset-point mapping.
+pub fn offset_point(theta: f64, vel: Vec2, l: f64) -> (f64, f64) {
+    let (s, c) = theta.sin_cos();
+    (c * vel.x + s * vel.y, (-s * vel.x + c * vel.y) / l)
+}
+
+/// Per-robot DFL state.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct DflState {
+    /// ξ = v, the compensator state, m/s.
+    pub xi: f64,
+    /// The previous desired velocity, for the feed-forward acceleration.
+    pub last_vd: Option<Vec2>,
+}
+
+/// One step of dynamic feedback linearisation; returns (v, ω).
+pub fn dfl_step(
+    state: &mut DflState,
+    pose: Pose2,
+    vd: Vec2,
+    dt: f64,
+    s: &DriveSettings,
+) -> (f64, f64) {
+    let ad = match state.last_vd {
+        Some(prev) if dt > 0.0 => (vd - prev) / dt,
+        _ => Vec2::zeros(),
+    };
+    state.last_vd = Some(vd);
+    let speed = vd.norm();
+    if speed < s.xi_min {
+        state.xi = 0.0;
+        return (0.0, 0.0);
+    }
+    let heading = pose.heading();
+    if state.xi < s.xi_min {
+        let err = wrap_angle(vd.y.atan2(vd.x) - pose.theta);
+        if err.abs() > START_CONE {
+            return (0.0, TURN_GAIN * err);
+        }
+        state.xi = vd.dot(&heading).max(s.xi_min);
+    }
+    let pdot = heading * state.xi;
+    let u = ad + (vd - pdot) * s.kd;
+    let (sin, cos) = pose.theta.sin_cos();
+    let w = (u.y * cos - u.x * sin) / state.xi;
+    let xi_dot = u.x * cos + u.y * sin;
+    let v = state.xi;
+    state.xi = (state.xi + xi_dot * dt).max(s.xi_min);
+    (v, w)
+}
+
+/// Input for one robot at one control tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriveInput {
+    /// Current pose estimate.
+    pub pose: Pose2,
+    /// Desired planar velocity of the robot, m/s.
+    pub velocity: Vec2,
+}
+
+/// The drive stage: one state per robot, stepped every control tick.
+#[derive(Debug, Clone)]
+pub struct Drive {
+    settings: DriveSettings,
+    models: Vec<RobotModel>,
+    dfl: Vec<DflState>,
+}
+
+impl Drive {
+    /// A drive stage for robots of the given models.
+    pub fn new(settings: DriveSettings, models: Vec<RobotModel>) -> Self {
+        let n = models.len();
+        Self {
+            settings,
+            models,
+            dfl: vec![DflState::default(); n],
+        }
+    }
+
+    /// Forget a robot's compensator state (after a stop).
+    pub fn reset(&mut self, robot: usize) {
+        self.dfl[robot] = DflState::default();
+    }
+
+    /// Convert one robot's desired velocity into wheel speeds.
+    pub fn step(&mut self, robot: usize, input: DriveInput, dt: f64) -> WheelCommand {
+        let s = &self.settings;
+        let (v, w) = match s.mapping {
+            Mapping::OffsetPoint => offset_point(input.pose.theta, input.velocity, s.offset),
+            Mapping::Dfl => dfl_step(&mut self.dfl[robot], input.pose, input.velocity, dt, s),
+        };
+        self.models[robot].wheels(v, w)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn settings(mapping: Mapping) -> DriveSettings {
+        DriveSettings {
+            mapping,
+            offset: 0.03,
+            kp: 4.0,
+            kd: 4.0,
+            xi_min: 0.005,
+        }
+    }
+
+    /// Integrate a unicycle exactly over dt.
+    fn integrate(p: Pose2, v: f64, w: f64, dt: f64) -> Pose2 {
+        if w.abs() < 1e-9 {
+            Pose2::new(
+                p.x + v * dt * p.theta.cos(),
+                p.y + v * dt * p.theta.sin(),
+                p.theta,
+            )
+        } else {
+            let th = p.theta + w * dt;
+            Pose2::new(
+                p.x + v / w * (th.sin() - p.theta.sin()),
+                p.y - v / w * (th.cos() - p.theta.cos()),
+                th,
+            )
+        }
+    }
+
+    #[test]
+    fn offset_point_straight_and_sideways() {
+        let (v, w) = offset_point(0.0, Vec2::new(0.1, 0.0), 0.03);
+        assert!((v - 0.1).abs() < 1e-12 && w.abs() < 1e-12);
+        let (v, w) = offset_point(0.0, Vec2::new(0.0, 0.03), 0.03);
+        assert!(v.abs() < 1e-12 && (w - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn dfl_straight_line_from_rest() {
+        let s = settings(Mapping::Dfl);
+        let mut st = DflState::default();
+        let mut p = Pose2::new(0.0, 0.0, 0.0);
+        for _ in 0..100 {
+            let (v, w) = dfl_step(&mut st, p, Vec2::new(0.1, 0.0), 0.05, &s);
+            p = integrate(p, v, w, 0.05);
+        }
+        assert!((p.x - 0.5).abs() < 0.01, "{p:?}");
+        assert!(p.y.abs() < 1e-9 && p.theta.abs() < 1e-9);
+    }
+
+    #[test]
+    fn dfl_turns_in_place_when_goal_is_behind() {
+        let s = settings(Mapping::Dfl);
+        let mut st = DflState::default();
+        let p = Pose2::new(0.0, 0.0, 0.0);
+        let (v, w) = dfl_step(&mut st, p, Vec2::new(-0.1, 0.0), 0.05, &s);
+        assert_eq!(v, 0.0);
+        assert!(w.abs() > 1.0);
+        let (v, w) = dfl_step(&mut st, p, Vec2::new(0.0, 0.0), 0.05, &s);
+        assert_eq!((v, w), (0.0, 0.0));
+    }
+
+    #[test]
+    fn dfl_tracks_a_circle() {
+        // Reference: circle of radius R at speed V; the commanded ω must settle to V/R
+        // and the unicycle must stay on the circle within 5 mm.
+        let (r, speed, dt) = (0.3, 0.1, 0.02);
+        let s = settings(Mapping::Dfl);
+        let mut st = DflState::default();
+        let mut p = Pose2::new(r, 0.0, std::f64::consts::FRAC_PI_2);
+        let mut worst: f64 = 0.0;
+        let mut last_w = 0.0;
+        for k in 0..2000 {
+            let phi = p.y.atan2(p.x);
+            let vd = Vec2::new(-phi.sin(), phi.cos()) * speed;
+            let (v, w) = dfl_step(&mut st, p, vd, dt, &s);
+            p = integrate(p, v, w, dt);
+            if k > 200 {
+                worst = worst.max((p.position().norm() - r).abs());
+            }
+            last_w = w;
+        }
+        assert!(worst < 0.005, "radial error {worst}");
+        assert!((last_w - speed / r).abs() < 0.05, "{last_w}");
+    }
+}

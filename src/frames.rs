@@ -1,0 +1,286 @@
+//! Frames: the edge where pixels enter. Cameras, streams and video files are
+//! read through OpenCV `VideoCapture`; image folders are read in name order.
+//!
+//! Every frame carries its capture time. For recorded footage that is the
+//! frame index divided by the frame rate (virtual time); for live sources it
+//! is the time since the source was opened. Frames that fail to decode are
+//! skipped and counted, never fatal on their own.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use opencv::core::Mat;
+use opencv::imgcodecs;
+use opencv::imgproc;
+use opencv::prelude::*;
+use opencv::videoio::{self, VideoCapture};
+
+use crate::config::CameraSource;
+
+/// A decoded frame.
+#[derive(Debug)]
+pub struct Frame {
+    /// Index in the source, counting skipped frames too.
+    pub index: u64,
+    /// Capture time since the start of the source.
+    pub t: Duration,
+    /// The frame as decoded (usually BGR).
+    pub image: Mat,
+    /// 8-bit grayscale copy for detection.
+    pub gray: Mat,
+}
+
+/// Frame source errors.
+#[derive(Debug, thiserror::Error)]
+pub enum FrameError {
+    /// The source could not be opened.
+    #[error("cannot open {source_desc}: {reason}")]
+    Open {
+        /// Which source.
+        source_desc: String,
+        /// Why.
+        reason: String,
+    },
+    /// Too many consecutive frames failed; the source is considered gone.
+    #[error("{source_desc}: {count} consecutive frames could not be read; source lost")]
+    Lost {
+        /// Which source.
+        source_desc: String,
+        /// How many.
+        count: u32,
+    },
+    /// OpenCV failed.
+    #[error("OpenCV: {0}")]
+    OpenCv(#[from] opencv::Error),
+}
+
+/// How many consecutive unreadable frames mean the source is gone.
+const MAX_CONSECUTIVE_FAILURES: u32 = 25;
+
+enum Backend {
+    Capture { cap: VideoCapture, live: bool },
+    Images { files: Vec<PathBuf>, next: usize },
+}
+
+/// A source of frames.
+pub struct FrameSource {
+    desc: String,
+    backend: Backend,
+    fps: f64,
+    started: Instant,
+    index: u64,
+    skipped: u64,
+    skipped_indices: Vec<u64>,
+    size: Option<(u32, u32)>,
+}
+
+/// Image file extensions read from folders.
+const IMAGE_EXTS: &[&str] = &[
+    "png", "jpg", "jpeg", "bmp", "tif", "tiff", "pgm", "ppm", "webp",
+];
+
+impl FrameSource {
+    /// Open a source; `fps` is used for image folders and when a video does not state its rate.
+    pub fn open(source: &CameraSource, fps: Option<f64>) -> Result<Self, FrameError> {
+        let desc = source.to_string();
+        let open_err = |reason: String| FrameError::Open {
+            source_desc: desc.clone(),
+            reason,
+        };
+        let (backend, fps) = match source {
+            CameraSource::Images(dir) => {
+                let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+                    .map_err(|e| open_err(e.to_string()))?
+                    .filter_map(|e| e.ok().map(|e| e.path()))
+                    .filter(|p| {
+                        p.extension()
+                            .and_then(|e| e.to_str())
+                            .is_some_and(|e| IMAGE_EXTS.contains(&e.to_ascii_lowercase().as_str()))
+                    })
+                    .collect();
+                files.sort();
+                if files.is_empty() {
+                    return Err(open_err("no image files in the folder".into()));
+                }
+                (Backend::Images { files, next: 0 }, fps.unwrap_or(30.0))
+            }
+            other => {
+                let (cap, live) = match other {
+                    CameraSource::Device(i) => (VideoCapture::new(*i, videoio::CAP_ANY)?, true),
+                    CameraSource::V4l2(p) => (
+                        VideoCapture::from_file(p.as_os_str(), videoio::CAP_V4L2)?,
+                        true,
+                    ),
+                    CameraSource::Url(u) => (VideoCapture::from_file(u, videoio::CAP_ANY)?, true),
+                    CameraSource::Video(p) => {
+                        if !p.is_file() {
+                            return Err(open_err("no such file".into()));
+                        }
+                        (
+                            VideoCapture::from_file(p.as_os_str(), videoio::CAP_ANY)?,
+                            false,
+                        )
+                    }
+                    CameraSource::Images(_) => unreachable!(),
+                };
+                if !cap.is_opened()? {
+                    return Err(open_err(
+                        "OpenCV could not open it (not a video, or no such device)".into(),
+                    ));
+                }
+                let stated = cap.get(videoio::CAP_PROP_FPS)?;
+                let fps = if stated.is_finite() && stated > 0.0 {
+                    stated
+                } else {
+                    fps.unwrap_or(30.0)
+                };
+                (Backend::Capture { cap, live }, fps)
+            }
+        };
+        let mut src = Self {
+            desc,
+            backend,
+            fps,
+            started: Instant::now(),
+            index: 0,
+            skipped: 0,
+            skipped_indices: Vec::new(),
+            size: None,
+        };
+        if let Backend::Capture { cap, .. } = &src.backend {
+            let w = cap.get(videoio::CAP_PROP_FRAME_WIDTH)?;
+            let h = cap.get(videoio::CAP_PROP_FRAME_HEIGHT)?;
+            if w > 0.0 && h > 0.0 {
+                src.size = Some((w as u32, h as u32));
+            }
+        }
+        Ok(src)
+    }
+
+    /// Open a video file by path.
+    pub fn open_video(path: &Path) -> Result<Self, FrameError> {
+        Self::open(&CameraSource::Video(path.to_path_buf()), None)
+    }
+
+    /// Human description of the source.
+    pub fn describe(&self) -> &str {
+        &self.desc
+    }
+
+    /// Frames per second.
+    pub fn fps(&self) -> f64 {
+        self.fps
+    }
+
+    /// Frame size as reported by the source before reading, if known.
+    pub fn size(&self) -> Option<(u32, u32)> {
+        self.size
+    }
+
+    /// Number of frames skipped because they could not be decoded.
+    pub fn skipped(&self) -> u64 {
+        self.skipped
+    }
+
+    /// Indices of the skipped frames.
+    pub fn skipped_indices(&self) -> &[u64] {
+        &self.skipped_indices
+    }
+
+    /// Whether the source is live (camera, stream) rather than recorded.
+    pub fn is_live(&self) -> bool {
+        matches!(self.backend, Backend::Capture { live: true, .. })
+    }
+
+    fn time_of(&self, index: u64) -> Duration {
+        if self.is_live() {
+            self.started.elapsed()
+        } else {
+            Duration::from_secs_f64(index as f64 / self.fps)
+        }
+    }
+
+    fn skip(&mut self, index: u64) {
+        self.skipped += 1;
+        self.skipped_indices.push(index);
+        tracing::warn!(source = %self.desc, frame = index, "frame could not be decoded; skipped");
+    }
+
+    /// The next frame, `Ok(None)` at the end of recorded input.
+    pub fn next_frame(&mut self) -> Result<Option<Frame>, FrameError> {
+        let mut failures = 0;
+        loop {
+            let index = self.index;
+            let mut image = Mat::default();
+            let ok = match &mut self.backend {
+                Backend::Images { files, next } => {
+                    let Some(path) = files.get(*next).cloned() else {
+                        return Ok(None);
+                    };
+                    *next += 1;
+                    image = imgcodecs::imread(path.as_os_str(), imgcodecs::IMREAD_COLOR)?;
+                    !image.empty()
+                }
+                Backend::Capture { cap, live } => {
+                    let read = cap.read(&mut image);
+                    match read {
+                        Ok(true) if !image.empty() => true,
+                        Ok(_) if !*live => {
+                            // End of file, or a frame the decoder could not read.
+                            let pos = cap.get(videoio::CAP_PROP_POS_FRAMES).unwrap_or(0.0);
+                            let count = cap.get(videoio::CAP_PROP_FRAME_COUNT).unwrap_or(0.0);
+                            if pos + 1.0 >= count {
+                                return Ok(None);
+                            }
+                            false
+                        }
+                        _ => false,
+                    }
+                }
+            };
+            self.index += 1;
+            if ok {
+                let gray = to_gray(&image)?;
+                if self.size.is_none() {
+                    let s = image.size()?;
+                    self.size = Some((s.width as u32, s.height as u32));
+                }
+                return Ok(Some(Frame {
+                    index,
+                    t: self.time_of(index),
+                    image,
+                    gray,
+                }));
+            }
+            self.skip(index);
+            failures += 1;
+            if failures >= MAX_CONSECUTIVE_FAILURES {
+                return Err(FrameError::Lost {
+                    source_desc: self.desc.clone(),
+                    count: failures,
+                });
+            }
+        }
+    }
+}
+
+/// Convert a decoded image to 8-bit grayscale.
+pub fn to_gray(image: &Mat) -> Result<Mat, opencv::Error> {
+    match image.channels() {
+        1 => image.try_clone(),
+        3 => {
+            let mut g = Mat::default();
+            imgproc::cvt_color_def(image, &mut g, imgproc::COLOR_BGR2GRAY)?;
+            Ok(g)
+        }
+        4 => {
+            let mut g = Mat::default();
+            imgproc::cvt_color_def(image, &mut g, imgproc::COLOR_BGRA2GRAY)?;
+            Ok(g)
+        }
+        n => Err(opencv::Error::new(
+            opencv::core::StsBadArg,
+            format!("unsupported channel count {n}"),
+        )),
+    }
+}

@@ -1,0 +1,26 @@
+//! swarmrig: the server of an overhead-camera swarm-robotics lab.
+//!
+//! The module tree follows the data flow of a session:
+//!
+//! ```text
+//! frames ─▶ vision::detect ─▶ vision::localize ─▶ vision::track ─▶ control ─▶ drive ─▶ link
+//!  (OpenCV)   (AprilTag)       (floor poses)        (tracks)      (velocity)  (wheels)  (radio)
+//! ```
+//!
+//! Every stage is a pure, synchronous core with a `step` method; I/O happens
+//! only at the edges ([`frames`] reads pixels, [`link`] writes to robots) and
+//! [`runtime`] is the async glue that moves values between the stages.
+//! [`config`] turns one TOML file plus command-line overrides into a validated
+//! [`config::Settings`]; [`fixture`] renders synthetic footage for tests.
+
+pub mod camera;
+pub mod cli;
+pub mod config;
+pub mod control;
+pub mod drive;
+pub mod fixture;
+pub mod frames;
+pub mod geometry;
+pub mod link;
+pub mod runtime;
+pub mod vision;

@@ -1,0 +1,106 @@
+//! Links: getting wheel commands to the robots.
+//!
+//! A [`Link`] is chosen at run time from the configuration ([`LinkSpec`]);
+//! the rest of the pipeline only sees the trait. This module holds the
+//! description types shared with the configuration, the trait itself and the
+//! always-available implementations ([`dry_run::DryRunLink`]).
+
+pub mod dry_run;
+mod spec;
+
+pub use spec::{LinkKind, LinkSpec, MacAddress, Protocol, NUS_RX_CHARACTERISTIC};
+
+use std::time::Duration;
+
+use crate::drive::WheelCommand;
+
+/// What a robot is told to do.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Command {
+    /// Drive with these wheel speeds.
+    Drive(WheelCommand),
+    /// Stop both wheels now.
+    Stop(StopReason),
+}
+
+/// Why a robot was stopped; reported in dry-run output and summaries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum StopReason {
+    /// The robot reached its goal.
+    AtGoal,
+    /// The robot has not been seen for longer than the loss timeout.
+    Lost,
+    /// The camera stopped delivering frames.
+    CameraStall,
+    /// The robot left the arena.
+    OutOfArena,
+    /// Two robots came too close.
+    Separation,
+    /// The input ended.
+    EndOfInput,
+    /// A shutdown signal arrived.
+    Shutdown,
+    /// A fatal error in the pipeline.
+    Fatal,
+    /// Emergency stop.
+    EStop,
+}
+
+impl StopReason {
+    /// The kebab-case name used in output.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            StopReason::AtGoal => "at-goal",
+            StopReason::Lost => "lost",
+            StopReason::CameraStall => "camera-stall",
+            StopReason::OutOfArena => "out-of-arena",
+            StopReason::Separation => "separation",
+            StopReason::EndOfInput => "end-of-input",
+            StopReason::Shutdown => "shutdown",
+            StopReason::Fatal => "fatal",
+            StopReason::EStop => "e-stop",
+        }
+    }
+}
+
+/// A command with the control time it belongs to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outgoing {
+    /// Control time since the start of the session.
+    pub t: Duration,
+    /// The command.
+    pub command: Command,
+}
+
+/// A link failure.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    /// Writing took longer than the write timeout.
+    #[error("robot {robot}: write timed out after {timeout:?}")]
+    Timeout {
+        /// Robot name.
+        robot: String,
+        /// The timeout.
+        timeout: Duration,
+    },
+    /// An I/O error on the underlying transport.
+    #[error("robot {robot}: {source}")]
+    Io {
+        /// Robot name.
+        robot: String,
+        /// The error.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// One robot's connection.
+#[async_trait::async_trait]
+pub trait Link: Send {
+    /// The robot this link talks to.
+    fn robot(&self) -> &str;
+    /// Send one command.
+    async fn send(&mut self, out: Outgoing) -> Result<(), LinkError>;
+    /// Flush anything buffered.
+    async fn flush(&mut self) -> Result<(), LinkError>;
+}

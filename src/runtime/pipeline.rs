@@ -1,0 +1,361 @@
+//! The session pipeline: a vision thread feeding the control task, which
+//! ticks at the control rate and hands commands to the links.
+//!
+//! ```text
+//! [vision thread: FrameSource → Vision::step] ──bounded(2)──▶ [control task: ControlLoop::tick → links]
+//! ```
+//!
+//! Time is the frames' capture time: a tick at time T uses every frame
+//! captured at or before T. On recorded footage this makes the commands a
+//! pure function of the input, whatever the pacing. Every exit path — end of
+//! input, shutdown signal, fatal error — sends stop to every robot first.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use opencv::prelude::*;
+use tokio::sync::mpsc;
+
+use crate::camera::Calibration;
+use crate::config::Settings;
+use crate::frames::FrameSource;
+use crate::link::{Command, Link, Outgoing, StopReason};
+use crate::vision::{Track, Vision, VisionOutput};
+
+use super::control_loop::ControlLoop;
+use super::shutdown::{Shutdown, ShutdownKind};
+use super::summary::{Latency, RobotSummary, Summary};
+use super::RuntimeError;
+
+/// How fast recorded input is replayed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Speed {
+    /// Paced at this multiple of real time.
+    Realtime(f64),
+    /// As fast as possible.
+    Max,
+}
+
+/// Options of one session.
+#[derive(Debug, Clone)]
+pub struct SessionOptions {
+    /// Pacing.
+    pub speed: Speed,
+    /// Bound on waiting for links to flush at shutdown.
+    pub flush_timeout: Duration,
+}
+
+impl Default for SessionOptions {
+    fn default() -> Self {
+        Self {
+            speed: Speed::Max,
+            flush_timeout: Duration::from_secs(1),
+        }
+    }
+}
+
+enum VisionMsg {
+    Frame(Box<VisionOutput>, Instant),
+    Failed(RuntimeError),
+    Done { corrupt: u64 },
+}
+
+struct Started {
+    source: String,
+}
+
+/// Open the camera and calibration, check they agree, and start the vision thread.
+fn start_vision(settings: &Settings) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
+    let calib_path: PathBuf = settings
+        .camera
+        .calibration
+        .clone()
+        .ok_or(RuntimeError::NoCalibration)?;
+    let calib = Calibration::load(&calib_path)?;
+    let source = FrameSource::open(&settings.camera.source, settings.camera.fps)?;
+    if let Some((w, h)) = source.size() {
+        if (w, h) != (calib.image_width, calib.image_height) {
+            return Err(RuntimeError::ResolutionMismatch {
+                calibration: calib_path,
+                calib_size: (calib.image_width, calib.image_height),
+                source_desc: source.describe().to_string(),
+                source_size: (w, h),
+            });
+        }
+    }
+    let desc = source.describe().to_string();
+    let (tx, rx) = mpsc::channel(2);
+    let settings = settings.clone();
+    std::thread::Builder::new()
+        .name("vision".into())
+        .spawn(move || vision_thread(settings, calib, calib_path, source, tx))
+        .map_err(RuntimeError::Thread)?;
+    Ok((Started { source: desc }, rx))
+}
+
+fn vision_thread(
+    settings: Settings,
+    calib: Calibration,
+    calib_path: PathBuf,
+    mut source: FrameSource,
+    tx: mpsc::Sender<VisionMsg>,
+) {
+    let (cw, ch) = (calib.image_width, calib.image_height);
+    let mut vision = match Vision::new(&settings, calib, &calib_path) {
+        Ok(v) => v,
+        Err(e) => {
+            let _ = tx.blocking_send(VisionMsg::Failed(e.into()));
+            return;
+        }
+    };
+    loop {
+        let frame = match source.next_frame() {
+            Ok(Some(f)) => f,
+            Ok(None) => break,
+            Err(e) => {
+                let _ = tx.blocking_send(VisionMsg::Failed(e.into()));
+                return;
+            }
+        };
+        let read_at = Instant::now();
+        let size = frame
+            .gray
+            .size()
+            .map(|s| (s.width as u32, s.height as u32))
+            .unwrap_or((0, 0));
+        if size != (cw, ch) {
+            let _ = tx.blocking_send(VisionMsg::Failed(RuntimeError::ResolutionMismatch {
+                calibration: calib_path.clone(),
+                calib_size: (cw, ch),
+                source_desc: source.describe().to_string(),
+                source_size: size,
+            }));
+            return;
+        }
+        let msg = match vision.step(&frame.gray, frame.t) {
+            Ok(out) => VisionMsg::Frame(Box::new(out), read_at),
+            Err(e) => VisionMsg::Failed(e.into()),
+        };
+        let failed = matches!(msg, VisionMsg::Failed(_));
+        if tx.blocking_send(msg).is_err() || failed {
+            return;
+        }
+    }
+    let _ = tx.blocking_send(VisionMsg::Done {
+        corrupt: source.skipped(),
+    });
+}
+
+/// Bookkeeping of the control task.
+struct Books {
+    names: Vec<String>,
+    summary: Summary,
+    stopped: Vec<Option<StopReason>>,
+    lost_since: Vec<Option<Duration>>,
+    latencies: Vec<f64>,
+}
+
+impl Books {
+    fn new(settings: &Settings, source: String, controller: &str) -> Self {
+        let names: Vec<String> = settings.robots.iter().map(|r| r.name.clone()).collect();
+        let summary = Summary {
+            source,
+            controller: controller.to_string(),
+            robots: names
+                .iter()
+                .map(|n| (n.clone(), RobotSummary::default()))
+                .collect(),
+            ..Default::default()
+        };
+        let n = names.len();
+        Self {
+            names,
+            summary,
+            stopped: vec![None; n],
+            lost_since: vec![None; n],
+            latencies: Vec::new(),
+        }
+    }
+
+    fn record(&mut self, i: usize, command: &Command) {
+        let r = self.summary.robots.get_mut(&self.names[i]).expect("robot");
+        match command {
+            Command::Drive(_) => {
+                r.commands += 1;
+                self.stopped[i] = None;
+            }
+            Command::Stop(reason) => {
+                r.stops += 1;
+                if self.stopped[i] != Some(*reason) {
+                    *self
+                        .summary
+                        .safety_stops
+                        .entry(reason.as_str().to_string())
+                        .or_default() += 1;
+                }
+                self.stopped[i] = Some(*reason);
+            }
+        }
+    }
+
+    fn observe(&mut self, out: &VisionOutput) {
+        for tr in &out.tracks {
+            let name = &self.names[tr.robot];
+            let r = self.summary.robots.get_mut(name).expect("robot");
+            if tr.seen {
+                r.frames_seen += 1;
+            }
+            match (tr.lost, self.lost_since[tr.robot]) {
+                (true, None) => {
+                    r.lost_events += 1;
+                    self.lost_since[tr.robot] = Some(out.t);
+                }
+                (false, Some(since)) => {
+                    r.lost_seconds += (out.t - since).as_secs_f64();
+                    self.lost_since[tr.robot] = None;
+                }
+                _ => {}
+            }
+        }
+    }
+
+    fn finish(mut self, end: Duration, ended_by: &str) -> Summary {
+        for (i, since) in self.lost_since.iter().enumerate() {
+            if let Some(since) = since {
+                let r = self.summary.robots.get_mut(&self.names[i]).expect("robot");
+                r.lost_seconds += end.saturating_sub(*since).as_secs_f64();
+            }
+        }
+        self.summary.latency = Latency::from_samples(self.latencies);
+        self.summary.duration_s = end.as_secs_f64();
+        self.summary.ended_by = ended_by.to_string();
+        self.summary
+    }
+}
+
+/// Send one command to every robot's link; a failing link is logged, never fatal.
+async fn send_all(
+    links: &mut [Box<dyn Link>],
+    books: &mut Books,
+    t: Duration,
+    commands: &[Command],
+) {
+    for (i, (link, command)) in links.iter_mut().zip(commands).enumerate() {
+        books.record(i, command);
+        if let Err(e) = link
+            .send(Outgoing {
+                t,
+                command: *command,
+            })
+            .await
+        {
+            tracing::error!(robot = link.robot(), error = %e, "link send failed");
+        }
+    }
+}
+
+/// Run a session over the configured source until its end, a shutdown, or a fatal error.
+pub async fn run_session(
+    settings: &Settings,
+    links: &mut [Box<dyn Link>],
+    opts: &SessionOptions,
+    mut shutdown: Shutdown,
+) -> Result<Summary, RuntimeError> {
+    let (started, mut rx) = start_vision(settings)?;
+    let mut control = ControlLoop::new(settings);
+    let mut books = Books::new(settings, started.source, control.controller_name());
+    let period = settings.controller.period();
+    let mut next_tick = Duration::ZERO;
+    let mut tracks: Vec<Track> = (0..settings.robots.len())
+        .map(|robot| Track {
+            robot,
+            pose: None,
+            seen: false,
+            age: None,
+            lost: true,
+            velocity: Default::default(),
+        })
+        .collect();
+    let mut last_frame: Option<Duration> = None;
+    let mut pending_latency: Option<Instant> = None;
+    let wall_start = tokio::time::Instant::now();
+    let mut fatal: Option<RuntimeError> = None;
+    let mut ended_by = StopReason::EndOfInput;
+
+    loop {
+        let msg = tokio::select! {
+            m = rx.recv() => m,
+            _ = shutdown.recv() => { ended_by = StopReason::Shutdown; break; }
+        };
+        match msg {
+            Some(VisionMsg::Frame(out, read_at)) => {
+                if let Speed::Realtime(k) = opts.speed {
+                    let due = wall_start + out.t.div_f64(k);
+                    tokio::select! {
+                        _ = tokio::time::sleep_until(due) => {}
+                        _ = shutdown.recv() => { ended_by = StopReason::Shutdown; break; }
+                    }
+                }
+                while next_tick < out.t {
+                    let tick = control.tick(next_tick, &tracks, last_frame);
+                    send_all(links, &mut books, tick.t, &tick.commands).await;
+                    if let Some(at) = pending_latency.take() {
+                        books.latencies.push(at.elapsed().as_secs_f64() * 1e3);
+                    }
+                    books.summary.ticks += 1;
+                    next_tick += period;
+                }
+                books.observe(&out);
+                books.summary.frames += 1;
+                tracks = out.tracks;
+                last_frame = Some(out.t);
+                pending_latency = Some(read_at);
+            }
+            Some(VisionMsg::Done { corrupt }) => {
+                books.summary.frames_corrupt = corrupt;
+                break;
+            }
+            Some(VisionMsg::Failed(e)) => {
+                ended_by = StopReason::Fatal;
+                fatal = Some(e);
+                break;
+            }
+            None => break,
+        }
+    }
+    // Use the final frame for the ticks it covers (end of input only).
+    if ended_by == StopReason::EndOfInput {
+        if let Some(last) = last_frame {
+            while next_tick <= last {
+                let tick = control.tick(next_tick, &tracks, last_frame);
+                send_all(links, &mut books, tick.t, &tick.commands).await;
+                books.summary.ticks += 1;
+                next_tick += period;
+            }
+        }
+    }
+    // Every exit path: stop every robot first.
+    let stops = vec![Command::Stop(ended_by); links.len()];
+    send_all(links, &mut books, next_tick, &stops).await;
+    if shutdown.poll() != Some(ShutdownKind::Immediate) {
+        let flush = async {
+            for link in links.iter_mut() {
+                if let Err(e) = link.flush().await {
+                    tracing::error!(robot = link.robot(), error = %e, "flush failed");
+                }
+            }
+        };
+        tokio::select! {
+            _ = tokio::time::timeout(opts.flush_timeout, flush) => {}
+            _ = shutdown.recv() => { tracing::warn!("flush skipped by second signal"); }
+        }
+    }
+    let summary = books.finish(next_tick, ended_by.as_str());
+    match fatal {
+        Some(e) => Err(RuntimeError::Aborted {
+            summary: Box::new(summary),
+            source: Box::new(e),
+        }),
+        None => Ok(summary),
+    }
+}

@@ -1,0 +1,141 @@
+//! The end-of-session summary printed by `run` and `replay`.
+
+use std::collections::BTreeMap;
+use std::fmt;
+
+use serde::Serialize;
+
+/// Latency percentiles in milliseconds.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct Latency {
+    /// Samples.
+    pub count: usize,
+    /// Median, ms.
+    pub p50_ms: f64,
+    /// 99th percentile, ms.
+    pub p99_ms: f64,
+    /// Maximum, ms.
+    pub max_ms: f64,
+}
+
+impl Latency {
+    /// Percentiles of a set of samples in milliseconds (nearest rank).
+    pub fn from_samples(mut ms: Vec<f64>) -> Self {
+        if ms.is_empty() {
+            return Self::default();
+        }
+        ms.sort_by(f64::total_cmp);
+        let rank = |q: f64| ms[((q * ms.len() as f64).ceil() as usize).clamp(1, ms.len()) - 1];
+        Self {
+            count: ms.len(),
+            p50_ms: rank(0.5),
+            p99_ms: rank(0.99),
+            max_ms: *ms.last().expect("non-empty"),
+        }
+    }
+}
+
+/// Per-robot figures.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct RobotSummary {
+    /// Drive commands sent.
+    pub commands: u64,
+    /// Stop commands sent.
+    pub stops: u64,
+    /// Times the robot went lost.
+    pub lost_events: u64,
+    /// Total time spent lost, seconds.
+    pub lost_seconds: f64,
+    /// Frames in which the robot was seen.
+    pub frames_seen: u64,
+}
+
+/// What a session did.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct Summary {
+    /// Frame source.
+    pub source: String,
+    /// Controller name.
+    pub controller: String,
+    /// Frames processed.
+    pub frames: u64,
+    /// Frames dropped because processing fell behind.
+    pub frames_dropped: u64,
+    /// Frames skipped because they could not be decoded.
+    pub frames_corrupt: u64,
+    /// Control ticks.
+    pub ticks: u64,
+    /// Session length in control time, seconds.
+    pub duration_s: f64,
+    /// Safety stops by reason (transitions into the stopped state).
+    pub safety_stops: BTreeMap<String, u64>,
+    /// Per robot.
+    pub robots: BTreeMap<String, RobotSummary>,
+    /// Frame-to-command latency.
+    pub latency: Latency,
+    /// How the session ended (`end-of-input`, `shutdown`, `fatal`).
+    pub ended_by: String,
+}
+
+impl fmt::Display for Summary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "session summary ({}, controller {})",
+            self.source, self.controller
+        )?;
+        writeln!(
+            f,
+            "  frames: {} processed, {} dropped, {} corrupt; {} ticks over {:.2} s; ended by {}",
+            self.frames,
+            self.frames_dropped,
+            self.frames_corrupt,
+            self.ticks,
+            self.duration_s,
+            self.ended_by
+        )?;
+        writeln!(
+            f,
+            "  latency frame→command: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms ({} samples)",
+            self.latency.p50_ms, self.latency.p99_ms, self.latency.max_ms, self.latency.count
+        )?;
+        if self.safety_stops.is_empty() {
+            writeln!(f, "  safety stops: none")?;
+        } else {
+            let parts: Vec<_> = self
+                .safety_stops
+                .iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect();
+            writeln!(f, "  safety stops: {}", parts.join(", "))?;
+        }
+        writeln!(
+            f,
+            "  {:<12} {:>8} {:>6} {:>6} {:>8} {:>6}",
+            "robot", "commands", "stops", "lost", "lost s", "seen"
+        )?;
+        for (name, r) in &self.robots {
+            writeln!(
+                f,
+                "  {:<12} {:>8} {:>6} {:>6} {:>8.2} {:>6}",
+                name, r.commands, r.stops, r.lost_events, r.lost_seconds, r.frames_seen
+            )?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_by_nearest_rank() {
+        let l = Latency::from_samples((1..=100).map(f64::from).collect());
+        assert_eq!(
+            (l.p50_ms, l.p99_ms, l.max_ms, l.count),
+            (50.0, 99.0, 100.0, 100)
+        );
+        assert_eq!(Latency::from_samples(vec![]), Latency::default());
+    }
+}

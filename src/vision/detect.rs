@@ -1,0 +1,232 @@
+//! Tag detection: grayscale frames in, AprilTag detections out.
+//!
+//! Coordinates stay in the AprilTag library's own convention (the top-left
+//! corner of the first pixel is (0, 0), so its centre is (0.5, 0.5)) and its
+//! corner order (counter-clockwise around the tag as printed, starting at the
+//! printed bottom-left corner). [`crate::camera::apriltag_to_opencv`] converts.
+//!
+//! The AprilTag detector is not `Send`: a [`TagDetector`] lives on the thread
+//! that created it.
+
+use opencv::core::{Mat, Rect};
+use opencv::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::config::DetectorSettings;
+
+/// One detected tag.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Detection {
+    /// Family name, e.g. `tag36h11`.
+    pub family: String,
+    /// Tag id.
+    pub id: u32,
+    /// Bits corrected.
+    pub hamming: u32,
+    /// Decoder decision margin.
+    pub decision_margin: f32,
+    /// Centre, AprilTag pixel convention.
+    pub center: [f64; 2],
+    /// Corners, AprilTag convention and order.
+    pub corners: [[f64; 2]; 4],
+}
+
+/// Detection errors.
+#[derive(Debug, thiserror::Error)]
+pub enum DetectError {
+    /// The family is not one the library knows.
+    #[error("unknown tag family `{0}`")]
+    UnknownFamily(String),
+    /// The AprilTag library refused.
+    #[error("AprilTag: {0}")]
+    AprilTag(String),
+    /// OpenCV failed while preparing the image.
+    #[error("OpenCV: {0}")]
+    OpenCv(#[from] opencv::Error),
+    /// The frame is not 8-bit single-channel.
+    #[error("expected an 8-bit grayscale frame, got OpenCV type {0}")]
+    NotGray(i32),
+}
+
+/// Number of codes in a family, or `None` if unknown.
+pub fn family_size(name: &str) -> Option<u32> {
+    Some(match name {
+        "tag16h5" => 30,
+        "tag25h9" => 35,
+        "tag36h11" => 587,
+        "tagCircle21h7" => 38,
+        "tagCircle49h12" => 65535,
+        "tagStandard41h12" => 2115,
+        "tagStandard52h13" => 48714,
+        "tagCustom48h12" => 42211,
+        _ => return None,
+    })
+}
+
+/// An AprilTag detector configured from [`DetectorSettings`].
+pub struct TagDetector {
+    detector: apriltag::Detector,
+    family: String,
+    max_hamming: u32,
+    min_margin: f32,
+    /// Reused image buffer, resized on demand.
+    buffer: Option<apriltag::Image>,
+}
+
+impl TagDetector {
+    /// Build a detector.
+    pub fn new(s: &DetectorSettings) -> Result<Self, DetectError> {
+        let family: apriltag::Family = s
+            .family
+            .parse()
+            .map_err(|_| DetectError::UnknownFamily(s.family.clone()))?;
+        let mut detector = apriltag::DetectorBuilder::new()
+            .add_family_bits(family, s.bits_corrected)
+            .build()
+            .map_err(|e| DetectError::AprilTag(e.to_string()))?;
+        detector.set_decimation(s.quad_decimate);
+        detector.set_sigma(s.quad_sigma);
+        detector.set_refine_edges(s.refine_edges);
+        detector.set_thread_number(s.threads);
+        Ok(Self {
+            detector,
+            family: s.family.clone(),
+            max_hamming: s.max_hamming,
+            min_margin: s.min_decision_margin,
+            buffer: None,
+        })
+    }
+
+    /// Change the decimation (full-frame sweeps may use a coarser one).
+    pub fn set_decimation(&mut self, d: f32) {
+        self.detector.set_decimation(d);
+    }
+
+    /// Detect tags in a whole grayscale frame.
+    pub fn detect(&mut self, gray: &Mat) -> Result<Vec<Detection>, DetectError> {
+        let size = gray.size()?;
+        self.detect_roi(gray, Rect::new(0, 0, size.width, size.height))
+    }
+
+    /// Detect tags inside `roi` of a grayscale frame; coordinates are those
+    /// of the whole frame.
+    pub fn detect_roi(&mut self, gray: &Mat, roi: Rect) -> Result<Vec<Detection>, DetectError> {
+        if gray.typ() != opencv::core::CV_8UC1 {
+            return Err(DetectError::NotGray(gray.typ()));
+        }
+        let (w, h) = (roi.width.max(0) as usize, roi.height.max(0) as usize);
+        if w < 8 || h < 8 {
+            return Ok(Vec::new());
+        }
+        let reuse = matches!(&self.buffer, Some(b) if b.width() == w && b.height() == h);
+        if !reuse {
+            self.buffer = Some(
+                apriltag::Image::zeros_with_stride(w, h, w)
+                    .map_err(|e| DetectError::AprilTag(e.to_string()))?,
+            );
+        }
+        let img = self.buffer.as_mut().expect("buffer just set");
+        let stride = img.stride();
+        let dst = img.as_slice_mut();
+        for row in 0..h {
+            let src = gray.at_row::<u8>(roi.y + row as i32)?;
+            let start = roi.x as usize;
+            dst[row * stride..row * stride + w].copy_from_slice(&src[start..start + w]);
+        }
+        let (ox, oy) = (roi.x as f64, roi.y as f64);
+        let found = self.detector.detect(img);
+        Ok(found
+            .into_iter()
+            .filter(|d| {
+                d.hamming() as u32 <= self.max_hamming && d.decision_margin() >= self.min_margin
+            })
+            .map(|d| {
+                let c = d.center();
+                let k = d.corners();
+                Detection {
+                    family: self.family.clone(),
+                    id: d.id() as u32,
+                    hamming: d.hamming() as u32,
+                    decision_margin: d.decision_margin(),
+                    center: [c[0] + ox, c[1] + oy],
+                    corners: k.map(|p| [p[0] + ox, p[1] + oy]),
+                }
+            })
+            .collect())
+    }
+}
+
+/// The bitmap of tag `id` of `family` as the library draws it: a square of
+/// `total_width` cells, `true` = white, row 0 at the top as printed.
+pub fn tag_bitmap(family: &str, id: u32) -> Result<Vec<Vec<bool>>, DetectError> {
+    use apriltag_sys as sys;
+    let create: unsafe extern "C" fn() -> *mut sys::apriltag_family_t = match family {
+        "tag36h11" => sys::tag36h11_create,
+        "tag25h9" => sys::tag25h9_create,
+        "tag16h5" => sys::tag16h5_create,
+        "tagStandard41h12" => sys::tagStandard41h12_create,
+        _ => return Err(DetectError::UnknownFamily(family.into())),
+    };
+    let destroy: unsafe extern "C" fn(*mut sys::apriltag_family_t) = match family {
+        "tag36h11" => sys::tag36h11_destroy,
+        "tag25h9" => sys::tag25h9_destroy,
+        "tag16h5" => sys::tag16h5_destroy,
+        _ => sys::tagStandard41h12_destroy,
+    };
+    // SAFETY: the family is created and destroyed here; the image returned by
+    // apriltag_to_image is owned by us and freed with image_u8_destroy.
+    unsafe {
+        let fam = create();
+        if fam.is_null() {
+            return Err(DetectError::AprilTag("family creation failed".into()));
+        }
+        if id >= (*fam).ncodes {
+            let n = (*fam).ncodes;
+            destroy(fam);
+            return Err(DetectError::AprilTag(format!(
+                "{family} has ids 0..{n}, not {id}"
+            )));
+        }
+        let im = sys::apriltag_to_image(fam, id as i32);
+        let (w, h, stride) = (
+            (*im).width as usize,
+            (*im).height as usize,
+            (*im).stride as usize,
+        );
+        let buf = std::slice::from_raw_parts((*im).buf, stride * h);
+        let bits = (0..h)
+            .map(|y| (0..w).map(|x| buf[y * stride + x] > 127).collect())
+            .collect();
+        sys::image_u8_destroy(im);
+        destroy(fam);
+        Ok(bits)
+    }
+}
+
+/// Fraction of the tag's total width taken by the black square (8/10 for tag36h11).
+pub fn black_fraction(family: &str) -> f64 {
+    match family {
+        "tag36h11" => 8.0 / 10.0,
+        "tag25h9" => 7.0 / 9.0,
+        "tag16h5" => 6.0 / 8.0,
+        _ => 0.8,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tag_bitmap_has_white_border_and_black_ring() {
+        let b = tag_bitmap("tag36h11", 0).unwrap();
+        assert_eq!(b.len(), 10);
+        assert!(b[0].iter().all(|&w| w), "outer ring is white");
+        assert!(b[1][1..9].iter().all(|&w| !w), "inner ring is black");
+        assert_ne!(
+            tag_bitmap("tag36h11", 0).unwrap(),
+            tag_bitmap("tag36h11", 1).unwrap()
+        );
+        assert!(tag_bitmap("tag36h11", 587).is_err());
+    }
+}

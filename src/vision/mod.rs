@@ -1,0 +1,109 @@
+//! Vision: frames → detections → floor poses → tracks.
+//!
+//! [`Vision::step`] is the pure, synchronous core of the stage: one decoded
+//! frame in, the robots' tracks out. It owns an AprilTag detector, which is
+//! not `Send`, so the runtime runs it on a dedicated thread.
+
+pub mod detect;
+pub mod localize;
+pub mod track;
+
+use std::collections::HashMap;
+use std::time::Duration;
+
+use opencv::core::Mat;
+
+use crate::camera::{Calibration, CameraError};
+use crate::config::Settings;
+
+pub use detect::{Detection, TagDetector};
+pub use localize::{Localizer, MarkerPose};
+pub use track::{Track, TrackEvents, Tracker};
+
+/// Vision errors.
+#[derive(Debug, thiserror::Error)]
+pub enum VisionError {
+    /// Detection failed.
+    #[error(transparent)]
+    Detect(#[from] detect::DetectError),
+    /// The camera model failed.
+    #[error(transparent)]
+    Camera(#[from] CameraError),
+}
+
+/// What vision produced for one frame.
+#[derive(Debug, Clone)]
+pub struct VisionOutput {
+    /// Capture time of the frame.
+    pub t: Duration,
+    /// Raw detections (AprilTag convention).
+    pub detections: Vec<Detection>,
+    /// Robot markers located on the floor.
+    pub markers: Vec<MarkerPose>,
+    /// One track per configured robot.
+    pub tracks: Vec<Track>,
+    /// Anomalies of this frame.
+    pub events: TrackEvents,
+}
+
+/// The vision stage for one camera.
+pub struct Vision {
+    detector: TagDetector,
+    localizer: Localizer,
+    tracker: Tracker,
+    heights: HashMap<u32, f64>,
+}
+
+impl Vision {
+    /// Build the stage from validated settings and a calibration with a floor pose.
+    pub fn new(
+        settings: &Settings,
+        calib: Calibration,
+        calib_path: &std::path::Path,
+    ) -> Result<Self, VisionError> {
+        let pose = calib.require_pose(calib_path)?;
+        let tags: Vec<u32> = settings.robots.iter().map(|r| r.tag).collect();
+        let offsets: Vec<f64> = settings.robots.iter().map(|r| r.heading_offset).collect();
+        let refs: Vec<u32> = calib.references.iter().map(|m| m.id).collect();
+        Ok(Self {
+            detector: TagDetector::new(&settings.detector)?,
+            tracker: Tracker::new(&tags, &offsets, &refs, settings.safety.loss_timeout),
+            heights: settings
+                .robots
+                .iter()
+                .map(|r| (r.tag, r.marker_height))
+                .collect(),
+            localizer: Localizer::new(calib, pose),
+        })
+    }
+
+    /// Process one grayscale frame captured at `t`.
+    pub fn step(&mut self, gray: &Mat, t: Duration) -> Result<VisionOutput, VisionError> {
+        let detections = self.detector.detect(gray)?;
+        let mut markers = Vec::with_capacity(detections.len());
+        for d in &detections {
+            let Some(&h) = self.heights.get(&d.id) else {
+                // Not a robot: let the tracker log it (or ignore a reference marker).
+                markers.push(MarkerPose {
+                    tag: d.id,
+                    pose: Default::default(),
+                    decision_margin: d.decision_margin,
+                    side: 0.0,
+                });
+                continue;
+            };
+            if let Some(m) = self.localizer.locate(d, h)? {
+                markers.push(m);
+            }
+        }
+        let (tracks, events) = self.tracker.step(t, &markers);
+        markers.retain(|m| self.heights.contains_key(&m.tag));
+        Ok(VisionOutput {
+            t,
+            detections,
+            markers,
+            tracks,
+            events,
+        })
+    }
+}

@@ -1,0 +1,200 @@
+//! Bad lab configs are rejected by `swarmrig check-config` with exit code 2,
+//! naming the file, line, column and field path. One case per kind of error.
+
+mod common;
+
+use common::{stderr, swarmrig, write};
+
+/// A valid base config; each case edits it.
+fn base() -> String {
+    std::fs::read_to_string(common::path("configs/lab-12-epuck.toml")).unwrap()
+}
+
+fn check(text: &str) -> (i32, String) {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "lab.toml", text);
+    let out = swarmrig(&["check-config", p.to_str().unwrap()]);
+    (out.status.code().unwrap_or(-1), stderr(&out))
+}
+
+/// Line (1-based) of the first occurrence of `needle` in `text`, skipping `skip` earlier ones.
+fn line_of(text: &str, needle: &str, skip: usize) -> usize {
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| l.contains(needle))
+        .nth(skip)
+        .map(|(i, _)| i + 1)
+        .unwrap_or_else(|| panic!("{needle} not found"))
+}
+
+#[test]
+fn the_shipped_configs_are_valid() {
+    for cfg in ["configs/lab-12-epuck.toml", "configs/demo.toml"] {
+        let out = swarmrig(&["check-config", cfg]);
+        assert!(out.status.success(), "{cfg}: {}", stderr(&out));
+        let text = common::stdout(&out);
+        assert!(text.contains("robots     12"), "{text}");
+        assert!(text.contains("epuck-12"), "{text}");
+    }
+}
+
+#[test]
+fn unknown_key_is_an_error_with_location() {
+    let text = base().replace("margin = 0.05", "margin = 0.05\nmargn = 0.1");
+    let (code, err) = check(&text);
+    assert_eq!(code, 2, "{err}");
+    let line = line_of(&text, "margn", 0);
+    assert!(err.contains(&format!("lab.toml:{line}:")), "{err}");
+    assert!(err.contains("unknown field `margn`"), "{err}");
+}
+
+#[test]
+fn unknown_key_in_a_robot_names_the_robot_path() {
+    let text = base().replacen(
+        "heading_offset_deg = 0.0",
+        "heading_offset_deg = 0.0\ncolour = \"red\"",
+        4,
+    );
+    let (code, err) = check(&text);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("robots[0].colour"), "{err}");
+    assert!(
+        err.contains(&format!(
+            "lab.toml:{}:",
+            line_of(&text, "colour = \"red\"", 0)
+        )),
+        "{err}"
+    );
+}
+
+#[test]
+fn duplicate_tag_ids_are_rejected() {
+    let text = base().replace("tag = 3\n", "tag = 1\n");
+    let (code, err) = check(&text);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("robots[3].tag"), "{err}");
+    assert!(err.contains("duplicate tag id 1"), "{err}");
+    assert!(err.contains("epuck-04"), "{err}");
+    assert!(
+        err.contains(&format!("lab.toml:{}:1", line_of(&text, "tag = 1", 1))),
+        "{err}"
+    );
+}
+
+#[test]
+fn duplicate_robot_names_are_rejected() {
+    let text = base().replace("name = \"epuck-05\"", "name = \"epuck-02\"");
+    let (code, err) = check(&text);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("robots[4].name"), "{err}");
+    assert!(err.contains("duplicate robot name `epuck-02`"), "{err}");
+}
+
+#[test]
+fn a_robot_without_a_team_is_rejected() {
+    let text = base().replacen("team = \"A\"\n", "", 3);
+    let (code, err) = check(&text);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("robots[2].team"), "{err}");
+    assert!(err.contains("robot `epuck-03` has no team"), "{err}");
+    // Points at the robot's table, the nearest place that exists.
+    assert!(
+        err.contains(&format!("lab.toml:{}:", line_of(&text, "[[robots]]", 2))),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_robot_in_an_unknown_team_is_rejected() {
+    let text = base().replacen("team = \"B\"", "team = \"C\"", 1);
+    let (code, err) = check(&text);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("robots[6].team"), "{err}");
+    assert!(err.contains("unknown team `C`"), "{err}");
+}
+
+#[test]
+fn non_positive_sizes_are_rejected() {
+    let text = base()
+        .replace("width = 2.2", "width = 0.0")
+        .replace("height = 1.2", "height = -1.0");
+    let (code, err) = check(&text);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("arena.width: must be a positive number, got 0"),
+        "{err}"
+    );
+    assert!(
+        err.contains("arena.height: must be a positive number, got -1"),
+        "{err}"
+    );
+    assert!(
+        err.contains("(2 problems)"),
+        "all problems at once, and no follow-on noise: {err}"
+    );
+}
+
+#[test]
+fn a_team_goal_outside_the_arena_is_rejected() {
+    let text = base().replace("goal = [0.6, 0.6]", "goal = [2.5, 0.6]");
+    let (code, err) = check(&text);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("teams[1].goal"), "{err}");
+    assert!(err.contains("outside the arena"), "{err}");
+    assert!(
+        err.contains(&format!("lab.toml:{}:", line_of(&text, "goal = [2.5", 0))),
+        "{err}"
+    );
+}
+
+#[test]
+fn wrong_types_and_syntax_errors_have_locations() {
+    let text = base().replace("rate_hz = 20.0", "rate_hz = \"fast\"");
+    let (code, err) = check(&text);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("controller.rate_hz"), "{err}");
+    assert!(
+        err.contains(&format!("lab.toml:{}:", line_of(&text, "rate_hz", 0))),
+        "{err}"
+    );
+
+    let text = base().replace("[arena]", "[arena");
+    let (code, err) = check(&text);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains(&format!("lab.toml:{}:", line_of(&text, "[arena", 0))),
+        "{err}"
+    );
+}
+
+#[test]
+fn malformed_mac_address_and_adapter_overload_name_the_robot() {
+    let text = base().replacen(
+        "[robots.link]\nkind = \"serial\"\npath = \"/dev/rfcomm0\"",
+        "[robots.link]\nkind = \"rfcomm\"\naddress = \"10:00:E8:AD:77\"",
+        1,
+    );
+    let (code, err) = check(&text);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("robots[0].link.address"), "{err}");
+    assert!(err.contains("epuck-01"), "{err}");
+
+    let text = base().replace("adapter = \"hci1\"", "adapter = \"hci0\"");
+    let (code, err) = check(&text);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("adapter `hci0` has 12 classic-Bluetooth robots"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_missing_file_is_exit_2_and_named() {
+    let out = swarmrig(&["check-config", "no/such/lab.toml"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("no/such/lab.toml"),
+        "{}",
+        stderr(&out)
+    );
+}

@@ -1,0 +1,166 @@
+//! The walking skeleton end to end: the real binary replays the default
+//! fixture in dry-run mode.
+
+mod common;
+
+use std::collections::BTreeMap;
+
+use common::{stderr, stdout, swarmrig};
+
+fn demo(extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "replay",
+        "fixtures/default",
+        "--config",
+        "configs/demo.toml",
+        "--dry-run",
+        "--speed",
+        "max",
+    ];
+    args.extend_from_slice(extra);
+    swarmrig(&args)
+}
+
+/// Parse `key=value` fields of a dry-run line.
+fn fields(line: &str) -> BTreeMap<&str, &str> {
+    line.split_whitespace()
+        .filter_map(|f| f.split_once('='))
+        .collect()
+}
+
+#[test]
+fn dry_run_prints_commands_for_all_twelve_robots_and_stops_them_at_the_end() {
+    let out = demo(&[]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    let lines: Vec<&str> = text.lines().collect();
+    let mut per_robot: BTreeMap<String, Vec<&str>> = BTreeMap::new();
+    for l in &lines {
+        let f = fields(l);
+        assert!(
+            f.contains_key("t") && f.contains_key("robot"),
+            "bad line {l}"
+        );
+        let t: f64 = f["t"].parse().unwrap();
+        assert!(t >= 0.0);
+        if l.contains(" stop ") {
+            assert!(f.contains_key("reason"), "{l}");
+        } else {
+            for k in ["v", "w", "left", "right"] {
+                assert!(f.contains_key(k), "{l} lacks {k}");
+            }
+            let left: i32 = f["left"].parse().unwrap();
+            let right: i32 = f["right"].parse().unwrap();
+            assert!(left.abs() <= 1000 && right.abs() <= 1000, "{l}");
+        }
+        per_robot.entry(f["robot"].to_string()).or_default().push(l);
+    }
+    assert_eq!(per_robot.len(), 12, "{:?}", per_robot.keys());
+    let ticks = per_robot["epuck-01"].len();
+    for (robot, ls) in &per_robot {
+        assert_eq!(ls.len(), ticks, "{robot}: one line per tick");
+        assert!(
+            ls.iter().filter(|l| !l.contains(" stop ")).count() > ticks / 2,
+            "{robot} mostly drives"
+        );
+        assert!(
+            ls.last().unwrap().ends_with("stop reason=end-of-input"),
+            "{robot}: {}",
+            ls.last().unwrap()
+        );
+    }
+    // 3 s of footage at a 20 Hz control rate, plus the final stop.
+    assert!((55..=62).contains(&ticks), "{ticks} ticks");
+    // The hand hides epuck-07 for 0.8 s: it is stopped as lost, then driven again.
+    let e7 = &per_robot["epuck-07"];
+    let first_lost = e7
+        .iter()
+        .position(|l| l.ends_with("reason=lost"))
+        .expect("epuck-07 lost");
+    assert!(
+        e7[first_lost..].iter().any(|l| !l.contains(" stop ")),
+        "epuck-07 resumes"
+    );
+    let summary = stderr(&out);
+    assert!(summary.contains("36 processed"), "{summary}");
+}
+
+#[test]
+fn replay_is_deterministic() {
+    let a = demo(&[]);
+    let b = demo(&[]);
+    assert!(a.status.success() && b.status.success());
+    assert_eq!(stdout(&a), stdout(&b));
+}
+
+#[test]
+fn json_summary_is_the_last_stdout_line() {
+    let out = demo(&["--format", "json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    let last = text.lines().last().unwrap();
+    let v: serde_json::Value = serde_json::from_str(last).unwrap();
+    assert_eq!(v["frames"], 36);
+    assert_eq!(v["ended_by"], "end-of-input");
+    assert_eq!(v["robots"].as_object().unwrap().len(), 12);
+    assert!(v["robots"]["epuck-07"]["lost_events"].as_u64().unwrap() >= 1);
+    assert!(v["latency"]["count"].as_u64().unwrap() > 0);
+}
+
+#[test]
+fn a_missing_video_is_exit_2_and_named() {
+    let out = swarmrig(&[
+        "replay",
+        "no/such.avi",
+        "--config",
+        "configs/demo.toml",
+        "--dry-run",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("no/such.avi"), "{}", stderr(&out));
+}
+
+#[test]
+fn a_calibration_for_another_resolution_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(common::path("fixtures/default/camera.toml"))
+        .unwrap()
+        .replace("image_width = 1280", "image_width = 1920")
+        .replace("image_height = 720", "image_height = 1080");
+    let cal = common::write(dir.path(), "cal.toml", &text);
+    let out = swarmrig(&[
+        "replay",
+        "fixtures/default",
+        "--config",
+        "configs/demo.toml",
+        "--calibration",
+        cal.to_str().unwrap(),
+        "--dry-run",
+        "--speed",
+        "max",
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert!(
+        err.contains("1920×1080") && err.contains("1280×720"),
+        "{err}"
+    );
+    assert!(stdout(&out).is_empty(), "no command sent before the check");
+}
+
+#[test]
+fn a_corrupt_video_is_an_error_not_a_hang() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = common::write(dir.path(), "bad.avi", "this is not a video");
+    let out = swarmrig(&[
+        "replay",
+        bad.to_str().unwrap(),
+        "--config",
+        "configs/demo.toml",
+        "--dry-run",
+        "--speed",
+        "max",
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("bad.avi"), "{}", stderr(&out));
+}
