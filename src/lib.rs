@@ -23,4 +23,5 @@ pub mod frames;
 pub mod geometry;
 pub mod link;
 pub mod runtime;
+pub mod sim;
 pub mod vision;

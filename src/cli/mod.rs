@@ -10,6 +10,7 @@ mod fixture;
 mod replay;
 mod run;
 mod session;
+mod simulate;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
@@ -46,6 +47,9 @@ pub enum Command {
     Replay(replay::Args),
     /// Run a live lab session.
     Run(run::Args),
+    /// Simulate the dissertation's experiments.
+    #[command(subcommand)]
+    Simulate(simulate::Command),
 }
 
 /// Output format of reports.
@@ -71,6 +75,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Fixture(c) => fixture::run(c),
         Command::Replay(a) => replay::run(a),
         Command::Run(a) => run::run(a),
+        Command::Simulate(c) => simulate::run(c),
     }
 }
 

@@ -3,6 +3,19 @@
 //! Controllers are pure: no I/O, time comes in as `dt`. The runtime builds the
 //! [`World`] from the tracks each control tick; robots that are lost or
 //! stopped for safety are marked inactive and get no velocity.
+//!
+//! The swarm controllers of the dissertation live in submodules: [`vo`]
+//! (VGVO and the RVO baseline), [`apf`], [`hierarchical`] and [`segclu`]
+//! (the clustering potential), over the helpers [`geom`] and [`grid`]
+//! (virtual neighbour sensing).
+
+pub mod apf;
+pub mod geom;
+pub mod grid;
+pub mod hierarchical;
+pub mod segclu;
+pub mod swarm;
+pub mod vo;
 
 use crate::config::{ControllerKind, ControllerSettings};
 use crate::geometry::{Pose2, Vec2};

@@ -1,0 +1,379 @@
+//! Sampling-based velocity-obstacle update: the Virtual Group Velocity
+//! Obstacle (dissertation eqs. 4.9–4.15) and, with α = β = 0 and no group
+//! obstacles, the Reciprocal Velocity Obstacle baseline (van den Berg 2008).
+//!
+//! Per robot and step:
+//! 1. η_i from the grid (eq. 4.9), split by team into Φ_k;
+//! 2. the flocking-biased preferred velocity (eq. 4.13);
+//! 3. `samples` candidates drawn uniformly from the admissible set (eq. 4.12),
+//!    plus the preferred velocity projected into it and the current velocity;
+//! 4. each candidate's time to collision: RVOs of individual neighbours (ray
+//!    direction `2v − v_i − v_j`, eq. 4.6) and VGVOs of other teams (ray
+//!    `v − v(Φ_k)` against the team's shape grown by the radii, eqs. 4.10–4.11);
+//! 5. the penalty `ω / T + ‖v_flock − v‖` (eq. 4.14) and its argmin (eq. 4.15).
+//!
+//! Special cases, after the original RVO library and the notes on prototypes:
+//! "no collision ahead" is T = ∞ (penalty 0); a robot overlapping neighbours
+//! considers only them, ignores its preferred velocity and takes the candidate
+//! that leaves the overlap fastest; a robot already inside another team's
+//! grown shape ranks candidates by the time to exit that shape instead of a
+//! permanent "inside" penalty, so the individual RVO terms stay visible.
+
+use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
+
+use super::geom::{
+    self, convex_hull, ray_circle, ray_circle_exit, ray_rounded_polygon, smallest_enclosing_disc,
+};
+use super::grid::Grid;
+use super::swarm::SwarmState;
+use crate::geometry::Vec2;
+
+/// The shape operator of eq. 4.11.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Shape {
+    /// Smallest enclosing disc.
+    Disc,
+    /// Convex hull.
+    ConvexHull,
+}
+
+/// Parameters of the sampled update. Defaults are the crossroad values that
+/// kept eq. 4.16 on prototypes (β = 0.3, α = 0.5, ω = 10, 150 samples).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct VoParams {
+    /// Candidates sampled per robot and step (S).
+    pub samples: usize,
+    /// v_max.
+    pub max_speed: f64,
+    /// Speed of the preferred velocity far from the goal (≤ v_max).
+    pub pref_speed: f64,
+    /// a_max.
+    pub max_accel: f64,
+    /// Sensing radius r of eq. 4.9.
+    pub sensing_radius: f64,
+    /// Nearest neighbours considered at most.
+    pub max_neighbours: Option<usize>,
+    /// ω, weight of the collision term.
+    pub omega: f64,
+    /// α, velocity alignment with teammates.
+    pub alpha: f64,
+    /// β, cohesion towards the teammates' centroid.
+    pub beta: f64,
+    /// Avoidance radius as a multiple of the physical radius (a safety margin).
+    pub margin: f64,
+    /// Build VGVOs of other teams (false: plain RVO).
+    pub group_obstacles: bool,
+    /// Shape operator for VGVOs.
+    pub shape: Shape,
+    /// Time horizon used to scale the exit-time penalty, seconds.
+    pub horizon: f64,
+}
+
+impl VoParams {
+    /// VGVO defaults.
+    pub fn vgvo() -> Self {
+        Self {
+            samples: 150,
+            max_speed: 1.0,
+            pref_speed: 1.0,
+            max_accel: 2.0,
+            sensing_radius: 6.0,
+            max_neighbours: None,
+            omega: 10.0,
+            alpha: 0.5,
+            beta: 0.3,
+            margin: 1.07,
+            group_obstacles: true,
+            shape: Shape::Disc,
+            horizon: 10.0,
+        }
+    }
+
+    /// RVO baseline: the same update with α = β = 0 and no VGVO.
+    pub fn rvo() -> Self {
+        Self {
+            alpha: 0.0,
+            beta: 0.0,
+            group_obstacles: false,
+            ..Self::vgvo()
+        }
+    }
+
+    /// Check for values the update cannot work with.
+    pub fn check(&self) -> Result<(), String> {
+        if self.samples == 0 {
+            return Err("samples must be at least 1".into());
+        }
+        for (name, v) in [
+            ("max_speed", self.max_speed),
+            ("pref_speed", self.pref_speed),
+            ("max_accel", self.max_accel),
+            ("sensing_radius", self.sensing_radius),
+            ("margin", self.margin),
+            ("horizon", self.horizon),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} must be positive, got {v}"));
+            }
+        }
+        for (name, v) in [
+            ("omega", self.omega),
+            ("alpha", self.alpha),
+            ("beta", self.beta),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{name} must be zero or positive, got {v}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Clamp `v` into the admissible set of eq. 4.12 around `current`.
+pub fn admissible(v: Vec2, current: Vec2, max_speed: f64, max_dv: f64) -> Vec2 {
+    let dv = v - current;
+    let n = dv.norm();
+    let mut out = if n > max_dv {
+        current + dv * (max_dv / n)
+    } else {
+        v
+    };
+    let s = out.norm();
+    if s > max_speed {
+        out *= max_speed / s;
+    }
+    out
+}
+
+/// A group obstacle built from one other team's neighbours.
+enum Group {
+    Disc {
+        centre: Vec2,
+        radius: f64,
+        velocity: Vec2,
+    },
+    Hull {
+        hull: Vec<Vec2>,
+        grow: f64,
+        velocity: Vec2,
+    },
+}
+
+impl Group {
+    fn velocity(&self) -> Vec2 {
+        match self {
+            Group::Disc { velocity, .. } | Group::Hull { velocity, .. } => *velocity,
+        }
+    }
+
+    fn contains(&self, p: Vec2) -> bool {
+        match self {
+            Group::Disc { centre, radius, .. } => (p - centre).norm() < *radius,
+            Group::Hull { hull, grow, .. } => geom::inside_rounded(hull, *grow, p),
+        }
+    }
+
+    /// Time until the ray from `p` along `rel` hits (outside) the shape.
+    fn hit(&self, p: Vec2, rel: Vec2) -> Option<f64> {
+        match self {
+            Group::Disc { centre, radius, .. } => ray_circle(p, rel, *centre, *radius),
+            Group::Hull { hull, grow, .. } => ray_rounded_polygon(p, rel, hull, *grow),
+        }
+    }
+
+    /// Time until the ray from `p` (inside) along `rel` leaves the shape.
+    fn exit(&self, p: Vec2, rel: Vec2) -> Option<f64> {
+        match self {
+            Group::Disc { centre, radius, .. } => ray_circle_exit(p, rel, *centre, *radius),
+            Group::Hull { hull, grow, .. } => {
+                if rel.norm_squared() <= 0.0 {
+                    return None;
+                }
+                // March out along the ray: the grown hull is convex, so the
+                // first point outside bounds the exit time; refine by bisection.
+                let scale = hull.iter().map(|h| (h - p).norm()).fold(0.0, f64::max) + grow;
+                let mut hi = scale / rel.norm() * 2.0 + 1e-9;
+                while self.contains(p + rel * hi) {
+                    hi *= 2.0;
+                }
+                let mut lo = 0.0;
+                for _ in 0..30 {
+                    let mid = 0.5 * (lo + hi);
+                    if self.contains(p + rel * mid) {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                Some(hi)
+            }
+        }
+    }
+}
+
+/// Deterministic per-robot, per-step random stream.
+fn rng_for(seed: u64, step: u64, i: usize) -> rand_chacha::ChaCha8Rng {
+    let mix = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(step.wrapping_mul(0xD1B5_4A32_D192_ED03))
+        .wrapping_add((i as u64).wrapping_mul(0x8CB9_2BA7_2F3D_8DD7));
+    rand_chacha::ChaCha8Rng::seed_from_u64(mix)
+}
+
+/// Uniform sample from the admissible set: the disc of radius `max_dv`
+/// around `current`, intersected with the disc of radius `max_speed`.
+fn sample_admissible(rng: &mut impl Rng, current: Vec2, max_speed: f64, max_dv: f64) -> Vec2 {
+    for _ in 0..16 {
+        let r = max_dv * rng.random::<f64>().sqrt();
+        let a = rng.random::<f64>() * std::f64::consts::TAU;
+        let v = current + Vec2::new(r * a.cos(), r * a.sin());
+        if v.norm() <= max_speed {
+            return v;
+        }
+    }
+    admissible(current, current, max_speed, max_dv)
+}
+
+/// New velocities for every robot after one sampled update.
+pub fn step(state: &SwarmState, p: &VoParams, dt: f64, seed: u64, step_index: u64) -> Vec<Vec2> {
+    let grid = Grid::new(&state.q, p.sensing_radius);
+    (0..state.len())
+        .into_par_iter()
+        .map_init(Vec::new, |buf, i| {
+            grid.neighbours(&state.q, i, p.sensing_radius, p.max_neighbours, buf);
+            robot_update(state, p, dt, seed, step_index, i, buf)
+        })
+        .collect()
+}
+
+fn robot_update(
+    state: &SwarmState,
+    p: &VoParams,
+    dt: f64,
+    seed: u64,
+    step_index: u64,
+    i: usize,
+    near: &[(f64, usize)],
+) -> Vec2 {
+    let (qi, vi, ti, ri) = (state.q[i], state.v[i], state.team[i], state.radius[i]);
+    let max_dv = p.max_accel * dt;
+    // Preferred velocity towards the goal, slowing within one second of it.
+    let to_goal = state.goal[i] - qi;
+    let dist = to_goal.norm();
+    let pref = if dist > 1e-12 {
+        to_goal * (p.pref_speed.min(dist) / dist)
+    } else {
+        Vec2::zeros()
+    };
+    // Teammates in η_i (Φ of the robot's own team) for eq. 4.13.
+    let mut flock = pref;
+    let mates: Vec<usize> = near
+        .iter()
+        .map(|x| x.1)
+        .filter(|&j| state.team[j] == ti)
+        .collect();
+    if !mates.is_empty() && (p.alpha > 0.0 || p.beta > 0.0) {
+        let n = mates.len() as f64;
+        let vbar = mates.iter().map(|&j| state.v[j]).sum::<Vec2>() / n;
+        let qbar = mates.iter().map(|&j| state.q[j]).sum::<Vec2>() / n;
+        flock += (vbar - vi) * p.alpha + (qbar - qi) * p.beta;
+    }
+    // Overlapping neighbours (physical radii).
+    let overlapping: Vec<usize> = near
+        .iter()
+        .map(|x| x.1)
+        .filter(|&j| (state.q[j] - qi).norm() < ri + state.radius[j])
+        .collect();
+    // Group obstacles of other teams.
+    let mut groups: Vec<Group> = Vec::new();
+    if p.group_obstacles {
+        let mut teams: Vec<usize> = near
+            .iter()
+            .map(|x| state.team[x.1])
+            .filter(|&t| t != ti)
+            .collect();
+        teams.sort_unstable();
+        teams.dedup();
+        for k in teams {
+            let members: Vec<usize> = near
+                .iter()
+                .map(|x| x.1)
+                .filter(|&j| state.team[j] == k)
+                .collect();
+            let pts: Vec<Vec2> = members.iter().map(|&j| state.q[j]).collect();
+            let rmax = members.iter().map(|&j| state.radius[j]).fold(0.0, f64::max);
+            let grow = (rmax + ri) * p.margin;
+            let velocity = members.iter().map(|&j| state.v[j]).sum::<Vec2>() / members.len() as f64;
+            groups.push(match p.shape {
+                Shape::Disc => {
+                    let d = smallest_enclosing_disc(&pts).expect("non-empty team");
+                    Group::Disc {
+                        centre: d.centre,
+                        radius: d.radius + grow,
+                        velocity,
+                    }
+                }
+                Shape::ConvexHull => Group::Hull {
+                    hull: convex_hull(&pts),
+                    grow,
+                    velocity,
+                },
+            });
+        }
+    }
+    let inside: Vec<bool> = groups.iter().map(|g| g.contains(qi)).collect();
+
+    let mut rng = rng_for(seed, step_index, i);
+    let mut best = (f64::INFINITY, vi);
+    let candidates = std::iter::once(admissible(flock, vi, p.max_speed, max_dv))
+        .chain(std::iter::once(admissible(vi, vi, p.max_speed, max_dv)))
+        .chain((0..p.samples).map(|_| sample_admissible(&mut rng, vi, p.max_speed, max_dv)));
+    for v in candidates {
+        let penalty = if !overlapping.is_empty() {
+            // Escape: the time to leave every overlap, slowest first.
+            overlapping
+                .iter()
+                .map(|&j| {
+                    let rel = v * 2.0 - vi - state.v[j];
+                    ray_circle_exit(qi, rel, state.q[j], ri + state.radius[j])
+                        .unwrap_or(f64::INFINITY)
+                })
+                .fold(0.0, f64::max)
+        } else {
+            let mut t = f64::INFINITY;
+            let mut exit_penalty = 0.0;
+            for &(d2, j) in near {
+                let rel = v * 2.0 - vi - state.v[j];
+                // The avoidance margin applies until the robots are inside it;
+                // from there on the physical radii decide.
+                let physical = ri + state.radius[j];
+                let grown = physical * p.margin;
+                let rr = if d2 < grown * grown { physical } else { grown };
+                if let Some(tc) = ray_circle(qi, rel, state.q[j], rr) {
+                    t = t.min(tc);
+                }
+            }
+            for (g, &is_inside) in groups.iter().zip(&inside) {
+                let rel = v - g.velocity();
+                if is_inside {
+                    let te = g.exit(qi, rel).unwrap_or(p.horizon).min(p.horizon);
+                    exit_penalty += p.omega * te / (p.horizon * p.horizon);
+                } else if let Some(tc) = g.hit(qi, rel) {
+                    t = t.min(tc);
+                }
+            }
+            let collision = if t.is_infinite() {
+                0.0
+            } else {
+                p.omega / t.max(1e-9)
+            };
+            collision + exit_penalty + (flock - v).norm()
+        };
+        if penalty < best.0 {
+            best = (penalty, v);
+        }
+    }
+    best.1
+}

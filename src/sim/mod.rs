@@ -1,0 +1,110 @@
+//! Simulated experiments of the dissertation: clustering (Fig. 3.2), the
+//! crossroad (Figs. 4.4–4.6) and RVO2's Circle benchmark. Pure code: the
+//! same seed gives the same result.
+
+pub mod clustering;
+pub mod metrics;
+pub mod navigation;
+
+use serde::Serialize;
+
+/// The outcome of one run.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct RunResult {
+    /// Seed.
+    pub seed: u64,
+    /// Steps simulated.
+    pub steps: u64,
+    /// Clustering: M reached 0 and stayed; navigation: eq. 4.16 held at every step.
+    pub segregated: Option<bool>,
+    /// M at the end (2D clustering and navigation).
+    pub final_m: Option<f64>,
+    /// Distinct contact events (pairs closer than the sum of their radii).
+    pub collisions: u64,
+    /// Smallest centre distance seen.
+    pub min_separation: f64,
+    /// Clustering: first step of the final M = 0 stretch; navigation: the
+    /// step at which d_avg between teams returned to 0.98 × its initial value.
+    pub completion_step: Option<u64>,
+    /// First step at which every robot was within its goal radius.
+    pub all_at_goal_step: Option<u64>,
+    /// Smallest eq. 4.16 margin over all steps (navigation).
+    pub min_kumar_margin: Option<f64>,
+}
+
+/// Per-step series of a run, for CSV and plots.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Series {
+    /// Column names.
+    pub columns: Vec<String>,
+    /// Rows: step, then one value per column.
+    pub rows: Vec<(u64, Vec<f64>)>,
+}
+
+/// Mean and standard deviation.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct MeanStd {
+    /// Mean.
+    pub mean: f64,
+    /// Population standard deviation.
+    pub std: f64,
+}
+
+impl MeanStd {
+    /// Of the finite values (None if there are none).
+    pub fn of(values: impl IntoIterator<Item = f64>) -> Option<Self> {
+        let v: Vec<f64> = values.into_iter().filter(|x| x.is_finite()).collect();
+        if v.is_empty() {
+            return None;
+        }
+        let n = v.len() as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+        Some(Self {
+            mean,
+            std: var.sqrt(),
+        })
+    }
+}
+
+/// Aggregate over runs.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Aggregate {
+    /// Runs.
+    pub runs: usize,
+    /// Fraction with `segregated == Some(true)`.
+    pub fraction_segregated: f64,
+    /// Final M.
+    pub final_m: Option<MeanStd>,
+    /// Collisions.
+    pub collisions: Option<MeanStd>,
+    /// Min separation.
+    pub min_separation: Option<MeanStd>,
+    /// Completion step.
+    pub completion_step: Option<MeanStd>,
+    /// All-at-goal step.
+    pub all_at_goal_step: Option<MeanStd>,
+}
+
+impl Aggregate {
+    /// Aggregate a set of runs.
+    pub fn of(runs: &[RunResult]) -> Self {
+        let n = runs.len().max(1) as f64;
+        Self {
+            runs: runs.len(),
+            fraction_segregated: runs.iter().filter(|r| r.segregated == Some(true)).count() as f64
+                / n,
+            final_m: MeanStd::of(runs.iter().filter_map(|r| r.final_m)),
+            collisions: MeanStd::of(runs.iter().map(|r| r.collisions as f64)),
+            min_separation: MeanStd::of(runs.iter().map(|r| r.min_separation)),
+            completion_step: MeanStd::of(
+                runs.iter()
+                    .filter_map(|r| r.completion_step.map(|s| s as f64)),
+            ),
+            all_at_goal_step: MeanStd::of(
+                runs.iter()
+                    .filter_map(|r| r.all_at_goal_step.map(|s| s as f64)),
+            ),
+        }
+    }
+}

@@ -1,0 +1,210 @@
+//! Navigation experiments: the crossroad (teams swap places; Figs. 4.4–4.6)
+//! and RVO2's Circle benchmark (agents swap to their antipodes).
+
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+
+use super::metrics::{average_distances, contacts, hull_overlap, kumar_margin};
+use super::{RunResult, Series};
+use crate::control::swarm::{SwarmController, SwarmState};
+use crate::geometry::Vec2;
+
+/// A navigation run's world and limits.
+#[derive(Debug, Clone)]
+pub struct NavSetup {
+    /// Initial state (velocities zero).
+    pub state: SwarmState,
+    /// Time step.
+    pub dt: f64,
+    /// Step limit.
+    pub max_steps: u64,
+    /// Distance to its goal at which a robot has arrived.
+    pub goal_radius: f64,
+    /// Whether to evaluate the team metrics (eq. 4.16, M).
+    pub team_metrics: bool,
+}
+
+/// Crossroad: `groups` teams (2 or 4) of `robots / groups`, normally
+/// distributed around their start at distance `distance` from the centre,
+/// swapping to the opposite side. Radius 0.5; robots start without overlap.
+pub fn crossroad(
+    robots: usize,
+    groups: usize,
+    distance: f64,
+    sigma: f64,
+    seed: u64,
+) -> Result<NavSetup, String> {
+    if groups != 2 && groups != 4 {
+        return Err(format!("groups must be 2 or 4, got {groups}"));
+    }
+    if robots == 0 || !robots.is_multiple_of(groups) {
+        return Err(format!(
+            "{robots} robots cannot be split into {groups} equal teams"
+        ));
+    }
+    let radius = 0.5;
+    let per = robots / groups;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let normal = Normal::new(0.0, sigma).map_err(|e| e.to_string())?;
+    let starts: Vec<Vec2> = (0..groups)
+        .map(|g| {
+            let a = g as f64 * std::f64::consts::TAU / groups as f64;
+            Vec2::new(a.cos(), a.sin()) * distance
+        })
+        .collect();
+    let mut s = SwarmState::default();
+    for (g, c) in starts.iter().enumerate() {
+        let mut placed = 0;
+        let mut tries = 0;
+        while placed < per {
+            tries += 1;
+            if tries > 1_000_000 {
+                return Err("could not place robots without overlap; increase sigma".into());
+            }
+            let p = c + Vec2::new(normal.sample(&mut rng), normal.sample(&mut rng));
+            if s.q.iter().any(|q| (q - p).norm() < 2.2 * radius) {
+                continue;
+            }
+            s.q.push(p);
+            s.v.push(Vec2::zeros());
+            s.team.push(g);
+            // The goal keeps the robot's place in its formation, mirrored through the centre.
+            s.goal.push(-c + (p - c));
+            s.radius.push(radius);
+            placed += 1;
+        }
+    }
+    Ok(NavSetup {
+        state: s,
+        dt: 0.1,
+        max_steps: 4000,
+        goal_radius: 1.0,
+        team_metrics: true,
+    })
+}
+
+/// RVO2's Circle: `agents` on a circle of radius 200 swap to their antipodes.
+pub fn circle(agents: usize) -> NavSetup {
+    let mut s = SwarmState::default();
+    for i in 0..agents {
+        let a = i as f64 * std::f64::consts::TAU / agents as f64;
+        let p = Vec2::new(a.cos(), a.sin()) * 200.0;
+        s.q.push(p);
+        s.v.push(Vec2::zeros());
+        s.team.push(0);
+        s.goal.push(-p);
+        s.radius.push(1.5);
+    }
+    NavSetup {
+        state: s,
+        dt: 0.25,
+        max_steps: 10_000,
+        goal_radius: 1.5,
+        team_metrics: false,
+    }
+}
+
+/// Run a navigation experiment to completion or the step limit.
+pub fn run(
+    setup: &NavSetup,
+    controller: &mut dyn SwarmController,
+    seed: u64,
+    progress: &dyn Fn(u64),
+) -> (RunResult, Series) {
+    let mut s = setup.state.clone();
+    let k = s.teams();
+    let mut series = Series {
+        columns: if setup.team_metrics {
+            let mut c = Vec::new();
+            for a in 0..k {
+                for b in a..k {
+                    c.push(format!("d_{a}{b}"));
+                }
+            }
+            c.push("m".into());
+            c.push("min_separation".into());
+            c
+        } else {
+            vec!["min_separation".into()]
+        },
+        rows: Vec::new(),
+    };
+    // Contacts need 2r; a wider search also gives a meaningful minimum separation.
+    let search = 6.0 * s.radius.iter().copied().fold(0.0, f64::max) + 1e-9;
+    let mut in_contact: std::collections::HashSet<(usize, usize)> = Default::default();
+    let mut collisions = 0u64;
+    let mut min_sep = f64::INFINITY;
+    let mut min_margin = f64::INFINITY;
+    let mut initial_between = None;
+    let mut dipped = false;
+    let mut completion = None;
+    let mut at_goal = None;
+    let mut last_m = None;
+    let mut steps = 0;
+    for step in 0..=setup.max_steps {
+        let (pairs, sep) = contacts(&s.q, &s.radius, search);
+        min_sep = min_sep.min(sep);
+        let now: std::collections::HashSet<(usize, usize)> = pairs.into_iter().collect();
+        collisions += now.difference(&in_contact).count() as u64;
+        in_contact = now;
+        let mut row = Vec::new();
+        if setup.team_metrics {
+            let d = average_distances(&s.q, &s.team, k);
+            min_margin = min_margin.min(kumar_margin(&d));
+            let mut between = 0.0;
+            let mut n = 0.0;
+            for (a, da) in d.iter().enumerate() {
+                for (b, &dab) in da.iter().enumerate().skip(a) {
+                    row.push(dab);
+                    if a != b {
+                        between += dab;
+                        n += 1.0;
+                    }
+                }
+            }
+            let between = between / n;
+            let init = *initial_between.get_or_insert(between);
+            if between < 0.98 * init {
+                dipped = true;
+            } else if dipped && completion.is_none() {
+                completion = Some(step);
+            }
+            let m = hull_overlap(&s.q, &s.team, k);
+            row.push(m);
+            last_m = Some(m);
+        }
+        row.push(sep);
+        series.rows.push((step, row));
+        let all_there = (0..s.len()).all(|i| (s.goal[i] - s.q[i]).norm() <= setup.goal_radius);
+        if all_there && at_goal.is_none() {
+            at_goal = Some(step);
+        }
+        steps = step;
+        if all_there && (!setup.team_metrics || completion.is_some()) {
+            break;
+        }
+        if step == setup.max_steps {
+            break;
+        }
+        let v = controller.velocities(&s, setup.dt, step);
+        for (q, vi) in s.q.iter_mut().zip(&v) {
+            *q += vi * setup.dt;
+        }
+        s.v = v;
+        if step % 50 == 0 {
+            progress(step);
+        }
+    }
+    let result = RunResult {
+        seed,
+        steps,
+        segregated: setup.team_metrics.then_some(min_margin > 0.0),
+        final_m: last_m,
+        collisions,
+        min_separation: min_sep,
+        completion_step: completion,
+        all_at_goal_step: at_goal,
+        min_kumar_margin: setup.team_metrics.then_some(min_margin),
+    };
+    (result, series)
+}

@@ -1,0 +1,139 @@
+//! `swarmrig simulate` through the real binary: JSON shape, determinism,
+//! segregation on small cases, and exit code 2 for impossible parameters.
+
+mod common;
+
+use common::{stderr, stdout, swarmrig};
+
+fn json(args: &[&str]) -> serde_json::Value {
+    let out = swarmrig(args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    serde_json::from_str(stdout(&out).trim()).expect("one JSON object")
+}
+
+#[test]
+fn clustering_segregates_and_is_deterministic() {
+    let args = [
+        "simulate",
+        "clustering",
+        "--robots",
+        "30",
+        "--types",
+        "3",
+        "--steps",
+        "3000",
+        "--runs",
+        "2",
+        "--format",
+        "json",
+    ];
+    let a = json(&args);
+    let b = json(&args);
+    assert_eq!(a, b, "same seed, same result");
+    let runs = a["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 2);
+    for r in runs {
+        for key in [
+            "seed",
+            "steps",
+            "segregated",
+            "final_m",
+            "collisions",
+            "min_separation",
+            "completion_step",
+            "all_at_goal_step",
+        ] {
+            assert!(r.get(key).is_some(), "missing {key}");
+        }
+        assert_eq!(r["segregated"], true, "{r}");
+        assert_eq!(r["final_m"], 0.0);
+    }
+    assert_eq!(a["aggregate"]["fraction_segregated"], 1.0);
+}
+
+#[test]
+fn clustering_writes_series_csv() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = swarmrig(&[
+        "simulate",
+        "clustering",
+        "--robots",
+        "12",
+        "--types",
+        "2",
+        "--steps",
+        "200",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let csv = std::fs::read_to_string(dir.path().join("clustering-seed1.csv")).unwrap();
+    assert!(csv.starts_with("step,m\n0,"), "{csv}");
+    assert_eq!(csv.lines().count(), 1 + 21);
+}
+
+#[test]
+fn small_crossroad_with_vgvo_keeps_teams_apart() {
+    let v = json(&[
+        "simulate",
+        "crossroad",
+        "--robots",
+        "40",
+        "--controller",
+        "vgvo",
+        "--samples",
+        "60",
+        "--max-steps",
+        "900",
+        "--format",
+        "json",
+    ]);
+    let r = &v["runs"][0];
+    assert_eq!(r["segregated"], true, "{r}");
+    assert!(r["min_kumar_margin"].as_f64().unwrap() > 0.0, "{r}");
+    assert!(r["completion_step"].as_u64().is_some(), "{r}");
+}
+
+#[test]
+fn impossible_parameters_are_exit_2() {
+    for (args, needle) in [
+        (
+            vec!["simulate", "clustering", "--d-aa", "5", "--d-ab", "2"],
+            "d_AB must exceed d_AA",
+        ),
+        (
+            vec!["simulate", "clustering", "--robots", "151", "--types", "5"],
+            "balanced types",
+        ),
+        (
+            vec!["simulate", "clustering", "--dt", "-0.01"],
+            "dt must be positive",
+        ),
+        (
+            vec![
+                "simulate",
+                "crossroad",
+                "--samples",
+                "0",
+                "--max-steps",
+                "1",
+            ],
+            "samples must be at least 1",
+        ),
+        (
+            vec![
+                "simulate",
+                "crossroad",
+                "--robots",
+                "101",
+                "--max-steps",
+                "1",
+            ],
+            "equal teams",
+        ),
+    ] {
+        let out = swarmrig(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
+        assert!(stderr(&out).contains(needle), "{args:?}: {}", stderr(&out));
+    }
+}
