@@ -15,10 +15,10 @@ use crate::control::apf::{Apf, ApfParams};
 use crate::control::hierarchical::{HierParams, Hierarchical};
 use crate::control::segclu::{Potential, SegCluParams};
 use crate::control::swarm::{Sampled, SwarmController};
-use crate::control::vo::VoParams;
+use crate::control::vo::{Sampling, VoParams};
 use crate::sim::clustering::{self, ClusteringSetup};
 use crate::sim::navigation::{self, NavSetup};
-use crate::sim::{Aggregate, RunResult, Series};
+use crate::sim::{plot, series_mean_std, Aggregate, RunResult, Series};
 
 /// Scenarios.
 #[derive(Debug, clap::Subcommand)]
@@ -129,6 +129,10 @@ pub struct CrossroadArgs {
     /// Step limit.
     #[arg(long, default_value_t = 4000)]
     pub max_steps: u64,
+    /// Override a controller parameter, e.g. `--param omega=12 --param shape=convex-hull`
+    /// (names as in docs/results.md; repeatable).
+    #[arg(long = "param", value_name = "NAME=VALUE")]
+    pub params: Vec<String>,
     /// Output.
     #[command(flatten)]
     pub output: OutputArgs,
@@ -152,6 +156,9 @@ pub struct CircleArgs {
     /// Step limit.
     #[arg(long, default_value_t = 10_000)]
     pub max_steps: u64,
+    /// Override a controller parameter (repeatable).
+    #[arg(long = "param", value_name = "NAME=VALUE")]
+    pub params: Vec<String>,
     /// Output.
     #[command(flatten)]
     pub output: OutputArgs,
@@ -201,16 +208,18 @@ fn print_report<P: Serialize>(
     format: Format,
     scenario: &'static str,
     parameters: P,
-    runs: &[RunResult],
+    results: &[(RunResult, Series)],
 ) -> Result<()> {
-    let aggregate = Aggregate::of(runs);
+    let runs: Vec<RunResult> = results.iter().map(|(r, _)| r.clone()).collect();
+    let series: Vec<&Series> = results.iter().map(|(_, s)| s).collect();
+    let aggregate = Aggregate::of(&runs, &series);
     match format {
         Format::Json => println!(
             "{}",
             serde_json::to_string(&Report {
                 scenario,
                 parameters,
-                runs,
+                runs: &runs,
                 aggregate,
             })?
         ),
@@ -221,7 +230,7 @@ fn print_report<P: Serialize>(
                 aggregate.fraction_segregated * 100.0
             );
             println!(
-                "  {:>6} {:>7} {:>11} {:>10} {:>9} {:>10} {:>10} {:>9}",
+                "  {:>6} {:>7} {:>11} {:>10} {:>9} {:>10} {:>10} {:>9} {:>9}",
                 "seed",
                 "steps",
                 "segregated",
@@ -229,12 +238,13 @@ fn print_report<P: Serialize>(
                 "collide",
                 "min_sep",
                 "complete",
-                "at_goal"
+                "at_goal",
+                "margin"
             );
-            for r in runs {
+            for r in &runs {
                 let opt = |v: Option<u64>| v.map_or("-".to_string(), |s| s.to_string());
                 println!(
-                    "  {:>6} {:>7} {:>11} {:>10} {:>9} {:>10.3} {:>10} {:>9}",
+                    "  {:>6} {:>7} {:>11} {:>10} {:>9} {:>10.3} {:>10} {:>9} {:>9}",
                     r.seed,
                     r.steps,
                     r.segregated.map_or("-".into(), |b| b.to_string()),
@@ -242,10 +252,64 @@ fn print_report<P: Serialize>(
                     r.collisions,
                     r.min_separation,
                     opt(r.completion_step),
-                    opt(r.all_at_goal_step)
+                    opt(r.all_at_goal_step),
+                    r.min_kumar_margin.map_or("-".into(), |m| format!("{m:.3}")),
                 );
             }
         }
+    }
+    Ok(())
+}
+
+/// CSV per run, the mean ± sd plot over runs, and snapshots of the first run.
+fn write_outputs(
+    dir: &Path,
+    name: &str,
+    results: &[(RunResult, Series)],
+    title: &str,
+    ylabel: &str,
+) -> Result<()> {
+    for (r, s) in results {
+        write_series(dir, &format!("{name}-seed{}.csv", r.seed), s)?;
+    }
+    let series: Vec<&Series> = results.iter().map(|(_, s)| s).collect();
+    let navigation = name != "clustering";
+    let curves: Vec<plot::Curve> = series_mean_std(&series)
+        .into_iter()
+        // Navigation plots show the d_avg curves (Fig. 4.5); M and separation stay in the CSV.
+        .filter(|(c, _)| !navigation || name.starts_with("circle") || c.starts_with("d_"))
+        .map(|(label, pts)| plot::Curve {
+            label,
+            points: pts
+                .into_iter()
+                .map(|(s, m, sd)| (s as f64, m, sd))
+                .collect(),
+        })
+        .collect();
+    let plotted = plot::curves(
+        &dir.join(name),
+        &format!("{name}: {title}"),
+        "step",
+        ylabel,
+        &curves,
+    )
+    .and_then(|()| {
+        let (_, first) = &results[0];
+        plot::snapshot(
+            &dir.join(format!("{name}-initial")),
+            &format!("{name}: initial"),
+            &first.initial,
+            &first.teams,
+        )?;
+        plot::snapshot(
+            &dir.join(format!("{name}-final")),
+            &format!("{name}: final"),
+            &first.last,
+            &first.teams,
+        )
+    });
+    if let Err(e) = plotted {
+        tracing::warn!(error = %e, "plots skipped; CSV series written");
     }
     Ok(())
 }
@@ -289,42 +353,59 @@ pub fn run(cmd: Command) -> Result<()> {
                 .collect();
             b.finish_and_clear();
             if let Some(dir) = &a.output.out {
-                for (r, s) in &results {
-                    write_series(dir, &format!("clustering-seed{}.csv", r.seed), s)?;
-                }
+                write_outputs(
+                    dir,
+                    "clustering",
+                    &results,
+                    "M(q, τ) over runs (mean ± 1 sd)",
+                    "M",
+                )?;
             }
-            let runs: Vec<RunResult> = results.into_iter().map(|(r, _)| r).collect();
-            print_report(a.output.format, "clustering", setup, &runs)
+            print_report(a.output.format, "clustering", setup, &results)
         }
         Command::Crossroad(a) => {
+            if a.runs == 0 {
+                return Err(BadInput("--runs must be at least 1".into()).into());
+            }
             let b = bar(
                 a.max_steps * a.runs as u64,
                 format!("crossroad {:?}", a.controller),
             );
-            let mut runs = Vec::new();
+            let mut results = Vec::new();
             for r in 0..a.runs {
                 let seed = a.seed + r as u64;
                 let mut setup =
                     navigation::crossroad(a.robots, a.groups, 20.0, 3.0, seed).map_err(BadInput)?;
                 setup.max_steps = a.max_steps;
-                let (res, series) = run_nav(&setup, a.controller, a.samples, seed, &|s| {
-                    b.set_position(r as u64 * a.max_steps + s)
-                })?;
-                if let Some(dir) = &a.output.out {
-                    write_series(
-                        dir,
-                        &format!("crossroad-{:?}-seed{seed}.csv", a.controller).to_lowercase(),
-                        &series,
-                    )?;
-                }
-                runs.push(res);
+                results.push(run_nav(
+                    &setup,
+                    a.controller,
+                    a.samples,
+                    &a.params,
+                    seed,
+                    &|s| b.set_position(r as u64 * a.max_steps + s),
+                )?);
             }
             b.finish_and_clear();
+            let name = format!(
+                "crossroad{}-{}",
+                a.groups,
+                format!("{:?}", a.controller).to_lowercase()
+            );
+            if let Some(dir) = &a.output.out {
+                write_outputs(
+                    dir,
+                    &name,
+                    &results,
+                    "average distances within and between teams",
+                    "d_avg",
+                )?;
+            }
             print_report(
                 a.output.format,
                 "crossroad",
                 (a.robots, a.groups, format!("{:?}", a.controller)),
-                &runs,
+                &results,
             )
         }
         Command::Circle(a) => {
@@ -334,25 +415,60 @@ pub fn run(cmd: Command) -> Result<()> {
             let mut setup = navigation::circle(a.agents);
             setup.max_steps = a.max_steps;
             let b = bar(a.max_steps, format!("circle {:?}", a.controller));
-            let (res, series) = run_nav(&setup, a.controller, a.samples, a.seed, &|s| {
-                b.set_position(s)
-            })?;
+            let results = vec![run_nav(
+                &setup,
+                a.controller,
+                a.samples,
+                &a.params,
+                a.seed,
+                &|s| b.set_position(s),
+            )?];
             b.finish_and_clear();
+            let name = format!("circle-{}", format!("{:?}", a.controller).to_lowercase());
             if let Some(dir) = &a.output.out {
-                write_series(
-                    dir,
-                    &format!("circle-{:?}-seed{}.csv", a.controller, a.seed).to_lowercase(),
-                    &series,
-                )?;
+                write_outputs(dir, &name, &results, "smallest centre distance", "distance")?;
             }
             print_report(
                 a.output.format,
                 "circle",
                 (a.agents, format!("{:?}", a.controller)),
-                &[res],
+                &results,
             )
         }
     }
+}
+
+/// Apply `NAME=VALUE` overrides to a parameter struct through its serde form;
+/// unknown names and bad values are bad input naming the valid names.
+pub fn apply_params<T: Serialize + serde::de::DeserializeOwned>(
+    base: T,
+    overrides: &[String],
+) -> Result<T, BadInput> {
+    let mut value = serde_json::to_value(&base).map_err(|e| BadInput(e.to_string()))?;
+    let obj = value
+        .as_object_mut()
+        .expect("parameter structs serialize to objects");
+    let names: Vec<String> = obj.keys().cloned().collect();
+    for o in overrides {
+        let (k, v) = o
+            .split_once('=')
+            .ok_or_else(|| BadInput(format!("--param {o}: expected NAME=VALUE")))?;
+        let k = k.trim().replace('-', "_");
+        if !obj.contains_key(&k) {
+            return Err(BadInput(format!(
+                "--param {o}: unknown parameter `{k}`; known: {}",
+                names.join(", ")
+            )));
+        }
+        let parsed = match v.trim() {
+            "none" | "null" => serde_json::Value::Null,
+            t => {
+                serde_json::from_str(t).unwrap_or_else(|_| serde_json::Value::String(t.to_string()))
+            }
+        };
+        obj.insert(k, parsed);
+    }
+    serde_json::from_value(value).map_err(|e| BadInput(format!("--param: {e}")))
 }
 
 /// Build the controller for a navigation scenario; Circle uses RVO2's example values.
@@ -360,11 +476,12 @@ fn run_nav(
     setup: &NavSetup,
     c: ControllerArg,
     samples: usize,
+    overrides: &[String],
     seed: u64,
     progress: &dyn Fn(u64),
 ) -> Result<(RunResult, Series)> {
     let circle = !setup.team_metrics;
-    let vo = |base: VoParams| {
+    let vo = |base: VoParams| -> Result<VoParams, BadInput> {
         let mut p = base;
         p.samples = samples;
         if circle {
@@ -374,20 +491,23 @@ fn run_nav(
             p.sensing_radius = 15.0;
             p.max_neighbours = Some(10);
             p.omega = 7.5;
+            p.sampling = Sampling::SpeedDisc;
         }
-        p
+        let p = apply_params(p, overrides)?;
+        p.check().map_err(BadInput)?;
+        Ok(p)
     };
     let mut controller: Box<dyn SwarmController> = match c {
         ControllerArg::Vgvo => Box::new(Sampled {
-            params: vo(VoParams::vgvo()),
+            params: vo(VoParams::vgvo())?,
             seed,
         }),
         ControllerArg::Rvo => Box::new(Sampled {
-            params: vo(VoParams::rvo()),
+            params: vo(VoParams::rvo())?,
             seed,
         }),
-        ControllerArg::Apf => Box::new(Apf {
-            params: if circle {
+        ControllerArg::Apf => {
+            let base = if circle {
                 ApfParams {
                     max_speed: 2.0,
                     sensing_radius: 15.0,
@@ -396,12 +516,15 @@ fn run_nav(
                 }
             } else {
                 ApfParams::default()
-            },
-        }),
-        ControllerArg::Hierarchical => Box::new(Hierarchical::new(HierParams::default())),
+            };
+            Box::new(Apf {
+                params: apply_params(base, overrides)?,
+            })
+        }
+        ControllerArg::Hierarchical => Box::new(Hierarchical::new(
+            apply_params(HierParams::default(), overrides)?,
+            seed,
+        )),
     };
-    if let ControllerArg::Vgvo | ControllerArg::Rvo = c {
-        vo(VoParams::vgvo()).check().map_err(BadInput)?;
-    }
     Ok(navigation::run(setup, controller.as_mut(), seed, progress))
 }

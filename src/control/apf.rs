@@ -9,7 +9,8 @@ use super::vo::admissible;
 use crate::geometry::Vec2;
 
 /// APF parameters.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ApfParams {
     /// Attraction gain.
     pub attract_gain: f64,

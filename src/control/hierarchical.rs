@@ -1,20 +1,21 @@
 //! Hierarchical abstraction baseline (Santos & Chaimowicz 2011): each team is
 //! abstracted as an ellipse steered to the team goal; ellipses avoid one
 //! another with a social rule (always turn counter-clockwise); robots track
-//! their ellipse through a potential-field vector field and repel each other
-//! at short range.
+//! their ellipse through a potential-field vector field, which is their
+//! preferred velocity in the sampled RVO update that keeps them from
+//! colliding (local sensing only).
 //!
 //! The ellipse of a team has its centre at the abstraction's own state (it
 //! starts at the team centroid), its major axis along its velocity, and an
 //! area that holds the team at the packing density `density`.
 
-use super::grid::Grid;
 use super::swarm::{SwarmController, SwarmState};
-use super::vo::admissible;
+use super::vo::{self, VoParams};
 use crate::geometry::Vec2;
 
 /// Parameters.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct HierParams {
     /// Speed of the abstraction, ≤ v_max.
     pub team_speed: f64,
@@ -28,13 +29,13 @@ pub struct HierParams {
     pub lookahead: f64,
     /// Gain pulling robots into their ellipse.
     pub shape_gain: f64,
-    /// Robot–robot repulsion gain.
-    pub repel_gain: f64,
+    /// RVO samples per robot and step for robot–robot avoidance.
+    pub samples: usize,
     /// v_max.
     pub max_speed: f64,
     /// a_max.
     pub max_accel: f64,
-    /// Sensing radius for robot–robot repulsion.
+    /// Sensing radius for robot–robot avoidance.
     pub sensing_radius: f64,
 }
 
@@ -47,7 +48,7 @@ impl Default for HierParams {
             clearance: 1.0,
             lookahead: 8.0,
             shape_gain: 1.0,
-            repel_gain: 0.3,
+            samples: 100,
             max_speed: 1.0,
             max_accel: 2.0,
             sensing_radius: 6.0,
@@ -104,15 +105,17 @@ pub struct Hierarchical {
     /// Team abstractions, created on the first step.
     pub ellipses: Vec<Ellipse>,
     goals: Vec<Vec2>,
+    seed: u64,
 }
 
 impl Hierarchical {
     /// A new controller.
-    pub fn new(params: HierParams) -> Self {
+    pub fn new(params: HierParams, seed: u64) -> Self {
         Self {
             params,
             ellipses: Vec::new(),
             goals: Vec::new(),
+            seed,
         }
     }
 
@@ -182,36 +185,33 @@ impl SwarmController for Hierarchical {
         "hierarchical"
     }
 
-    fn velocities(&mut self, s: &SwarmState, dt: f64, _step: u64) -> Vec<Vec2> {
+    fn velocities(&mut self, s: &SwarmState, dt: f64, step: u64) -> Vec<Vec2> {
         if self.ellipses.len() != s.teams() {
             self.init(s);
         }
         self.steer(dt);
         let p = self.params;
-        let grid = Grid::new(&s.q, p.sensing_radius);
-        let mut near = Vec::new();
-        (0..s.len())
+        // The vector field: move with the abstraction, fall into the ellipse when outside.
+        let field: Vec<Vec2> = (0..s.len())
             .map(|i| {
                 let e = &self.ellipses[s.team[i]];
                 let level = e.level(s.q[i]);
-                // Vector field: move with the abstraction, fall into the ellipse when outside.
                 let mut v = e.velocity;
                 if level > 1.0 {
                     let g = e.grad(s.q[i]);
-                    let n = g.norm().max(1e-9);
-                    v -= g / n * (p.shape_gain * (level - 1.0).min(2.0));
+                    v -= g / g.norm().max(1e-9) * (p.shape_gain * (level - 1.0).min(2.0));
                 }
-                grid.neighbours(&s.q, i, p.sensing_radius, None, &mut near);
-                for &(_, j) in &near {
-                    let w = s.q[i] - s.q[j];
-                    let dist = w.norm().max(1e-9);
-                    let reach = 2.5 * (s.radius[i] + s.radius[j]);
-                    if dist < reach {
-                        v += w / dist * (p.repel_gain * (reach - dist) / reach) * p.max_speed;
-                    }
-                }
-                admissible(v, s.v[i], p.max_speed, p.max_accel * dt)
+                v
             })
-            .collect()
+            .collect();
+        let rvo = VoParams {
+            samples: p.samples,
+            max_speed: p.max_speed,
+            pref_speed: p.max_speed,
+            max_accel: p.max_accel,
+            sensing_radius: p.sensing_radius,
+            ..VoParams::rvo()
+        };
+        vo::step_with_pref(s, &rvo, dt, self.seed, step, Some(&field))
     }
 }

@@ -13,9 +13,10 @@
 //! 5. the penalty `ω / T + ‖v_flock − v‖` (eq. 4.14) and its argmin (eq. 4.15).
 //!
 //! Special cases, after the original RVO library and the notes on prototypes:
-//! "no collision ahead" is T = ∞ (penalty 0); a robot overlapping neighbours
-//! considers only them, ignores its preferred velocity and takes the candidate
-//! that leaves the overlap fastest; a robot already inside another team's
+//! "no collision ahead" is T = ∞ (penalty 0); robots avoid each other at the
+//! avoidance radius (physical radius × `margin`); a robot overlapping
+//! neighbours at that radius considers only them, ignores its preferred
+//! velocity and takes the candidate that leaves the overlap fastest; a robot already inside another team's
 //! grown shape ranks candidates by the time to exit that shape instead of a
 //! permanent "inside" penalty, so the individual RVO terms stay visible.
 
@@ -39,9 +40,21 @@ pub enum Shape {
     ConvexHull,
 }
 
+/// Where candidates are drawn from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Sampling {
+    /// Uniformly from the admissible set of eq. 4.12 (the dissertation).
+    Admissible,
+    /// Uniformly from the max-speed disc, the chosen velocity then clamped to
+    /// `max_accel·dt` of the current one (the original RVO library, 2008).
+    SpeedDisc,
+}
+
 /// Parameters of the sampled update. Defaults are the crossroad values that
 /// kept eq. 4.16 on prototypes (β = 0.3, α = 0.5, ω = 10, 150 samples).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct VoParams {
     /// Candidates sampled per robot and step (S).
     pub samples: usize,
@@ -53,8 +66,10 @@ pub struct VoParams {
     pub max_accel: f64,
     /// Sensing radius r of eq. 4.9.
     pub sensing_radius: f64,
-    /// Nearest neighbours considered at most.
+    /// Nearest neighbours given an individual RVO (all of η_i still shape the VGVOs).
     pub max_neighbours: Option<usize>,
+    /// Distance to the goal inside which the flocking terms fade out.
+    pub fade_distance: f64,
     /// ω, weight of the collision term.
     pub omega: f64,
     /// α, velocity alignment with teammates.
@@ -69,6 +84,8 @@ pub struct VoParams {
     pub shape: Shape,
     /// Time horizon used to scale the exit-time penalty, seconds.
     pub horizon: f64,
+    /// Candidate distribution.
+    pub sampling: Sampling,
 }
 
 impl VoParams {
@@ -81,6 +98,7 @@ impl VoParams {
             max_accel: 2.0,
             sensing_radius: 6.0,
             max_neighbours: None,
+            fade_distance: 2.0,
             omega: 10.0,
             alpha: 0.5,
             beta: 0.3,
@@ -88,6 +106,7 @@ impl VoParams {
             group_obstacles: true,
             shape: Shape::Disc,
             horizon: 10.0,
+            sampling: Sampling::Admissible,
         }
     }
 
@@ -113,6 +132,7 @@ impl VoParams {
             ("sensing_radius", self.sensing_radius),
             ("margin", self.margin),
             ("horizon", self.horizon),
+            ("fade_distance", self.fade_distance),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{name} must be positive, got {v}"));
@@ -238,16 +258,60 @@ fn sample_admissible(rng: &mut impl Rng, current: Vec2, max_speed: f64, max_dv: 
 
 /// New velocities for every robot after one sampled update.
 pub fn step(state: &SwarmState, p: &VoParams, dt: f64, seed: u64, step_index: u64) -> Vec<Vec2> {
+    step_with_pref(state, p, dt, seed, step_index, None)
+}
+
+/// Like [`step`], with the preferred velocity of every robot given instead of
+/// derived from its goal (the hierarchical baseline's vector field uses this).
+pub fn step_with_pref(
+    state: &SwarmState,
+    p: &VoParams,
+    dt: f64,
+    seed: u64,
+    step_index: u64,
+    pref: Option<&[Vec2]>,
+) -> Vec<Vec2> {
     let grid = Grid::new(&state.q, p.sensing_radius);
     (0..state.len())
         .into_par_iter()
         .map_init(Vec::new, |buf, i| {
-            grid.neighbours(&state.q, i, p.sensing_radius, p.max_neighbours, buf);
-            robot_update(state, p, dt, seed, step_index, i, buf)
+            grid.neighbours(&state.q, i, p.sensing_radius, None, buf);
+            robot_update(state, p, dt, seed, step_index, i, buf, pref.map(|v| v[i]))
         })
         .collect()
 }
 
+/// One neighbour's RVO, with the per-candidate constants precomputed.
+struct Rvo {
+    /// q_i − q_j.
+    w: Vec2,
+    /// −v_i − v_j: the ray direction is 2v + base.
+    base: Vec2,
+    /// |w|² − R².
+    cc: f64,
+}
+
+impl Rvo {
+    /// Time to collision for candidate `v`; `None` if the ray misses.
+    #[inline]
+    fn time(&self, v: Vec2) -> Option<f64> {
+        let rel = v * 2.0 + self.base;
+        // Ray from the origin (robot i) to the disc around −w… equivalently,
+        // |w + t·rel|² = R² with w = q_i − q_j.
+        let b = self.w.dot(&rel);
+        if b >= 0.0 {
+            return None;
+        }
+        let a = rel.norm_squared();
+        let disc = b * b - a * self.cc;
+        if disc < 0.0 {
+            return None;
+        }
+        Some((-b - disc.sqrt()) / a)
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
 fn robot_update(
     state: &SwarmState,
     p: &VoParams,
@@ -256,39 +320,58 @@ fn robot_update(
     step_index: u64,
     i: usize,
     near: &[(f64, usize)],
+    pref_override: Option<Vec2>,
 ) -> Vec2 {
     let (qi, vi, ti, ri) = (state.q[i], state.v[i], state.team[i], state.radius[i]);
     let max_dv = p.max_accel * dt;
     // Preferred velocity towards the goal, slowing within one second of it.
     let to_goal = state.goal[i] - qi;
     let dist = to_goal.norm();
-    let pref = if dist > 1e-12 {
-        to_goal * (p.pref_speed.min(dist) / dist)
-    } else {
-        Vec2::zeros()
-    };
-    // Teammates in η_i (Φ of the robot's own team) for eq. 4.13.
+    let pref = pref_override.unwrap_or_else(|| {
+        if dist > 1e-12 {
+            to_goal * (p.pref_speed.min(dist) / dist)
+        } else {
+            Vec2::zeros()
+        }
+    });
+    // Flocking (eq. 4.13) with the teammates in η_i, faded out near the goal
+    // so that robots settle instead of chasing the flock past it.
     let mut flock = pref;
-    let mates: Vec<usize> = near
-        .iter()
-        .map(|x| x.1)
-        .filter(|&j| state.team[j] == ti)
-        .collect();
-    if !mates.is_empty() && (p.alpha > 0.0 || p.beta > 0.0) {
-        let n = mates.len() as f64;
-        let vbar = mates.iter().map(|&j| state.v[j]).sum::<Vec2>() / n;
-        let qbar = mates.iter().map(|&j| state.q[j]).sum::<Vec2>() / n;
-        flock += (vbar - vi) * p.alpha + (qbar - qi) * p.beta;
+    if p.alpha > 0.0 || p.beta > 0.0 {
+        let (mut n, mut vbar, mut qbar) = (0.0, Vec2::zeros(), Vec2::zeros());
+        for &(_, j) in near {
+            if state.team[j] == ti {
+                n += 1.0;
+                vbar += state.v[j];
+                qbar += state.q[j];
+            }
+        }
+        if n > 0.0 {
+            let fade = (dist / p.fade_distance).min(1.0);
+            flock += ((vbar / n - vi) * p.alpha + (qbar / n - qi) * p.beta) * fade;
+        }
     }
-    // Overlapping neighbours (physical radii).
-    let overlapping: Vec<usize> = near
-        .iter()
-        .map(|x| x.1)
-        .filter(|&j| (state.q[j] - qi).norm() < ri + state.radius[j])
-        .collect();
-    // Group obstacles of other teams.
+    // Individual RVOs: the nearest `max_neighbours` (η_i is sorted by distance).
+    let k = p.max_neighbours.unwrap_or(usize::MAX).min(near.len());
+    let mut overlapping: Vec<usize> = Vec::new();
+    let mut rvos: Vec<Rvo> = Vec::with_capacity(k);
+    for &(d2, j) in &near[..k] {
+        // The controller works with the avoidance radius (physical × margin)
+        // throughout, overlap rule included; collisions are counted elsewhere
+        // at the physical radius.
+        let rr = (ri + state.radius[j]) * p.margin;
+        if d2 < rr * rr {
+            overlapping.push(j);
+        }
+        rvos.push(Rvo {
+            w: qi - state.q[j],
+            base: -vi - state.v[j],
+            cc: d2 - rr * rr,
+        });
+    }
+    // Group obstacles of the other teams in η_i.
     let mut groups: Vec<Group> = Vec::new();
-    if p.group_obstacles {
+    if p.group_obstacles && overlapping.is_empty() {
         let mut teams: Vec<usize> = near
             .iter()
             .map(|x| state.team[x.1])
@@ -296,11 +379,11 @@ fn robot_update(
             .collect();
         teams.sort_unstable();
         teams.dedup();
-        for k in teams {
+        for team in teams {
             let members: Vec<usize> = near
                 .iter()
                 .map(|x| x.1)
-                .filter(|&j| state.team[j] == k)
+                .filter(|&j| state.team[j] == team)
                 .collect();
             let pts: Vec<Vec2> = members.iter().map(|&j| state.q[j]).collect();
             let rmax = members.iter().map(|&j| state.radius[j]).fold(0.0, f64::max);
@@ -327,9 +410,30 @@ fn robot_update(
 
     let mut rng = rng_for(seed, step_index, i);
     let mut best = (f64::INFINITY, vi);
-    let candidates = std::iter::once(admissible(flock, vi, p.max_speed, max_dv))
-        .chain(std::iter::once(admissible(vi, vi, p.max_speed, max_dv)))
-        .chain((0..p.samples).map(|_| sample_admissible(&mut rng, vi, p.max_speed, max_dv)));
+    // Candidate 0 is the (flocking-biased) preferred velocity, then the current one.
+    let (first, second, reach) = match p.sampling {
+        Sampling::Admissible => (
+            admissible(flock, vi, p.max_speed, max_dv),
+            admissible(vi, vi, p.max_speed, max_dv),
+            max_dv,
+        ),
+        // The original library: candidate 0 is the preferred velocity, the rest uniform in the disc.
+        Sampling::SpeedDisc => {
+            let pref = admissible(flock, Vec2::zeros(), p.max_speed, f64::INFINITY);
+            (pref, pref, f64::INFINITY)
+        }
+    };
+    let centre = if p.sampling == Sampling::SpeedDisc {
+        Vec2::zeros()
+    } else {
+        vi
+    };
+    let candidates =
+        std::iter::once(first)
+            .chain(std::iter::once(second))
+            .chain((0..p.samples).map(|_| {
+                sample_admissible(&mut rng, centre, p.max_speed, reach.min(2.0 * p.max_speed))
+            }));
     for v in candidates {
         let penalty = if !overlapping.is_empty() {
             // Escape: the time to leave every overlap, slowest first.
@@ -337,43 +441,70 @@ fn robot_update(
                 .iter()
                 .map(|&j| {
                     let rel = v * 2.0 - vi - state.v[j];
-                    ray_circle_exit(qi, rel, state.q[j], ri + state.radius[j])
+                    ray_circle_exit(qi, rel, state.q[j], (ri + state.radius[j]) * p.margin)
                         .unwrap_or(f64::INFINITY)
                 })
                 .fold(0.0, f64::max)
         } else {
-            let mut t = f64::INFINITY;
+            // Penalties only grow as obstacles are added, so a candidate is
+            // dropped as soon as it cannot beat the best one (same argmin).
+            let dist = (flock - v).norm();
+            if dist >= best.0 {
+                continue;
+            }
             let mut exit_penalty = 0.0;
-            for &(d2, j) in near {
-                let rel = v * 2.0 - vi - state.v[j];
-                // The avoidance margin applies until the robots are inside it;
-                // from there on the physical radii decide.
-                let physical = ri + state.radius[j];
-                let grown = physical * p.margin;
-                let rr = if d2 < grown * grown { physical } else { grown };
-                if let Some(tc) = ray_circle(qi, rel, state.q[j], rr) {
-                    t = t.min(tc);
+            for (g, &is_inside) in groups.iter().zip(&inside) {
+                if is_inside {
+                    let te = g
+                        .exit(qi, v - g.velocity())
+                        .unwrap_or(p.horizon)
+                        .min(p.horizon);
+                    exit_penalty += p.omega * te / (p.horizon * p.horizon);
+                }
+            }
+            let floor = dist + exit_penalty;
+            let mut t = f64::INFINITY;
+            let mut beaten = floor >= best.0;
+            for r in &rvos {
+                if beaten {
+                    break;
+                }
+                if let Some(tc) = r.time(v) {
+                    if tc < t {
+                        t = tc;
+                        beaten = floor + p.omega / t.max(1e-9) >= best.0;
+                    }
                 }
             }
             for (g, &is_inside) in groups.iter().zip(&inside) {
-                let rel = v - g.velocity();
-                if is_inside {
-                    let te = g.exit(qi, rel).unwrap_or(p.horizon).min(p.horizon);
-                    exit_penalty += p.omega * te / (p.horizon * p.horizon);
-                } else if let Some(tc) = g.hit(qi, rel) {
-                    t = t.min(tc);
+                if beaten {
+                    break;
                 }
+                if !is_inside {
+                    if let Some(tc) = g.hit(qi, v - g.velocity()) {
+                        if tc < t {
+                            t = tc;
+                            beaten = floor + p.omega / t.max(1e-9) >= best.0;
+                        }
+                    }
+                }
+            }
+            if beaten {
+                continue;
             }
             let collision = if t.is_infinite() {
                 0.0
             } else {
                 p.omega / t.max(1e-9)
             };
-            collision + exit_penalty + (flock - v).norm()
+            collision + floor
         };
         if penalty < best.0 {
             best = (penalty, v);
         }
     }
-    best.1
+    match p.sampling {
+        Sampling::Admissible => best.1,
+        Sampling::SpeedDisc => admissible(best.1, vi, p.max_speed, max_dv),
+    }
 }

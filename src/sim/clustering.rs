@@ -100,7 +100,9 @@ pub fn run(setup: &ClusteringSetup, seed: u64) -> (RunResult, Series) {
     let mut s = setup.initial(seed);
     let mut series = Series {
         columns: vec!["m".into()],
-        rows: Vec::new(),
+        initial: planar(&s),
+        teams: s.types.clone(),
+        ..Default::default()
     };
     let mut min_sep = f64::INFINITY;
     let mut zero_since: Option<u64> = None;
@@ -123,6 +125,7 @@ pub fn run(setup: &ClusteringSetup, seed: u64) -> (RunResult, Series) {
             segclu::step(&mut s, &setup.params, setup.dt);
         }
     }
+    series.last = planar(&s);
     let result = RunResult {
         seed,
         steps: setup.steps,
@@ -133,6 +136,7 @@ pub fn run(setup: &ClusteringSetup, seed: u64) -> (RunResult, Series) {
         completion_step: zero_since,
         all_at_goal_step: None,
         min_kumar_margin: None,
+        final_at_goal: None,
     };
     (result, series)
 }

@@ -5,6 +5,7 @@
 pub mod clustering;
 pub mod metrics;
 pub mod navigation;
+pub mod plot;
 
 use serde::Serialize;
 
@@ -30,15 +31,56 @@ pub struct RunResult {
     pub all_at_goal_step: Option<u64>,
     /// Smallest eq. 4.16 margin over all steps (navigation).
     pub min_kumar_margin: Option<f64>,
+    /// Fraction of robots within their goal radius at the end (navigation).
+    pub final_at_goal: Option<f64>,
 }
 
-/// Per-step series of a run, for CSV and plots.
+/// Per-step series of a run, for CSV and plots, with the initial and final
+/// configurations (planar positions, by team) for snapshots.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Series {
     /// Column names.
     pub columns: Vec<String>,
     /// Rows: step, then one value per column.
     pub rows: Vec<(u64, Vec<f64>)>,
+    /// Initial positions (x, y).
+    pub initial: Vec<crate::geometry::Vec2>,
+    /// Final positions (x, y).
+    pub last: Vec<crate::geometry::Vec2>,
+    /// Team of each robot.
+    pub teams: Vec<usize>,
+}
+
+/// `(step, mean, std)` of one column over runs.
+pub type ColumnStats = Vec<(u64, f64, f64)>;
+
+/// Mean and standard deviation of each column over runs, step by step
+/// (steps that only some runs reached use those runs).
+pub fn series_mean_std(series: &[&Series]) -> Vec<(String, ColumnStats)> {
+    let Some(first) = series.first() else {
+        return Vec::new();
+    };
+    let mut by_step: std::collections::BTreeMap<u64, Vec<&Vec<f64>>> = Default::default();
+    for s in series {
+        for (step, row) in &s.rows {
+            by_step.entry(*step).or_default().push(row);
+        }
+    }
+    first
+        .columns
+        .iter()
+        .enumerate()
+        .map(|(c, name)| {
+            let pts = by_step
+                .iter()
+                .filter_map(|(step, rows)| {
+                    MeanStd::of(rows.iter().filter_map(|r| r.get(c).copied()))
+                        .map(|m| (*step, m.mean, m.std))
+                })
+                .collect();
+            (name.clone(), pts)
+        })
+        .collect()
 }
 
 /// Mean and standard deviation.
@@ -84,13 +126,30 @@ pub struct Aggregate {
     pub completion_step: Option<MeanStd>,
     /// All-at-goal step.
     pub all_at_goal_step: Option<MeanStd>,
+    /// Per column of the per-step series: `[step, mean, std]` over runs
+    /// (at most ~500 points per column).
+    pub series: std::collections::BTreeMap<String, Vec<[f64; 3]>>,
 }
 
 impl Aggregate {
-    /// Aggregate a set of runs.
-    pub fn of(runs: &[RunResult]) -> Self {
+    /// Aggregate a set of runs and their series.
+    pub fn of(runs: &[RunResult], series: &[&Series]) -> Self {
         let n = runs.len().max(1) as f64;
+        let series = series_mean_std(series)
+            .into_iter()
+            .map(|(name, pts)| {
+                let stride = pts.len().div_ceil(500).max(1);
+                let thin = pts
+                    .iter()
+                    .enumerate()
+                    .filter(|(k, _)| k % stride == 0 || *k + 1 == pts.len())
+                    .map(|(_, &(step, m, sd))| [step as f64, m, sd])
+                    .collect();
+                (name, thin)
+            })
+            .collect();
         Self {
+            series,
             runs: runs.len(),
             fraction_segregated: runs.iter().filter(|r| r.segregated == Some(true)).count() as f64
                 / n,

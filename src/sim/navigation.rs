@@ -20,6 +20,9 @@ pub struct NavSetup {
     pub max_steps: u64,
     /// Distance to its goal at which a robot has arrived.
     pub goal_radius: f64,
+    /// Team goal regions (centre, radius): where given, a robot has arrived
+    /// when it is inside its team's region rather than at its own slot.
+    pub team_goals: Vec<(Vec2, f64)>,
     /// Whether to evaluate the team metrics (eq. 4.16, M).
     pub team_metrics: bool,
 }
@@ -74,11 +77,25 @@ pub fn crossroad(
             placed += 1;
         }
     }
+    // A team has arrived when all its robots are within the disc that held
+    // its initial formation, moved to the goal side.
+    let team_goals = starts
+        .iter()
+        .enumerate()
+        .map(|(g, c)| {
+            let spread = (0..s.len())
+                .filter(|&i| s.team[i] == g)
+                .map(|i| (s.q[i] - c).norm())
+                .fold(0.0, f64::max);
+            (-c, spread + radius)
+        })
+        .collect();
     Ok(NavSetup {
         state: s,
         dt: 0.1,
         max_steps: 4000,
         goal_radius: 1.0,
+        team_goals,
         team_metrics: true,
     })
 }
@@ -100,7 +117,15 @@ pub fn circle(agents: usize) -> NavSetup {
         dt: 0.25,
         max_steps: 10_000,
         goal_radius: 1.5,
+        team_goals: Vec::new(),
         team_metrics: false,
+    }
+}
+
+fn arrived(setup: &NavSetup, s: &SwarmState, i: usize) -> bool {
+    match setup.team_goals.get(s.team[i]) {
+        Some((c, r)) => (s.q[i] - c).norm() <= *r,
+        None => (s.goal[i] - s.q[i]).norm() <= setup.goal_radius,
     }
 }
 
@@ -127,7 +152,9 @@ pub fn run(
         } else {
             vec!["min_separation".into()]
         },
-        rows: Vec::new(),
+        initial: s.q.clone(),
+        teams: s.team.clone(),
+        ..Default::default()
     };
     // Contacts need 2r; a wider search also gives a meaningful minimum separation.
     let search = 6.0 * s.radius.iter().copied().fold(0.0, f64::max) + 1e-9;
@@ -175,7 +202,7 @@ pub fn run(
         }
         row.push(sep);
         series.rows.push((step, row));
-        let all_there = (0..s.len()).all(|i| (s.goal[i] - s.q[i]).norm() <= setup.goal_radius);
+        let all_there = (0..s.len()).all(|i| arrived(setup, &s, i));
         if all_there && at_goal.is_none() {
             at_goal = Some(step);
         }
@@ -195,6 +222,7 @@ pub fn run(
             progress(step);
         }
     }
+    series.last = s.q.clone();
     let result = RunResult {
         seed,
         steps,
@@ -205,6 +233,9 @@ pub fn run(
         completion_step: completion,
         all_at_goal_step: at_goal,
         min_kumar_margin: setup.team_metrics.then_some(min_margin),
+        final_at_goal: Some(
+            (0..s.len()).filter(|&i| arrived(setup, &s, i)).count() as f64 / s.len().max(1) as f64,
+        ),
     };
     (result, series)
 }
