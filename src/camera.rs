@@ -175,8 +175,7 @@ impl Calibration {
 
     /// The pose, or an error naming the file.
     pub fn require_pose(&self, path: &Path) -> Result<CameraPose, CameraError> {
-        self.pose
-            .ok_or_else(|| CameraError::NoPose(path.to_path_buf()))
+        self.pose.ok_or_else(|| CameraError::NoPose(path.to_path_buf()))
     }
 
     /// OpenCV camera matrix.
@@ -195,18 +194,11 @@ impl Calibration {
     }
 
     /// Project floor-frame points to pixels (OpenCV convention) with OpenCV.
-    pub fn project(
-        &self,
-        pose: &CameraPose,
-        points: &[[f64; 3]],
-    ) -> Result<Vec<[f64; 2]>, CameraError> {
+    pub fn project(&self, pose: &CameraPose, points: &[[f64; 3]]) -> Result<Vec<[f64; 2]>, CameraError> {
         if points.is_empty() {
             return Ok(Vec::new());
         }
-        let obj: Vector<Point3d> = points
-            .iter()
-            .map(|p| Point3d::new(p[0], p[1], p[2]))
-            .collect();
+        let obj: Vector<Point3d> = points.iter().map(|p| Point3d::new(p[0], p[1], p[2])).collect();
         let rvec = Mat::from_slice(&pose.rvec)?.try_clone()?;
         let tvec = Mat::from_slice(&pose.tvec)?.try_clone()?;
         let mut img: Vector<Point2d> = Vector::new();
@@ -307,11 +299,7 @@ mod tests {
                 cy: 360.0,
                 dist: [-0.08, 0.02, 0.0005, -0.0003, 0.0],
             },
-            pose: Some(CameraPose::look_at(
-                [1.02, 0.62, 1.6],
-                [1.1, 0.6, 0.0],
-                0.01,
-            )),
+            pose: Some(CameraPose::look_at([1.02, 0.62, 1.6], [1.1, 0.6, 0.0], 0.01)),
             homography: None,
             references: vec![],
         }

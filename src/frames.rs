@@ -75,9 +75,7 @@ pub struct FrameSource {
 }
 
 /// Image file extensions read from folders.
-const IMAGE_EXTS: &[&str] = &[
-    "png", "jpg", "jpeg", "bmp", "tif", "tiff", "pgm", "ppm", "webp",
-];
+const IMAGE_EXTS: &[&str] = &["png", "jpg", "jpeg", "bmp", "tif", "tiff", "pgm", "ppm", "webp"];
 
 impl FrameSource {
     /// Open a source; `fps` is used for image folders and when a video does not state its rate.
@@ -107,19 +105,13 @@ impl FrameSource {
             other => {
                 let (cap, live) = match other {
                     CameraSource::Device(i) => (VideoCapture::new(*i, videoio::CAP_ANY)?, true),
-                    CameraSource::V4l2(p) => (
-                        VideoCapture::from_file(p.as_os_str(), videoio::CAP_V4L2)?,
-                        true,
-                    ),
+                    CameraSource::V4l2(p) => (VideoCapture::from_file(p.as_os_str(), videoio::CAP_V4L2)?, true),
                     CameraSource::Url(u) => (VideoCapture::from_file(u, videoio::CAP_ANY)?, true),
                     CameraSource::Video(p) => {
                         if !p.is_file() {
                             return Err(open_err("no such file".into()));
                         }
-                        (
-                            VideoCapture::from_file(p.as_os_str(), videoio::CAP_ANY)?,
-                            false,
-                        )
+                        (VideoCapture::from_file(p.as_os_str(), videoio::CAP_ANY)?, false)
                     }
                     CameraSource::Images(_) => unreachable!(),
                 };

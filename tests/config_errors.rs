@@ -59,10 +59,7 @@ fn unknown_key_in_a_robot_names_the_robot_path() {
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("robots[0].colour"), "{err}");
     assert!(
-        err.contains(&format!(
-            "lab.toml:{}:",
-            line_of(&text, "colour = \"red\"", 0)
-        )),
+        err.contains(&format!("lab.toml:{}:", line_of(&text, "colour = \"red\"", 0))),
         "{err}"
     );
 }
@@ -120,14 +117,8 @@ fn non_positive_sizes_are_rejected() {
         .replace("height = 1.2", "height = -1.0");
     let (code, err) = check(&text);
     assert_eq!(code, 2, "{err}");
-    assert!(
-        err.contains("arena.width: must be a positive number, got 0"),
-        "{err}"
-    );
-    assert!(
-        err.contains("arena.height: must be a positive number, got -1"),
-        "{err}"
-    );
+    assert!(err.contains("arena.width: must be a positive number, got 0"), "{err}");
+    assert!(err.contains("arena.height: must be a positive number, got -1"), "{err}");
     assert!(
         err.contains("(2 problems)"),
         "all problems at once, and no follow-on noise: {err}"
@@ -182,19 +173,12 @@ fn malformed_mac_address_and_adapter_overload_name_the_robot() {
     let text = base().replace("adapter = \"hci1\"", "adapter = \"hci0\"");
     let (code, err) = check(&text);
     assert_eq!(code, 2, "{err}");
-    assert!(
-        err.contains("adapter `hci0` has 12 classic-Bluetooth robots"),
-        "{err}"
-    );
+    assert!(err.contains("adapter `hci0` has 12 classic-Bluetooth robots"), "{err}");
 }
 
 #[test]
 fn a_missing_file_is_exit_2_and_named() {
     let out = swarmrig(&["check-config", "no/such/lab.toml"]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(
-        stderr(&out).contains("no/such/lab.toml"),
-        "{}",
-        stderr(&out)
-    );
+    assert!(stderr(&out).contains("no/such/lab.toml"), "{}", stderr(&out));
 }

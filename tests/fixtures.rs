@@ -59,17 +59,10 @@ struct Check {
 
 /// Detect every frame and compare with ground truth and OpenCV's projection
 /// of each robot's true tag corners (converted to AprilTag's pixel convention).
-fn check_video(
-    dir: &Path,
-    video: &Path,
-    truth: &[TruthRow],
-    calib: &Calibration,
-    scenario: &Scenario,
-) -> Check {
+fn check_video(dir: &Path, video: &Path, truth: &[TruthRow], calib: &Calibration, scenario: &Scenario) -> Check {
     let pose = calib.pose.expect("true pose");
     let mut det = TagDetector::new(&DetectorSettings::default()).unwrap();
-    let mut src =
-        FrameSource::open_video(video).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+    let mut src = FrameSource::open_video(video).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
     let mut out = Check {
         frames: 0,
         missed: vec![],
@@ -84,9 +77,7 @@ fn check_video(
             let hit = found.iter().find(|d| d.id == row.tag);
             match (row.visible == 1, hit) {
                 (true, None) => out.missed.push((row.frame, row.robot.clone())),
-                (false, Some(_)) if row.visible_fraction < 0.5 => {
-                    out.seen_hidden.push((row.frame, row.robot.clone()))
-                }
+                (false, Some(_)) if row.visible_fraction < 0.5 => out.seen_hidden.push((row.frame, row.robot.clone())),
                 (true, Some(d)) => {
                     let r = scenario.robots.iter().find(|r| r.tag == row.tag).unwrap();
                     let h = r.marker_size / 2.0;
@@ -95,13 +86,7 @@ fn check_video(
                     let local = [(-h, -h), (h, -h), (h, h), (-h, h)];
                     let world: Vec<[f64; 3]> = local
                         .iter()
-                        .map(|(lx, ly)| {
-                            [
-                                row.x + c * lx - s * ly,
-                                row.y + s * lx + c * ly,
-                                r.marker_height,
-                            ]
-                        })
+                        .map(|(lx, ly)| [row.x + c * lx - s * ly, row.y + s * lx + c * ly, r.marker_height])
                         .collect();
                     let px = calib.project(&pose, &world).unwrap();
                     for (p, q) in px.iter().zip(&d.corners) {
@@ -156,19 +141,13 @@ fn bundled_fixtures_match_the_manifest() {
             "{}: stale calibration",
             f.name
         );
-        let refs: References =
-            toml::from_str(&std::fs::read_to_string(root.join(&f.reference)).unwrap()).unwrap();
+        let refs: References = toml::from_str(&std::fs::read_to_string(root.join(&f.reference)).unwrap()).unwrap();
         assert_eq!(refs.marker, scenario.references, "{}", f.name);
 
         let c = check_video(&root, &video, &truth, &calib, &scenario);
         assert_eq!(c.frames, f.expect.frames, "{}", f.name);
         if f.expect.all_visible_detected {
-            assert!(
-                c.missed.is_empty(),
-                "{}: visible tags missed: {:?}",
-                f.name,
-                c.missed
-            );
+            assert!(c.missed.is_empty(), "{}: visible tags missed: {:?}", f.name, c.missed);
             assert!(
                 c.seen_hidden.is_empty(),
                 "{}: hidden tags seen: {:?}",
@@ -183,8 +162,7 @@ fn bundled_fixtures_match_the_manifest() {
             c.worst_corner_px
         );
         assert!(
-            c.bias[0].abs() <= f.expect.max_corner_bias_px
-                && c.bias[1].abs() <= f.expect.max_corner_bias_px,
+            c.bias[0].abs() <= f.expect.max_corner_bias_px && c.bias[1].abs() <= f.expect.max_corner_bias_px,
             "{}: mean corner offset {:?} px: renderer and OpenCV projection disagree",
             f.name,
             c.bias
@@ -235,31 +213,15 @@ fn fresh_render_detects_every_visible_tag_including_leaving_view() {
     assert_eq!(leaving.first(), Some(&1));
     assert_eq!(leaving.last(), Some(&0), "epuck-02 leaves the view");
     assert!(
-        truth
-            .iter()
-            .any(|r| r.robot == "epuck-07" && r.visible == 0),
+        truth.iter().any(|r| r.robot == "epuck-07" && r.visible == 0),
         "hand hides epuck-07"
     );
     let calib = Calibration::load(&out_dir.join("camera.toml")).unwrap();
-    let c = check_video(
-        &out_dir,
-        &out_dir.join("video.avi"),
-        &truth,
-        &calib,
-        &scenario,
-    );
+    let c = check_video(&out_dir, &out_dir.join("video.avi"), &truth, &calib, &scenario);
     assert_eq!(c.frames, 8);
     assert!(c.missed.is_empty(), "missed {:?}", c.missed);
-    assert!(
-        c.seen_hidden.is_empty(),
-        "seen while hidden {:?}",
-        c.seen_hidden
-    );
-    assert!(
-        c.worst_corner_px <= 1.0,
-        "corner error {:.3} px",
-        c.worst_corner_px
-    );
+    assert!(c.seen_hidden.is_empty(), "seen while hidden {:?}", c.seen_hidden);
+    assert!(c.worst_corner_px <= 1.0, "corner error {:.3} px", c.worst_corner_px);
     assert!(
         c.bias[0].abs() <= 0.1 && c.bias[1].abs() <= 0.1,
         "mean corner offset {:?} px",
@@ -270,11 +232,7 @@ fn fresh_render_detects_every_visible_tag_including_leaving_view() {
 #[test]
 fn bad_scenarios_are_refused_with_exit_2() {
     let dir = tempfile::tempdir().unwrap();
-    let p = common::write(
-        dir.path(),
-        "bad.toml",
-        "name = \"x\"\nfps = -1.0\nduration = 1.0\n",
-    );
+    let p = common::write(dir.path(), "bad.toml", "name = \"x\"\nfps = -1.0\nduration = 1.0\n");
     let out = common::swarmrig(&[
         "fixture",
         "render",
@@ -284,9 +242,5 @@ fn bad_scenarios_are_refused_with_exit_2() {
         "/tmp/never",
     ]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(
-        common::stderr(&out).contains("bad.toml"),
-        "{}",
-        common::stderr(&out)
-    );
+    assert!(common::stderr(&out).contains("bad.toml"), "{}", common::stderr(&out));
 }

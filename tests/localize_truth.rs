@@ -29,18 +29,10 @@ fn default_fixture_poses_match_ground_truth() {
     while let Some(f) = src.next_frame().unwrap() {
         let out = vision.step(&f.gray, f.t).unwrap();
         for row in truth.iter().filter(|r| r.frame == f.index) {
-            let robot = settings
-                .robots
-                .iter()
-                .position(|r| r.name == row.robot)
-                .unwrap();
+            let robot = settings.robots.iter().position(|r| r.name == row.robot).unwrap();
             let tr = &out.tracks[robot];
             if row.visible == 0 {
-                assert!(
-                    !tr.seen,
-                    "{} seen while hidden in frame {}",
-                    row.robot, row.frame
-                );
+                assert!(!tr.seen, "{} seen while hidden in frame {}", row.robot, row.frame);
                 continue;
             }
             visible += 1;

@@ -23,9 +23,7 @@ fn demo(extra: &[&str]) -> std::process::Output {
 
 /// Parse `key=value` fields of a dry-run line.
 fn fields(line: &str) -> BTreeMap<&str, &str> {
-    line.split_whitespace()
-        .filter_map(|f| f.split_once('='))
-        .collect()
+    line.split_whitespace().filter_map(|f| f.split_once('=')).collect()
 }
 
 #[test]
@@ -37,10 +35,7 @@ fn dry_run_prints_commands_for_all_twelve_robots_and_stops_them_at_the_end() {
     let mut per_robot: BTreeMap<String, Vec<&str>> = BTreeMap::new();
     for l in &lines {
         let f = fields(l);
-        assert!(
-            f.contains_key("t") && f.contains_key("robot"),
-            "bad line {l}"
-        );
+        assert!(f.contains_key("t") && f.contains_key("robot"), "bad line {l}");
         let t: f64 = f["t"].parse().unwrap();
         assert!(t >= 0.0);
         if l.contains(" stop ") {
@@ -109,13 +104,7 @@ fn json_summary_is_the_last_stdout_line() {
 
 #[test]
 fn a_missing_video_is_exit_2_and_named() {
-    let out = swarmrig(&[
-        "replay",
-        "no/such.avi",
-        "--config",
-        "configs/demo.toml",
-        "--dry-run",
-    ]);
+    let out = swarmrig(&["replay", "no/such.avi", "--config", "configs/demo.toml", "--dry-run"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("no/such.avi"), "{}", stderr(&out));
 }
@@ -141,10 +130,7 @@ fn a_calibration_for_another_resolution_is_refused() {
     ]);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     let err = stderr(&out);
-    assert!(
-        err.contains("1920×1080") && err.contains("1280×720"),
-        "{err}"
-    );
+    assert!(err.contains("1920×1080") && err.contains("1280×720"), "{err}");
     assert!(stdout(&out).is_empty(), "no command sent before the check");
 }
 

@@ -105,30 +105,13 @@ fn impossible_parameters_are_exit_2() {
             vec!["simulate", "clustering", "--robots", "151", "--types", "5"],
             "balanced types",
         ),
+        (vec!["simulate", "clustering", "--dt", "-0.01"], "dt must be positive"),
         (
-            vec!["simulate", "clustering", "--dt", "-0.01"],
-            "dt must be positive",
-        ),
-        (
-            vec![
-                "simulate",
-                "crossroad",
-                "--samples",
-                "0",
-                "--max-steps",
-                "1",
-            ],
+            vec!["simulate", "crossroad", "--samples", "0", "--max-steps", "1"],
             "samples must be at least 1",
         ),
         (
-            vec![
-                "simulate",
-                "crossroad",
-                "--robots",
-                "101",
-                "--max-steps",
-                "1",
-            ],
+            vec!["simulate", "crossroad", "--robots", "101", "--max-steps", "1"],
             "equal teams",
         ),
     ] {

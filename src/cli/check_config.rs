@@ -35,10 +35,7 @@ pub fn summary(s: &Settings) -> String {
     line(format!(
         "camera     {}{}{}",
         s.camera.source,
-        s.camera
-            .size
-            .map(|(w, h)| format!(", {w}×{h}"))
-            .unwrap_or_default(),
+        s.camera.size.map(|(w, h)| format!(", {w}×{h}")).unwrap_or_default(),
         match &s.camera.calibration {
             Some(p) if p.is_file() => format!(", calibration {}", p.display()),
             Some(p) => format!(", calibration {} (missing!)", p.display()),
@@ -55,10 +52,7 @@ pub fn summary(s: &Settings) -> String {
         "controller {:?} at {} Hz, max speed {} m/s, max accel {} m/s²",
         c.kind, c.rate_hz, c.max_speed, c.max_accel
     ));
-    line(format!(
-        "drive      {:?}, offset {} m",
-        s.drive.mapping, s.drive.offset
-    ));
+    line(format!("drive      {:?}, offset {} m", s.drive.mapping, s.drive.offset));
     line(format!(
         "safety     loss {} ms, camera stall {} ms, min separation {} m",
         s.safety.loss_timeout.as_millis(),

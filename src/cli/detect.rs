@@ -54,9 +54,7 @@ struct Entry<'a> {
     detections: &'a [Detection],
 }
 
-const IMAGE_EXTS: &[&str] = &[
-    "png", "jpg", "jpeg", "bmp", "tif", "tiff", "pgm", "ppm", "webp",
-];
+const IMAGE_EXTS: &[&str] = &["png", "jpg", "jpeg", "bmp", "tif", "tiff", "pgm", "ppm", "webp"];
 
 fn is_image(p: &Path) -> bool {
     p.extension()
@@ -64,13 +62,7 @@ fn is_image(p: &Path) -> bool {
         .is_some_and(|e| IMAGE_EXTS.contains(&e.to_ascii_lowercase().as_str()))
 }
 
-fn emit(
-    out: &mut impl Write,
-    format: Format,
-    source: &Path,
-    frame: u64,
-    dets: &[Detection],
-) -> Result<()> {
+fn emit(out: &mut impl Write, format: Format, source: &Path, frame: u64, dets: &[Detection]) -> Result<()> {
     match format {
         Format::Json => {
             let e = Entry {
@@ -81,13 +73,7 @@ fn emit(
             writeln!(out, "{}", serde_json::to_string(&e)?)?;
         }
         Format::Text => {
-            writeln!(
-                out,
-                "{} frame {}: {} tag(s)",
-                source.display(),
-                frame,
-                dets.len()
-            )?;
+            writeln!(out, "{} frame {}: {} tag(s)", source.display(), frame, dets.len())?;
             for d in dets {
                 writeln!(
                     out,
@@ -113,11 +99,7 @@ pub fn run(args: Args) -> Result<()> {
         ..DetectorSettings::default()
     };
     if !args.quad_decimate.is_finite() || args.quad_decimate < 1.0 {
-        return Err(BadInput(format!(
-            "--quad-decimate must be 1 or more, got {}",
-            args.quad_decimate
-        ))
-        .into());
+        return Err(BadInput(format!("--quad-decimate must be 1 or more, got {}", args.quad_decimate)).into());
     }
     let mut detector = TagDetector::new(&settings).map_err(|e| BadInput(e.to_string()))?;
     let stdout = std::io::stdout();
@@ -130,15 +112,12 @@ pub fn run(args: Args) -> Result<()> {
         if is_image(path) {
             let img = imgcodecs::imread(path.as_os_str(), imgcodecs::IMREAD_GRAYSCALE)?;
             if img.empty() {
-                return Err(
-                    BadInput(format!("{}: not an image OpenCV can read", path.display())).into(),
-                );
+                return Err(BadInput(format!("{}: not an image OpenCV can read", path.display())).into());
             }
             let dets = detector.detect(&img)?;
             emit(&mut out, args.format, path, 0, &dets)?;
         } else {
-            let mut src = FrameSource::open_video(path)
-                .with_context(|| format!("reading {}", path.display()))?;
+            let mut src = FrameSource::open_video(path).with_context(|| format!("reading {}", path.display()))?;
             while let Some(frame) = src.next_frame()? {
                 let gray = to_gray(&frame.gray)?;
                 let dets = detector.detect(&gray)?;

@@ -28,11 +28,7 @@ pub enum Command {
 /// Run.
 pub fn run(cmd: Command) -> Result<()> {
     match cmd {
-        Command::Render {
-            scenario,
-            out,
-            preview,
-        } => {
+        Command::Render { scenario, out, preview } => {
             let s = Scenario::load(&scenario)?;
             let started = std::time::Instant::now();
             let bar = if std::io::stderr().is_terminal() {
@@ -41,15 +37,12 @@ pub fn run(cmd: Command) -> Result<()> {
                 indicatif::ProgressBar::hidden()
             };
             bar.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "{msg} [{bar:40}] {pos}/{len} frames ({eta})",
-                )
-                .expect("valid template")
-                .progress_chars("=> "),
+                indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} frames ({eta})")
+                    .expect("valid template")
+                    .progress_chars("=> "),
             );
             bar.set_message(format!("rendering {}", s.name));
-            let report =
-                fixture::render_to_dir_with(&s, &out, preview, &|done, _| bar.set_position(done))?;
+            let report = fixture::render_to_dir_with(&s, &out, preview, &|done, _| bar.set_position(done))?;
             bar.finish_and_clear();
             tracing::info!(
                 frames = report.frames,

@@ -16,11 +16,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 /// Command-line interface.
 #[derive(Debug, Parser)]
-#[command(
-    name = "swarmrig",
-    version,
-    about = "Overhead-camera swarm-robotics lab server"
-)]
+#[command(name = "swarmrig", version, about = "Overhead-camera swarm-robotics lab server")]
 pub struct Cli {
     /// More log output on stderr (-v debug, -vv trace).
     #[arg(short, long, global = true, action = clap::ArgAction::Count)]

@@ -35,8 +35,7 @@ pub fn run_blocking(settings: Settings, opts: SessionOptions, format: Format) ->
             Ok(summary) => print_summary(&summary, format),
             Err(RuntimeError::Aborted { summary, source }) => {
                 print_summary(&summary, format)?;
-                Err(anyhow::Error::new(*source)
-                    .context("session aborted; every robot was sent stop"))
+                Err(anyhow::Error::new(*source).context("session aborted; every robot was sent stop"))
             }
             Err(e) => Err(e.into()),
         }

@@ -75,6 +75,9 @@ pub struct ClusteringArgs {
     /// Pair potential.
     #[arg(long, value_enum, default_value_t = PotentialArg::Ours)]
     pub potential: PotentialArg,
+    /// Side of the initial square (cube), in units of d_AA.
+    #[arg(long, default_value_t = 12.0)]
+    pub spread: f64,
     /// Seed of the first run; run r uses seed + r.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -190,8 +193,7 @@ fn bar(len: u64, msg: String) -> indicatif::ProgressBar {
 fn write_series(dir: &Path, name: &str, s: &Series) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let path = dir.join(name);
-    let mut w =
-        csv::Writer::from_path(&path).with_context(|| format!("writing {}", path.display()))?;
+    let mut w = csv::Writer::from_path(&path).with_context(|| format!("writing {}", path.display()))?;
     let mut header = vec!["step".to_string()];
     header.extend(s.columns.iter().cloned());
     w.write_record(&header)?;
@@ -231,15 +233,7 @@ fn print_report<P: Serialize>(
             );
             println!(
                 "  {:>6} {:>7} {:>11} {:>10} {:>9} {:>10} {:>10} {:>9} {:>9}",
-                "seed",
-                "steps",
-                "segregated",
-                "final_m",
-                "collide",
-                "min_sep",
-                "complete",
-                "at_goal",
-                "margin"
+                "seed", "steps", "segregated", "final_m", "collide", "min_sep", "complete", "at_goal", "margin"
             );
             for r in &runs {
                 let opt = |v: Option<u64>| v.map_or("-".to_string(), |s| s.to_string());
@@ -262,13 +256,7 @@ fn print_report<P: Serialize>(
 }
 
 /// CSV per run, the mean ± sd plot over runs, and snapshots of the first run.
-fn write_outputs(
-    dir: &Path,
-    name: &str,
-    results: &[(RunResult, Series)],
-    title: &str,
-    ylabel: &str,
-) -> Result<()> {
+fn write_outputs(dir: &Path, name: &str, results: &[(RunResult, Series)], title: &str, ylabel: &str) -> Result<()> {
     for (r, s) in results {
         write_series(dir, &format!("{name}-seed{}.csv", r.seed), s)?;
     }
@@ -280,20 +268,10 @@ fn write_outputs(
         .filter(|(c, _)| !navigation || name.starts_with("circle") || c.starts_with("d_"))
         .map(|(label, pts)| plot::Curve {
             label,
-            points: pts
-                .into_iter()
-                .map(|(s, m, sd)| (s as f64, m, sd))
-                .collect(),
+            points: pts.into_iter().map(|(s, m, sd)| (s as f64, m, sd)).collect(),
         })
         .collect();
-    let plotted = plot::curves(
-        &dir.join(name),
-        &format!("{name}: {title}"),
-        "step",
-        ylabel,
-        &curves,
-    )
-    .and_then(|()| {
+    let plotted = plot::curves(&dir.join(name), &format!("{name}: {title}"), "step", ylabel, &curves).and_then(|()| {
         let (_, first) = &results[0];
         plot::snapshot(
             &dir.join(format!("{name}-initial")),
@@ -324,6 +302,7 @@ pub fn run(cmd: Command) -> Result<()> {
                 dims: a.dims,
                 steps: a.steps,
                 dt: a.dt,
+                spread: a.spread,
                 params: SegCluParams {
                     alpha: a.alpha,
                     d_aa: a.d_aa,
@@ -353,13 +332,7 @@ pub fn run(cmd: Command) -> Result<()> {
                 .collect();
             b.finish_and_clear();
             if let Some(dir) = &a.output.out {
-                write_outputs(
-                    dir,
-                    "clustering",
-                    &results,
-                    "M(q, τ) over runs (mean ± 1 sd)",
-                    "M",
-                )?;
+                write_outputs(dir, "clustering", &results, "M(q, τ) over runs (mean ± 1 sd)", "M")?;
             }
             print_report(a.output.format, "clustering", setup, &results)
         }
@@ -367,31 +340,18 @@ pub fn run(cmd: Command) -> Result<()> {
             if a.runs == 0 {
                 return Err(BadInput("--runs must be at least 1".into()).into());
             }
-            let b = bar(
-                a.max_steps * a.runs as u64,
-                format!("crossroad {:?}", a.controller),
-            );
+            let b = bar(a.max_steps * a.runs as u64, format!("crossroad {:?}", a.controller));
             let mut results = Vec::new();
             for r in 0..a.runs {
                 let seed = a.seed + r as u64;
-                let mut setup =
-                    navigation::crossroad(a.robots, a.groups, 20.0, 3.0, seed).map_err(BadInput)?;
+                let mut setup = navigation::crossroad(a.robots, a.groups, 20.0, 3.0, seed).map_err(BadInput)?;
                 setup.max_steps = a.max_steps;
-                results.push(run_nav(
-                    &setup,
-                    a.controller,
-                    a.samples,
-                    &a.params,
-                    seed,
-                    &|s| b.set_position(r as u64 * a.max_steps + s),
-                )?);
+                results.push(run_nav(&setup, a.controller, a.samples, &a.params, seed, &|s| {
+                    b.set_position(r as u64 * a.max_steps + s)
+                })?);
             }
             b.finish_and_clear();
-            let name = format!(
-                "crossroad{}-{}",
-                a.groups,
-                format!("{:?}", a.controller).to_lowercase()
-            );
+            let name = format!("crossroad{}-{}", a.groups, format!("{:?}", a.controller).to_lowercase());
             if let Some(dir) = &a.output.out {
                 write_outputs(
                     dir,
@@ -415,14 +375,9 @@ pub fn run(cmd: Command) -> Result<()> {
             let mut setup = navigation::circle(a.agents);
             setup.max_steps = a.max_steps;
             let b = bar(a.max_steps, format!("circle {:?}", a.controller));
-            let results = vec![run_nav(
-                &setup,
-                a.controller,
-                a.samples,
-                &a.params,
-                a.seed,
-                &|s| b.set_position(s),
-            )?];
+            let results = vec![run_nav(&setup, a.controller, a.samples, &a.params, a.seed, &|s| {
+                b.set_position(s)
+            })?];
             b.finish_and_clear();
             let name = format!("circle-{}", format!("{:?}", a.controller).to_lowercase());
             if let Some(dir) = &a.output.out {
@@ -440,14 +395,9 @@ pub fn run(cmd: Command) -> Result<()> {
 
 /// Apply `NAME=VALUE` overrides to a parameter struct through its serde form;
 /// unknown names and bad values are bad input naming the valid names.
-pub fn apply_params<T: Serialize + serde::de::DeserializeOwned>(
-    base: T,
-    overrides: &[String],
-) -> Result<T, BadInput> {
+pub fn apply_params<T: Serialize + serde::de::DeserializeOwned>(base: T, overrides: &[String]) -> Result<T, BadInput> {
     let mut value = serde_json::to_value(&base).map_err(|e| BadInput(e.to_string()))?;
-    let obj = value
-        .as_object_mut()
-        .expect("parameter structs serialize to objects");
+    let obj = value.as_object_mut().expect("parameter structs serialize to objects");
     let names: Vec<String> = obj.keys().cloned().collect();
     for o in overrides {
         let (k, v) = o
@@ -462,9 +412,7 @@ pub fn apply_params<T: Serialize + serde::de::DeserializeOwned>(
         }
         let parsed = match v.trim() {
             "none" | "null" => serde_json::Value::Null,
-            t => {
-                serde_json::from_str(t).unwrap_or_else(|_| serde_json::Value::String(t.to_string()))
-            }
+            t => serde_json::from_str(t).unwrap_or_else(|_| serde_json::Value::String(t.to_string())),
         };
         obj.insert(k, parsed);
     }
@@ -521,10 +469,9 @@ fn run_nav(
                 params: apply_params(base, overrides)?,
             })
         }
-        ControllerArg::Hierarchical => Box::new(Hierarchical::new(
-            apply_params(HierParams::default(), overrides)?,
-            seed,
-        )),
+        ControllerArg::Hierarchical => {
+            Box::new(Hierarchical::new(apply_params(HierParams::default(), overrides)?, seed))
+        }
     };
     Ok(navigation::run(setup, controller.as_mut(), seed, progress))
 }

@@ -191,8 +191,7 @@ impl<'a> SpanIndex<'a> {
 
     /// Line and column of `path`, or of its nearest ancestor.
     pub fn locate(&self, path: &FieldPath) -> Option<Location> {
-        self.span(path)
-            .map(|s| Location::of_offset(self.text, s.start))
+        self.span(path).map(|s| Location::of_offset(self.text, s.start))
     }
 }
 
@@ -218,8 +217,7 @@ mod tests {
 
     #[test]
     fn locates_nested_fields() {
-        let text =
-            "[arena]\nwidth = 1\n\n[[robots]]\nname = \"a\"\n\n[[robots]]\nname = \"b\"\ntag = 4\n";
+        let text = "[arena]\nwidth = 1\n\n[[robots]]\nname = \"a\"\n\n[[robots]]\nname = \"b\"\ntag = 4\n";
         let idx = SpanIndex::new(text);
         let loc = idx.locate(&FieldPath::parse("robots[1].tag")).unwrap();
         assert_eq!((loc.line, loc.column), (9, 1));

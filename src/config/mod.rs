@@ -74,10 +74,7 @@ pub struct Arena {
 impl Arena {
     /// Whether a point lies inside the arena shrunk by its margin.
     pub fn contains_with_margin(&self, x: f64, y: f64) -> bool {
-        x >= self.margin
-            && y >= self.margin
-            && x <= self.width - self.margin
-            && y <= self.height - self.margin
+        x >= self.margin && y >= self.margin && x <= self.width - self.margin && y <= self.height - self.margin
     }
 }
 

@@ -236,9 +236,7 @@ fn resolve(base: &Path, p: &str) -> PathBuf {
 /// URL (`scheme://`), a V4L2 path (`/dev/…`), a folder of images, or a video.
 pub fn classify_source(value: &toml::Value, base: &Path) -> Result<CameraSource, String> {
     match value {
-        toml::Value::Integer(i) if *i >= 0 && *i <= i32::MAX as i64 => {
-            Ok(CameraSource::Device(*i as i32))
-        }
+        toml::Value::Integer(i) if *i >= 0 && *i <= i32::MAX as i64 => Ok(CameraSource::Device(*i as i32)),
         toml::Value::Integer(i) => Err(format!("device index must be 0 or more, got {i}")),
         toml::Value::String(s) if s.trim().is_empty() => Err("must not be empty".into()),
         toml::Value::String(s) => Ok(if s.contains("://") {
@@ -260,12 +258,7 @@ pub fn classify_source(value: &toml::Value, base: &Path) -> Result<CameraSource,
     }
 }
 
-fn validate_camera(
-    raw: &RawConfig,
-    overrides: &Overrides,
-    base: &Path,
-    r: &mut Report<'_, '_>,
-) -> CameraSettings {
+fn validate_camera(raw: &RawConfig, overrides: &Overrides, base: &Path, r: &mut Report<'_, '_>) -> CameraSettings {
     let c = &raw.camera;
     // Overrides come from the command line, so they resolve against the
     // working directory, not the config's folder.
@@ -316,10 +309,7 @@ fn validate_camera(
 fn validate_detector(raw: &RawConfig, r: &mut Report<'_, '_>) -> DetectorSettings {
     let d = &raw.detector;
     if crate::vision::detect::family_size(&d.family).is_none() {
-        r.add(
-            "detector.family",
-            format!("unknown tag family `{}`", d.family),
-        );
+        r.add("detector.family", format!("unknown tag family `{}`", d.family));
     }
     if !(d.quad_decimate.is_finite() && d.quad_decimate >= 1.0) {
         r.add("detector.quad_decimate", "must be 1 or more");
@@ -332,10 +322,7 @@ fn validate_detector(raw: &RawConfig, r: &mut Report<'_, '_>) -> DetectorSetting
         r.add("detector.bits_corrected", "must be between 0 and 3");
     }
     if d.max_hamming > d.bits_corrected {
-        r.add(
-            "detector.max_hamming",
-            "cannot exceed detector.bits_corrected",
-        );
+        r.add("detector.max_hamming", "cannot exceed detector.bits_corrected");
     }
     r.non_negative("detector.min_decision_margin", d.min_decision_margin);
     DetectorSettings {
@@ -507,13 +494,7 @@ fn validate_robots(raw: &RawConfig, teams: &[Team], r: &mut Report<'_, '_>) -> V
     robots
 }
 
-fn validate_link(
-    l: &RawLink,
-    adapter: Option<&str>,
-    robot: &str,
-    i: usize,
-    r: &mut Report<'_, '_>,
-) -> LinkSpec {
+fn validate_link(l: &RawLink, adapter: Option<&str>, robot: &str, i: usize, r: &mut Report<'_, '_>) -> LinkSpec {
     let at = |f: &str| format!("robots[{i}].link.{f}");
     let kind = match l.kind.parse::<LinkKind>() {
         Ok(k) => k,

@@ -73,8 +73,7 @@ impl SwarmController for Apf {
                     let centre = w.norm().max(1e-9);
                     let rho = (centre - s.radius[i] - s.radius[j]).max(1e-3);
                     if rho < p.influence {
-                        f += w / centre
-                            * (p.repel_gain * (1.0 / rho - 1.0 / p.influence) / (rho * rho));
+                        f += w / centre * (p.repel_gain * (1.0 / rho - 1.0 / p.influence) / (rho * rho));
                     }
                 }
                 admissible(f, s.v[i], p.max_speed, p.max_accel * dt)

@@ -27,10 +27,7 @@ pub fn convex_hull(points: &[Vec2]) -> Vec<Vec2> {
         };
         for &q in iter {
             while hull.len() >= start + 2
-                && cross(
-                    hull[hull.len() - 1] - hull[hull.len() - 2],
-                    q - hull[hull.len() - 2],
-                ) <= 0.0
+                && cross(hull[hull.len() - 1] - hull[hull.len() - 2], q - hull[hull.len() - 2]) <= 0.0
             {
                 hull.pop();
             }
@@ -309,8 +306,7 @@ mod tests {
 
     #[test]
     fn enclosing_disc() {
-        let d = smallest_enclosing_disc(&[v(0.0, 0.0), v(2.0, 0.0), v(1.0, 0.2), v(1.0, -0.3)])
-            .unwrap();
+        let d = smallest_enclosing_disc(&[v(0.0, 0.0), v(2.0, 0.0), v(1.0, 0.2), v(1.0, -0.3)]).unwrap();
         assert!((d.centre - v(1.0, 0.0)).norm() < 1e-9 && (d.radius - 1.0).abs() < 1e-9);
         let d = smallest_enclosing_disc(&[v(0.0, 0.0), v(2.0, 0.0), v(1.0, 2.0)]).unwrap();
         for p in [v(0.0, 0.0), v(2.0, 0.0), v(1.0, 2.0)] {
@@ -320,22 +316,10 @@ mod tests {
 
     #[test]
     fn ray_tests() {
-        assert_eq!(
-            ray_circle(v(0.0, 0.0), v(1.0, 0.0), v(5.0, 0.0), 1.0),
-            Some(4.0)
-        );
-        assert_eq!(
-            ray_circle(v(0.0, 0.0), v(-1.0, 0.0), v(5.0, 0.0), 1.0),
-            None
-        );
-        assert_eq!(
-            ray_circle(v(4.5, 0.0), v(1.0, 0.0), v(5.0, 0.0), 1.0),
-            Some(0.0)
-        );
-        assert_eq!(
-            ray_circle_exit(v(5.0, 0.0), v(1.0, 0.0), v(5.0, 0.0), 1.0),
-            Some(1.0)
-        );
+        assert_eq!(ray_circle(v(0.0, 0.0), v(1.0, 0.0), v(5.0, 0.0), 1.0), Some(4.0));
+        assert_eq!(ray_circle(v(0.0, 0.0), v(-1.0, 0.0), v(5.0, 0.0), 1.0), None);
+        assert_eq!(ray_circle(v(4.5, 0.0), v(1.0, 0.0), v(5.0, 0.0), 1.0), Some(0.0));
+        assert_eq!(ray_circle_exit(v(5.0, 0.0), v(1.0, 0.0), v(5.0, 0.0), 1.0), Some(1.0));
         assert_eq!(
             ray_segment(v(0.0, 0.0), v(1.0, 0.0), v(3.0, -1.0), v(3.0, 1.0)),
             Some(3.0)

@@ -30,14 +30,7 @@ impl Grid {
 
     /// η_i: indices within distance `< radius` of `points[i]`, excluding `i`,
     /// nearest first, at most `max` of them. Appends into `out` (cleared first).
-    pub fn neighbours(
-        &self,
-        points: &[Vec2],
-        i: usize,
-        radius: f64,
-        max: Option<usize>,
-        out: &mut Vec<(f64, usize)>,
-    ) {
+    pub fn neighbours(&self, points: &[Vec2], i: usize, radius: f64, max: Option<usize>, out: &mut Vec<(f64, usize)>) {
         out.clear();
         let p = points[i];
         let (cx, cy) = Self::key(self.cell, p);

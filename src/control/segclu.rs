@@ -103,11 +103,7 @@ pub fn accelerations(s: &Particles, p: &SegCluParams) -> Vec<[f64; 3]> {
                 }
                 let d = [qi[0] - s.q[j][0], qi[1] - s.q[j][1], qi[2] - s.q[j][2]];
                 let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-9);
-                let dij = if s.types[i] == s.types[j] {
-                    p.d_aa
-                } else {
-                    p.d_ab
-                };
+                let dij = if s.types[i] == s.types[j] { p.d_aa } else { p.d_ab };
                 let f = p.force(r, dij) / r;
                 for k in 0..3 {
                     u[k] -= f * d[k];

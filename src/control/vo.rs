@@ -23,9 +23,7 @@
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
-use super::geom::{
-    self, convex_hull, ray_circle, ray_circle_exit, ray_rounded_polygon, smallest_enclosing_disc,
-};
+use super::geom::{self, convex_hull, ray_circle, ray_circle_exit, ray_rounded_polygon, smallest_enclosing_disc};
 use super::grid::Grid;
 use super::swarm::SwarmState;
 use crate::geometry::Vec2;
@@ -52,7 +50,8 @@ pub enum Sampling {
 }
 
 /// Parameters of the sampled update. Defaults are the crossroad values that
-/// kept eq. 4.16 on prototypes (β = 0.3, α = 0.5, ω = 10, 150 samples).
+/// kept eq. 4.16 on prototypes (β = 0.3, α = 0.5, ω = 10, 150 samples), with
+/// the exit scale and side bias chosen by the sweep in docs/results.md.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VoParams {
@@ -84,8 +83,14 @@ pub struct VoParams {
     pub shape: Shape,
     /// Time horizon used to scale the exit-time penalty, seconds.
     pub horizon: f64,
+    /// Inside another team's shape the penalty is `ω · t_exit / (horizon · exit_scale)`.
+    pub exit_scale: f64,
     /// Candidate distribution.
     pub sampling: Sampling,
+    /// Social rule for VGVOs: penalty per unit of passing another team ahead
+    /// on its wrong side (keeping it on the left of the relative motion is
+    /// free), so that teams agree early on which side to pass (0 = off).
+    pub side_bias: f64,
 }
 
 impl VoParams {
@@ -106,7 +111,9 @@ impl VoParams {
             group_obstacles: true,
             shape: Shape::Disc,
             horizon: 10.0,
+            exit_scale: 10.0,
             sampling: Sampling::Admissible,
+            side_bias: 2.0,
         }
     }
 
@@ -116,6 +123,7 @@ impl VoParams {
             alpha: 0.0,
             beta: 0.0,
             group_obstacles: false,
+            side_bias: 0.0,
             ..Self::vgvo()
         }
     }
@@ -132,17 +140,14 @@ impl VoParams {
             ("sensing_radius", self.sensing_radius),
             ("margin", self.margin),
             ("horizon", self.horizon),
+            ("exit_scale", self.exit_scale),
             ("fade_distance", self.fade_distance),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{name} must be positive, got {v}"));
             }
         }
-        for (name, v) in [
-            ("omega", self.omega),
-            ("alpha", self.alpha),
-            ("beta", self.beta),
-        ] {
+        for (name, v) in [("omega", self.omega), ("alpha", self.alpha), ("beta", self.beta)] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{name} must be zero or positive, got {v}"));
             }
@@ -155,11 +160,7 @@ impl VoParams {
 pub fn admissible(v: Vec2, current: Vec2, max_speed: f64, max_dv: f64) -> Vec2 {
     let dv = v - current;
     let n = dv.norm();
-    let mut out = if n > max_dv {
-        current + dv * (max_dv / n)
-    } else {
-        v
-    };
+    let mut out = if n > max_dv { current + dv * (max_dv / n) } else { v };
     let s = out.norm();
     if s > max_speed {
         out *= max_speed / s;
@@ -169,22 +170,21 @@ pub fn admissible(v: Vec2, current: Vec2, max_speed: f64, max_dv: f64) -> Vec2 {
 
 /// A group obstacle built from one other team's neighbours.
 enum Group {
-    Disc {
-        centre: Vec2,
-        radius: f64,
-        velocity: Vec2,
-    },
-    Hull {
-        hull: Vec<Vec2>,
-        grow: f64,
-        velocity: Vec2,
-    },
+    Disc { centre: Vec2, radius: f64, velocity: Vec2 },
+    Hull { hull: Vec<Vec2>, grow: f64, velocity: Vec2 },
 }
 
 impl Group {
     fn velocity(&self) -> Vec2 {
         match self {
             Group::Disc { velocity, .. } | Group::Hull { velocity, .. } => *velocity,
+        }
+    }
+
+    fn centre(&self) -> Vec2 {
+        match self {
+            Group::Disc { centre, .. } => *centre,
+            Group::Hull { hull, .. } => hull.iter().sum::<Vec2>() / hull.len().max(1) as f64,
         }
     }
 
@@ -372,19 +372,11 @@ fn robot_update(
     // Group obstacles of the other teams in η_i.
     let mut groups: Vec<Group> = Vec::new();
     if p.group_obstacles && overlapping.is_empty() {
-        let mut teams: Vec<usize> = near
-            .iter()
-            .map(|x| state.team[x.1])
-            .filter(|&t| t != ti)
-            .collect();
+        let mut teams: Vec<usize> = near.iter().map(|x| state.team[x.1]).filter(|&t| t != ti).collect();
         teams.sort_unstable();
         teams.dedup();
         for team in teams {
-            let members: Vec<usize> = near
-                .iter()
-                .map(|x| x.1)
-                .filter(|&j| state.team[j] == team)
-                .collect();
+            let members: Vec<usize> = near.iter().map(|x| x.1).filter(|&j| state.team[j] == team).collect();
             let pts: Vec<Vec2> = members.iter().map(|&j| state.q[j]).collect();
             let rmax = members.iter().map(|&j| state.radius[j]).fold(0.0, f64::max);
             let grow = (rmax + ri) * p.margin;
@@ -428,12 +420,9 @@ fn robot_update(
     } else {
         vi
     };
-    let candidates =
-        std::iter::once(first)
-            .chain(std::iter::once(second))
-            .chain((0..p.samples).map(|_| {
-                sample_admissible(&mut rng, centre, p.max_speed, reach.min(2.0 * p.max_speed))
-            }));
+    let candidates = std::iter::once(first)
+        .chain(std::iter::once(second))
+        .chain((0..p.samples).map(|_| sample_admissible(&mut rng, centre, p.max_speed, reach.min(2.0 * p.max_speed))));
     for v in candidates {
         let penalty = if !overlapping.is_empty() {
             // Escape: the time to leave every overlap, slowest first.
@@ -441,8 +430,7 @@ fn robot_update(
                 .iter()
                 .map(|&j| {
                     let rel = v * 2.0 - vi - state.v[j];
-                    ray_circle_exit(qi, rel, state.q[j], (ri + state.radius[j]) * p.margin)
-                        .unwrap_or(f64::INFINITY)
+                    ray_circle_exit(qi, rel, state.q[j], (ri + state.radius[j]) * p.margin).unwrap_or(f64::INFINITY)
                 })
                 .fold(0.0, f64::max)
         } else {
@@ -454,12 +442,19 @@ fn robot_update(
             }
             let mut exit_penalty = 0.0;
             for (g, &is_inside) in groups.iter().zip(&inside) {
+                let rel = v - g.velocity();
                 if is_inside {
-                    let te = g
-                        .exit(qi, v - g.velocity())
-                        .unwrap_or(p.horizon)
-                        .min(p.horizon);
-                    exit_penalty += p.omega * te / (p.horizon * p.horizon);
+                    let te = g.exit(qi, rel).unwrap_or(p.horizon).min(p.horizon);
+                    exit_penalty += p.omega * te / (p.horizon * p.exit_scale);
+                } else if p.side_bias > 0.0 {
+                    let to = g.centre() - qi;
+                    let (nr, nt) = (rel.norm(), to.norm());
+                    if nr > 1e-9 && nt > 1e-9 && rel.dot(&to) > 0.0 {
+                        // sin of the angle from the relative motion to the group: < 0 when the
+                        // group would end up on the right, i.e. we would pass it on its wrong side.
+                        let side = geom::cross(rel, to) / (nr * nt);
+                        exit_penalty += p.side_bias * (-side).max(0.0);
+                    }
                 }
             }
             let floor = dist + exit_penalty;
@@ -492,11 +487,7 @@ fn robot_update(
             if beaten {
                 continue;
             }
-            let collision = if t.is_infinite() {
-                0.0
-            } else {
-                p.omega / t.max(1e-9)
-            };
+            let collision = if t.is_infinite() { 0.0 } else { p.omega / t.max(1e-9) };
             collision + floor
         };
         if penalty < best.0 {
@@ -506,5 +497,110 @@ fn robot_update(
     match p.sampling {
         Sampling::Admissible => best.1,
         Sampling::SpeedDisc => admissible(best.1, vi, p.max_speed, max_dv),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(q: &[(f64, f64)], v: &[(f64, f64)], team: &[usize], goal: &[(f64, f64)]) -> SwarmState {
+        SwarmState {
+            q: q.iter().map(|&(x, y)| Vec2::new(x, y)).collect(),
+            v: v.iter().map(|&(x, y)| Vec2::new(x, y)).collect(),
+            team: team.to_vec(),
+            goal: goal.iter().map(|&(x, y)| Vec2::new(x, y)).collect(),
+            radius: vec![0.5; q.len()],
+        }
+    }
+
+    #[test]
+    fn free_robot_takes_its_preferred_velocity_within_limits() {
+        let s = state(&[(0.0, 0.0)], &[(0.0, 0.0)], &[0], &[(10.0, 0.0)]);
+        let p = VoParams::rvo();
+        let v = step(&s, &p, 0.1, 1, 0)[0];
+        // Δv limited to a_max·dt = 0.2, straight at the goal.
+        assert!((v - Vec2::new(0.2, 0.0)).norm() < 1e-9, "{v:?}");
+    }
+
+    #[test]
+    fn head_on_pair_swaps_without_collision() {
+        let mut s = state(
+            &[(-5.0, 0.0), (5.0, 0.0)],
+            &[(0.0, 0.0); 2],
+            &[0, 1],
+            &[(5.0, 0.0), (-5.0, 0.0)],
+        );
+        let p = VoParams::rvo();
+        let mut min_d = f64::INFINITY;
+        for k in 0..300 {
+            let v = step(&s, &p, 0.1, 7, k);
+            for (q, vi) in s.q.iter_mut().zip(&v) {
+                *q += vi * 0.1;
+            }
+            s.v = v;
+            min_d = min_d.min((s.q[0] - s.q[1]).norm());
+        }
+        assert!(min_d >= 1.0, "collided: {min_d}");
+        assert!((s.q[0] - Vec2::new(5.0, 0.0)).norm() < 0.5 && (s.q[1] - Vec2::new(-5.0, 0.0)).norm() < 0.5);
+    }
+
+    #[test]
+    fn overlapping_robots_move_apart() {
+        let s = state(
+            &[(0.0, 0.0), (0.6, 0.0)],
+            &[(0.0, 0.0); 2],
+            &[0, 0],
+            &[(0.0, 0.0), (0.6, 0.0)],
+        );
+        let v = step(&s, &VoParams::rvo(), 0.1, 1, 0);
+        assert!(v[0].x < 0.0 && v[1].x > 0.0, "escape: {v:?}");
+    }
+
+    #[test]
+    fn group_obstacle_blocks_the_way_into_another_team() {
+        // Robot 0 (team 0) heads for a gap in a sparse line of team 1: the RVOs
+        // alone let it through at speed; the VGVO of the line does not.
+        let mut q = vec![(0.0, 1.5)];
+        let mut team = vec![0];
+        for k in -2..=2 {
+            q.push((4.0, k as f64 * 3.0));
+            team.push(1);
+        }
+        let n = q.len();
+        let mut goals = vec![(20.0, 1.5)];
+        goals.extend(q[1..].iter().copied());
+        let s = state(&q, &vec![(0.0, 0.0); n], &team, &goals);
+        let mut s1 = s.clone();
+        s1.v[0] = Vec2::new(1.0, 0.0);
+        let with = step(&s1, &VoParams::vgvo(), 0.1, 3, 0)[0];
+        let without = step(
+            &s1,
+            &VoParams {
+                group_obstacles: false,
+                ..VoParams::vgvo()
+            },
+            0.1,
+            3,
+            0,
+        )[0];
+        assert!(
+            (without - Vec2::new(1.0, 0.0)).norm() < 0.05,
+            "RVO keeps going: {without:?}"
+        );
+        assert!(with.x < without.x - 0.05, "VGVO {with:?} vs RVO {without:?}");
+    }
+
+    #[test]
+    fn same_seed_same_velocities() {
+        let s = state(
+            &[(0.0, 0.0), (1.5, 0.2)],
+            &[(0.3, 0.0), (-0.3, 0.0)],
+            &[0, 1],
+            &[(5.0, 0.0), (-5.0, 0.0)],
+        );
+        let p = VoParams::vgvo();
+        assert_eq!(step(&s, &p, 0.1, 5, 3), step(&s, &p, 0.1, 5, 3));
+        assert!(VoParams { samples: 0, ..p }.check().is_err());
     }
 }

@@ -46,13 +46,7 @@ pub struct DflState {
 }
 
 /// One step of dynamic feedback linearisation; returns (v, ω).
-pub fn dfl_step(
-    state: &mut DflState,
-    pose: Pose2,
-    vd: Vec2,
-    dt: f64,
-    s: &DriveSettings,
-) -> (f64, f64) {
+pub fn dfl_step(state: &mut DflState, pose: Pose2, vd: Vec2, dt: f64, s: &DriveSettings) -> (f64, f64) {
     let ad = match state.last_vd {
         Some(prev) if dt > 0.0 => (vd - prev) / dt,
         _ => Vec2::zeros(),
@@ -142,11 +136,7 @@ mod tests {
     /// Integrate a unicycle exactly over dt.
     fn integrate(p: Pose2, v: f64, w: f64, dt: f64) -> Pose2 {
         if w.abs() < 1e-9 {
-            Pose2::new(
-                p.x + v * dt * p.theta.cos(),
-                p.y + v * dt * p.theta.sin(),
-                p.theta,
-            )
+            Pose2::new(p.x + v * dt * p.theta.cos(), p.y + v * dt * p.theta.sin(), p.theta)
         } else {
             let th = p.theta + w * dt;
             Pose2::new(

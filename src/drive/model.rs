@@ -18,9 +18,7 @@ impl FromStr for ModelKind {
         match s {
             "epuck1" | "e-puck1" | "epuck" => Ok(ModelKind::Epuck1),
             "epuck2" | "e-puck2" => Ok(ModelKind::Epuck2),
-            other => Err(format!(
-                "unknown robot model `{other}`; expected epuck1 or epuck2"
-            )),
+            other => Err(format!("unknown robot model `{other}`; expected epuck1 or epuck2")),
         }
     }
 }

@@ -86,8 +86,8 @@ impl FromStr for Protocol {
             "nus-line" => Protocol::NusLine,
             other => {
                 return Err(format!(
-                "unknown protocol `{other}`; expected epuck1-ascii, epuck1-binary, epuck2 or nus-line"
-            ))
+                    "unknown protocol `{other}`; expected epuck1-ascii, epuck1-binary, epuck2 or nus-line"
+                ))
             }
         })
     }
@@ -100,9 +100,7 @@ pub struct MacAddress(pub [u8; 6]);
 impl FromStr for MacAddress {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || {
-            format!("malformed MAC address `{s}`; expected six hex pairs like 10:00:E8:AD:77:31")
-        };
+        let bad = || format!("malformed MAC address `{s}`; expected six hex pairs like 10:00:E8:AD:77:31");
         let parts: Vec<_> = s.split(':').collect();
         if parts.len() != 6 {
             return Err(bad());

@@ -81,12 +81,7 @@ impl ControlLoop {
 
     /// Decide every robot's command at tick time `t`, given the latest tracks
     /// and the capture time of the newest frame.
-    pub fn tick(
-        &mut self,
-        t: Duration,
-        tracks: &[Track],
-        last_frame: Option<Duration>,
-    ) -> TickOutput {
+    pub fn tick(&mut self, t: Duration, tracks: &[Track], last_frame: Option<Duration>) -> TickOutput {
         let n = self.teams.len();
         let mut stop: Vec<Option<StopReason>> = vec![None; n];
         let stalled = match last_frame {
@@ -142,9 +137,7 @@ impl ControlLoop {
                 }
                 let s = &states[i];
                 let goal = self.goals[s.team];
-                if (goal.position - s.pose.position()).norm() <= goal.radius
-                    && velocities[i].norm() < 1e-9
-                {
+                if (goal.position - s.pose.position()).norm() <= goal.radius && velocities[i].norm() < 1e-9 {
                     self.drive.reset(i);
                     return Command::Stop(StopReason::AtGoal);
                 }

@@ -84,17 +84,12 @@ impl RuntimeError {
 }
 
 /// Open one link per robot, as configured (after `links.force`).
-pub fn open_links(
-    settings: &Settings,
-    sink: &dry_run::Sink,
-) -> Result<Vec<Box<dyn Link>>, RuntimeError> {
+pub fn open_links(settings: &Settings, sink: &dry_run::Sink) -> Result<Vec<Box<dyn Link>>, RuntimeError> {
     (0..settings.robots.len())
         .map(|i| {
             let robot = &settings.robots[i];
             match settings.effective_link(i) {
-                LinkSpec::DryRun => Ok(
-                    Box::new(dry_run::DryRunLink::new(&robot.name, sink.clone())) as Box<dyn Link>,
-                ),
+                LinkSpec::DryRun => Ok(Box::new(dry_run::DryRunLink::new(&robot.name, sink.clone())) as Box<dyn Link>),
                 other => Err(RuntimeError::LinkUnavailable {
                     robot: robot.name.clone(),
                     kind: other.kind().as_str(),

@@ -66,11 +66,7 @@ struct Started {
 
 /// Open the camera and calibration, check they agree, and start the vision thread.
 fn start_vision(settings: &Settings) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
-    let calib_path: PathBuf = settings
-        .camera
-        .calibration
-        .clone()
-        .ok_or(RuntimeError::NoCalibration)?;
+    let calib_path: PathBuf = settings.camera.calibration.clone().ok_or(RuntimeError::NoCalibration)?;
     let calib = Calibration::load(&calib_path)?;
     let source = FrameSource::open(&settings.camera.source, settings.camera.fps)?;
     if let Some((w, h)) = source.size() {
@@ -161,10 +157,7 @@ impl Books {
         let summary = Summary {
             source,
             controller: controller.to_string(),
-            robots: names
-                .iter()
-                .map(|n| (n.clone(), RobotSummary::default()))
-                .collect(),
+            robots: names.iter().map(|n| (n.clone(), RobotSummary::default())).collect(),
             ..Default::default()
         };
         let n = names.len();
@@ -234,21 +227,10 @@ impl Books {
 }
 
 /// Send one command to every robot's link; a failing link is logged, never fatal.
-async fn send_all(
-    links: &mut [Box<dyn Link>],
-    books: &mut Books,
-    t: Duration,
-    commands: &[Command],
-) {
+async fn send_all(links: &mut [Box<dyn Link>], books: &mut Books, t: Duration, commands: &[Command]) {
     for (i, (link, command)) in links.iter_mut().zip(commands).enumerate() {
         books.record(i, command);
-        if let Err(e) = link
-            .send(Outgoing {
-                t,
-                command: *command,
-            })
-            .await
-        {
+        if let Err(e) = link.send(Outgoing { t, command: *command }).await {
             tracing::error!(robot = link.robot(), error = %e, "link send failed");
         }
     }

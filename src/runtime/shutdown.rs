@@ -114,9 +114,7 @@ pub fn spawn_signal_listener(trigger: broadcast::Sender<ShutdownKind>) {
             wait_for_signal().await;
             count += 1;
             let kind = if count == 1 {
-                tracing::warn!(
-                    "signal received: stopping robots and shutting down (repeat to skip waiting)"
-                );
+                tracing::warn!("signal received: stopping robots and shutting down (repeat to skip waiting)");
                 ShutdownKind::Graceful
             } else {
                 tracing::warn!("second signal: shutting down immediately");

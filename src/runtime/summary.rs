@@ -79,20 +79,11 @@ pub struct Summary {
 
 impl fmt::Display for Summary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(
-            f,
-            "session summary ({}, controller {})",
-            self.source, self.controller
-        )?;
+        writeln!(f, "session summary ({}, controller {})", self.source, self.controller)?;
         writeln!(
             f,
             "  frames: {} processed, {} dropped, {} corrupt; {} ticks over {:.2} s; ended by {}",
-            self.frames,
-            self.frames_dropped,
-            self.frames_corrupt,
-            self.ticks,
-            self.duration_s,
-            self.ended_by
+            self.frames, self.frames_dropped, self.frames_corrupt, self.ticks, self.duration_s, self.ended_by
         )?;
         writeln!(
             f,
@@ -102,11 +93,7 @@ impl fmt::Display for Summary {
         if self.safety_stops.is_empty() {
             writeln!(f, "  safety stops: none")?;
         } else {
-            let parts: Vec<_> = self
-                .safety_stops
-                .iter()
-                .map(|(k, v)| format!("{k} {v}"))
-                .collect();
+            let parts: Vec<_> = self.safety_stops.iter().map(|(k, v)| format!("{k} {v}")).collect();
             writeln!(f, "  safety stops: {}", parts.join(", "))?;
         }
         writeln!(
@@ -132,10 +119,7 @@ mod tests {
     #[test]
     fn percentiles_by_nearest_rank() {
         let l = Latency::from_samples((1..=100).map(f64::from).collect());
-        assert_eq!(
-            (l.p50_ms, l.p99_ms, l.max_ms, l.count),
-            (50.0, 99.0, 100.0, 100)
-        );
+        assert_eq!((l.p50_ms, l.p99_ms, l.max_ms, l.count), (50.0, 99.0, 100.0, 100));
         assert_eq!(Latency::from_samples(vec![]), Latency::default());
     }
 }

@@ -64,6 +64,9 @@ impl ClusteringSetup {
         if !(self.dt.is_finite() && self.dt > 0.0) {
             return Err(format!("dt must be positive, got {}", self.dt));
         }
+        if !(self.spread.is_finite() && self.spread > 0.0) {
+            return Err(format!("spread must be positive, got {}", self.spread));
+        }
         if self.metric_every == 0 {
             return Err("metric_every must be at least 1".into());
         }
@@ -99,7 +102,7 @@ fn planar(s: &Particles) -> Vec<Vec2> {
 pub fn run(setup: &ClusteringSetup, seed: u64) -> (RunResult, Series) {
     let mut s = setup.initial(seed);
     let mut series = Series {
-        columns: vec!["m".into()],
+        columns: vec![if setup.dims == 2 { "m" } else { "intersecting_pairs" }.into()],
         initial: planar(&s),
         teams: s.types.clone(),
         ..Default::default()
@@ -109,8 +112,13 @@ pub fn run(setup: &ClusteringSetup, seed: u64) -> (RunResult, Series) {
     let mut last_m = None;
     for step in 0..=setup.steps {
         if step % setup.metric_every == 0 || step == setup.steps {
-            if setup.dims == 2 {
-                let m = hull_overlap(&planar(&s), &s.types, setup.types);
+            {
+                // 2D: M of eq. 3.15; 3D: ordered type pairs whose hulls intersect (see hull3).
+                let m = if setup.dims == 2 {
+                    hull_overlap(&planar(&s), &s.types, setup.types)
+                } else {
+                    super::hull3::intersecting_pairs(&s.q, &s.types, setup.types) as f64
+                };
                 series.rows.push((step, vec![m]));
                 if m <= 1e-9 {
                     zero_since.get_or_insert(step);
@@ -129,7 +137,7 @@ pub fn run(setup: &ClusteringSetup, seed: u64) -> (RunResult, Series) {
     let result = RunResult {
         seed,
         steps: setup.steps,
-        segregated: (setup.dims == 2).then_some(zero_since.is_some()),
+        segregated: Some(zero_since.is_some()),
         final_m: last_m,
         collisions: u64::from(min_sep < 1e-6),
         min_separation: min_sep,
@@ -145,10 +153,7 @@ fn min_distance(s: &Particles) -> f64 {
     let mut m = f64::INFINITY;
     for i in 0..s.q.len() {
         for j in i + 1..s.q.len() {
-            let d: f64 = (0..3)
-                .map(|k| (s.q[i][k] - s.q[j][k]).powi(2))
-                .sum::<f64>()
-                .sqrt();
+            let d: f64 = (0..3).map(|k| (s.q[i][k] - s.q[j][k]).powi(2)).sum::<f64>().sqrt();
             m = m.min(d);
         }
     }
@@ -172,11 +177,6 @@ mod tests {
         assert_eq!(a, b);
         assert_eq!(a.segregated, Some(true), "{a:?}");
         assert!(a.min_separation > 0.3);
-        assert!(ClusteringSetup {
-            robots: 31,
-            ..setup
-        }
-        .check()
-        .is_err());
+        assert!(ClusteringSetup { robots: 31, ..setup }.check().is_err());
     }
 }

@@ -132,11 +132,7 @@ mod tests {
 
     #[test]
     fn contacts_and_separation() {
-        let q = [
-            Vec2::new(0.0, 0.0),
-            Vec2::new(0.9, 0.0),
-            Vec2::new(5.0, 0.0),
-        ];
+        let q = [Vec2::new(0.0, 0.0), Vec2::new(0.9, 0.0), Vec2::new(5.0, 0.0)];
         let (pairs, min) = contacts(&q, &[0.5, 0.5, 0.5], 2.0);
         assert_eq!(pairs, vec![(0, 1)]);
         assert!((min - 0.9).abs() < 1e-12);

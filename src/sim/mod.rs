@@ -3,6 +3,7 @@
 //! same seed gives the same result.
 
 pub mod clustering;
+pub mod hull3;
 pub mod metrics;
 pub mod navigation;
 pub mod plot;
@@ -18,7 +19,8 @@ pub struct RunResult {
     pub steps: u64,
     /// Clustering: M reached 0 and stayed; navigation: eq. 4.16 held at every step.
     pub segregated: Option<bool>,
-    /// M at the end (2D clustering and navigation).
+    /// M at the end (2D clustering and navigation); 3D clustering: the
+    /// number of ordered type pairs whose convex hulls intersect.
     pub final_m: Option<f64>,
     /// Distinct contact events (pairs closer than the sum of their radii).
     pub collisions: u64,
@@ -74,8 +76,7 @@ pub fn series_mean_std(series: &[&Series]) -> Vec<(String, ColumnStats)> {
             let pts = by_step
                 .iter()
                 .filter_map(|(step, rows)| {
-                    MeanStd::of(rows.iter().filter_map(|r| r.get(c).copied()))
-                        .map(|m| (*step, m.mean, m.std))
+                    MeanStd::of(rows.iter().filter_map(|r| r.get(c).copied())).map(|m| (*step, m.mean, m.std))
                 })
                 .collect();
             (name.clone(), pts)
@@ -102,10 +103,7 @@ impl MeanStd {
         let n = v.len() as f64;
         let mean = v.iter().sum::<f64>() / n;
         let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
-        Some(Self {
-            mean,
-            std: var.sqrt(),
-        })
+        Some(Self { mean, std: var.sqrt() })
     }
 }
 
@@ -151,19 +149,12 @@ impl Aggregate {
         Self {
             series,
             runs: runs.len(),
-            fraction_segregated: runs.iter().filter(|r| r.segregated == Some(true)).count() as f64
-                / n,
+            fraction_segregated: runs.iter().filter(|r| r.segregated == Some(true)).count() as f64 / n,
             final_m: MeanStd::of(runs.iter().filter_map(|r| r.final_m)),
             collisions: MeanStd::of(runs.iter().map(|r| r.collisions as f64)),
             min_separation: MeanStd::of(runs.iter().map(|r| r.min_separation)),
-            completion_step: MeanStd::of(
-                runs.iter()
-                    .filter_map(|r| r.completion_step.map(|s| s as f64)),
-            ),
-            all_at_goal_step: MeanStd::of(
-                runs.iter()
-                    .filter_map(|r| r.all_at_goal_step.map(|s| s as f64)),
-            ),
+            completion_step: MeanStd::of(runs.iter().filter_map(|r| r.completion_step.map(|s| s as f64))),
+            all_at_goal_step: MeanStd::of(runs.iter().filter_map(|r| r.all_at_goal_step.map(|s| s as f64))),
         }
     }
 }

@@ -30,20 +30,12 @@ pub struct NavSetup {
 /// Crossroad: `groups` teams (2 or 4) of `robots / groups`, normally
 /// distributed around their start at distance `distance` from the centre,
 /// swapping to the opposite side. Radius 0.5; robots start without overlap.
-pub fn crossroad(
-    robots: usize,
-    groups: usize,
-    distance: f64,
-    sigma: f64,
-    seed: u64,
-) -> Result<NavSetup, String> {
+pub fn crossroad(robots: usize, groups: usize, distance: f64, sigma: f64, seed: u64) -> Result<NavSetup, String> {
     if groups != 2 && groups != 4 {
         return Err(format!("groups must be 2 or 4, got {groups}"));
     }
     if robots == 0 || !robots.is_multiple_of(groups) {
-        return Err(format!(
-            "{robots} robots cannot be split into {groups} equal teams"
-        ));
+        return Err(format!("{robots} robots cannot be split into {groups} equal teams"));
     }
     let radius = 0.5;
     let per = robots / groups;
@@ -233,9 +225,7 @@ pub fn run(
         completion_step: completion,
         all_at_goal_step: at_goal,
         min_kumar_margin: setup.team_metrics.then_some(min_margin),
-        final_at_goal: Some(
-            (0..s.len()).filter(|&i| arrived(setup, &s, i)).count() as f64 / s.len().max(1) as f64,
-        ),
+        final_at_goal: Some((0..s.len()).filter(|&i| arrived(setup, &s, i)).count() as f64 / s.len().max(1) as f64),
     };
     (result, series)
 }

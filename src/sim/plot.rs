@@ -126,16 +126,10 @@ fn draw_curves<DB: DrawingBackend>(
             ))
             .map_err(|e| err(path, e))?
             .label(c.label.clone())
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-            });
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
         if has_band {
             for sign in [-1.0, 1.0] {
-                let pts: Vec<(f64, f64)> = c
-                    .points
-                    .iter()
-                    .map(|p| (p.0, (p.1 + sign * p.2).max(0.0)))
-                    .collect();
+                let pts: Vec<(f64, f64)> = c.points.iter().map(|p| (p.0, (p.1 + sign * p.2).max(0.0))).collect();
                 chart
                     .draw_series(DashedLineSeries::new(pts, 6, 4, colour.stroke_width(1)))
                     .map_err(|e| err(path, e))?;
@@ -153,13 +147,7 @@ fn draw_curves<DB: DrawingBackend>(
 }
 
 /// Line plot with optional ±σ bands, written as `stem.svg` and `stem.png`.
-pub fn curves(
-    stem: &Path,
-    title: &str,
-    xlabel: &str,
-    ylabel: &str,
-    curves: &[Curve],
-) -> Result<(), PlotError> {
+pub fn curves(stem: &Path, title: &str, xlabel: &str, ylabel: &str, curves: &[Curve]) -> Result<(), PlotError> {
     ensure_font()?;
     let svg = stem.with_extension("svg");
     draw_curves(
@@ -204,10 +192,7 @@ fn draw_snapshot<DB: DrawingBackend>(
         .margin(10)
         .x_label_area_size(30)
         .y_label_area_size(40)
-        .build_cartesian_2d(
-            cx - side / 2.0..cx + side / 2.0,
-            cy - side / 2.0..cy + side / 2.0,
-        )
+        .build_cartesian_2d(cx - side / 2.0..cx + side / 2.0, cy - side / 2.0..cy + side / 2.0)
         .map_err(|e| err(path, e))?;
     chart
         .configure_mesh()

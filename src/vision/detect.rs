@@ -120,10 +120,8 @@ impl TagDetector {
         }
         let reuse = matches!(&self.buffer, Some(b) if b.width() == w && b.height() == h);
         if !reuse {
-            self.buffer = Some(
-                apriltag::Image::zeros_with_stride(w, h, w)
-                    .map_err(|e| DetectError::AprilTag(e.to_string()))?,
-            );
+            self.buffer =
+                Some(apriltag::Image::zeros_with_stride(w, h, w).map_err(|e| DetectError::AprilTag(e.to_string()))?);
         }
         let img = self.buffer.as_mut().expect("buffer just set");
         let stride = img.stride();
@@ -137,9 +135,7 @@ impl TagDetector {
         let found = self.detector.detect(img);
         Ok(found
             .into_iter()
-            .filter(|d| {
-                d.hamming() as u32 <= self.max_hamming && d.decision_margin() >= self.min_margin
-            })
+            .filter(|d| d.hamming() as u32 <= self.max_hamming && d.decision_margin() >= self.min_margin)
             .map(|d| {
                 let c = d.center();
                 let k = d.corners();
@@ -183,16 +179,10 @@ pub fn tag_bitmap(family: &str, id: u32) -> Result<Vec<Vec<bool>>, DetectError> 
         if id >= (*fam).ncodes {
             let n = (*fam).ncodes;
             destroy(fam);
-            return Err(DetectError::AprilTag(format!(
-                "{family} has ids 0..{n}, not {id}"
-            )));
+            return Err(DetectError::AprilTag(format!("{family} has ids 0..{n}, not {id}")));
         }
         let im = sys::apriltag_to_image(fam, id as i32);
-        let (w, h, stride) = (
-            (*im).width as usize,
-            (*im).height as usize,
-            (*im).stride as usize,
-        );
+        let (w, h, stride) = ((*im).width as usize, (*im).height as usize, (*im).stride as usize);
         let buf = std::slice::from_raw_parts((*im).buf, stride * h);
         let bits = (0..h)
             .map(|y| (0..w).map(|x| buf[y * stride + x] > 127).collect())
@@ -223,10 +213,7 @@ mod tests {
         assert_eq!(b.len(), 10);
         assert!(b[0].iter().all(|&w| w), "outer ring is white");
         assert!(b[1][1..9].iter().all(|&w| !w), "inner ring is black");
-        assert_ne!(
-            tag_bitmap("tag36h11", 0).unwrap(),
-            tag_bitmap("tag36h11", 1).unwrap()
-        );
+        assert_ne!(tag_bitmap("tag36h11", 0).unwrap(), tag_bitmap("tag36h11", 1).unwrap());
         assert!(tag_bitmap("tag36h11", 587).is_err());
     }
 }

@@ -56,11 +56,7 @@ pub struct Vision {
 
 impl Vision {
     /// Build the stage from validated settings and a calibration with a floor pose.
-    pub fn new(
-        settings: &Settings,
-        calib: Calibration,
-        calib_path: &std::path::Path,
-    ) -> Result<Self, VisionError> {
+    pub fn new(settings: &Settings, calib: Calibration, calib_path: &std::path::Path) -> Result<Self, VisionError> {
         let pose = calib.require_pose(calib_path)?;
         let tags: Vec<u32> = settings.robots.iter().map(|r| r.tag).collect();
         let offsets: Vec<f64> = settings.robots.iter().map(|r| r.heading_offset).collect();
@@ -68,11 +64,7 @@ impl Vision {
         Ok(Self {
             detector: TagDetector::new(&settings.detector)?,
             tracker: Tracker::new(&tags, &offsets, &refs, settings.safety.loss_timeout),
-            heights: settings
-                .robots
-                .iter()
-                .map(|r| (r.tag, r.marker_height))
-                .collect(),
+            heights: settings.robots.iter().map(|r| (r.tag, r.marker_height)).collect(),
             localizer: Localizer::new(calib, pose),
         })
     }

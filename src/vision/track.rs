@@ -58,12 +58,7 @@ pub struct Tracker {
 impl Tracker {
     /// A tracker for robots carrying `tags` (index = robot), with heading offsets
     /// in radians and tags to ignore silently (reference markers).
-    pub fn new(
-        tags: &[u32],
-        heading_offsets: &[f64],
-        reference_tags: &[u32],
-        loss_timeout: Duration,
-    ) -> Self {
+    pub fn new(tags: &[u32], heading_offsets: &[f64], reference_tags: &[u32], loss_timeout: Duration) -> Self {
         Self {
             by_tag: tags.iter().enumerate().map(|(i, &t)| (t, i)).collect(),
             heading_offsets: heading_offsets.to_vec(),
@@ -95,10 +90,7 @@ impl Tracker {
             }
             let Some(&robot) = self.by_tag.get(&m.tag) else {
                 if self.ignored.insert(m.tag) {
-                    tracing::info!(
-                        tag = m.tag,
-                        "tag belongs to no robot; ignoring it from now on"
-                    );
+                    tracing::info!(tag = m.tag, "tag belongs to no robot; ignoring it from now on");
                     events.unknown_tags.push(m.tag);
                 }
                 continue;
@@ -143,11 +135,7 @@ impl Tracker {
                         seen: seen_now[robot],
                         age: Some(age),
                         lost: age > self.loss_timeout,
-                        velocity: if seen_now[robot] {
-                            s.velocity
-                        } else {
-                            Vec2::zeros()
-                        },
+                        velocity: if seen_now[robot] { s.velocity } else { Vec2::zeros() },
                     }
                 }
             })
@@ -174,10 +162,7 @@ mod tests {
         let mut tr = Tracker::new(&[3, 4], &[0.0, 0.1], &[20], Duration::from_millis(250));
         let (t, _) = tr.step(Duration::ZERO, &[marker(3, 1.0), marker(4, 2.0)]);
         assert!(t.iter().all(|t| t.seen && !t.lost));
-        assert!(
-            (t[1].pose.unwrap().theta - 0.1).abs() < 1e-12,
-            "heading offset applied"
-        );
+        assert!((t[1].pose.unwrap().theta - 0.1).abs() < 1e-12, "heading offset applied");
         let (t, _) = tr.step(Duration::from_millis(200), &[marker(3, 1.01)]);
         assert!(!t[1].seen && !t[1].lost);
         assert_eq!(t[1].age, Some(Duration::from_millis(200)));
@@ -192,12 +177,7 @@ mod tests {
         let mut tr = Tracker::new(&[3], &[0.0], &[20], Duration::from_millis(250));
         let (t, ev) = tr.step(
             Duration::ZERO,
-            &[
-                marker(3, 1.0),
-                marker(3, 1.5),
-                marker(9, 0.1),
-                marker(20, 0.2),
-            ],
+            &[marker(3, 1.0), marker(3, 1.5), marker(9, 0.1), marker(20, 0.2)],
         );
         assert_eq!(ev.duplicate_tags, vec![3]);
         assert_eq!(ev.unknown_tags, vec![9]);
