@@ -5,7 +5,8 @@
 //!   reported with the VGVO/RVO ratio measured in the same run.
 //! - The clustering experiment: 100 runs × 150 robots × 10,000 steps (target < 60 s on 2 cores).
 //!
-//! `SWARMRIG_BENCH_QUICK=1` shortens everything (for smoke runs).
+//! Without `--bench` (as `cargo test --all-targets` runs it), or with
+//! `SWARMRIG_BENCH_QUICK=1`, everything is shortened to a smoke run.
 
 use std::time::Instant;
 
@@ -41,7 +42,10 @@ fn agent_steps_per_s(n: usize, params: VoParams, steps: u64) -> f64 {
 }
 
 fn main() {
-    let quick = std::env::var_os("SWARMRIG_BENCH_QUICK").is_some();
+    let quick = std::env::var_os("SWARMRIG_BENCH_QUICK").is_some() || !std::env::args().any(|a| a == "--bench");
+    if quick {
+        println!("smoke run (figures are not meaningful; use `cargo bench --bench controllers`)");
+    }
     println!("threads: {}", rayon::current_num_threads());
     println!(
         "{:>8} {:>16} {:>16} {:>10}",

@@ -95,6 +95,29 @@ fn small_crossroad_with_vgvo_keeps_teams_apart() {
 }
 
 #[test]
+fn clustering_in_3d_reports_intersecting_hull_pairs() {
+    let v = json(&[
+        "simulate",
+        "clustering",
+        "--robots",
+        "24",
+        "--types",
+        "3",
+        "--dims",
+        "3",
+        "--steps",
+        "3000",
+        "--format",
+        "json",
+    ]);
+    let r = &v["runs"][0];
+    assert_eq!(r["segregated"], true, "{r}");
+    assert_eq!(r["final_m"], 0.0, "no intersecting hull pairs at the end: {r}");
+    let first = &v["aggregate"]["series"]["intersecting_pairs"][0];
+    assert_eq!(first[1], 6.0, "uniform start: all 3·2 ordered pairs intersect: {first}");
+}
+
+#[test]
 fn impossible_parameters_are_exit_2() {
     for (args, needle) in [
         (

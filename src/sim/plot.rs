@@ -55,8 +55,8 @@ fn ensure_font() -> Result<(), PlotError> {
     }
 }
 
-/// Team colours (tab10).
-pub const PALETTE: [RGBColor; 10] = [
+/// Team colours (tab20 order: the ten tab10 hues, then their light variants).
+pub const PALETTE: [RGBColor; 20] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(44, 160, 44),
@@ -67,6 +67,16 @@ pub const PALETTE: [RGBColor; 10] = [
     RGBColor(127, 127, 127),
     RGBColor(188, 189, 34),
     RGBColor(23, 190, 207),
+    RGBColor(174, 199, 232),
+    RGBColor(255, 152, 150),
+    RGBColor(152, 223, 138),
+    RGBColor(255, 187, 120),
+    RGBColor(197, 176, 213),
+    RGBColor(196, 156, 148),
+    RGBColor(247, 182, 210),
+    RGBColor(199, 199, 199),
+    RGBColor(219, 219, 141),
+    RGBColor(158, 218, 229),
 ];
 
 /// A named curve of (x, y) points with an optional band (y − e, y + e).
