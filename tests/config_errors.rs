@@ -182,3 +182,28 @@ fn a_missing_file_is_exit_2_and_named() {
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("no/such/lab.toml"), "{}", stderr(&out));
 }
+
+#[test]
+fn swarm_controllers_take_params_and_reject_unknown_ones() {
+    let text = base().replace(
+        "kind = \"go-to-goal\"",
+        "kind = \"vgvo\"\nparams = { omega = 5.0, shape = \"convex-hull\", max_neighbours = 8 }",
+    );
+    let (code, err) = check(&text);
+    assert_eq!(code, 0, "{err}");
+
+    let text = base().replace("kind = \"go-to-goal\"", "kind = \"vgvo\"\nparams = { omgea = 5.0 }");
+    let (code, err) = check(&text);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("controller.params.omgea: unknown parameter"), "{err}");
+
+    let text = base().replace("kind = \"go-to-goal\"", "kind = \"vgvo\"\nparams = { samples = 0 }");
+    let (code, err) = check(&text);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("samples must be at least 1"), "{err}");
+
+    let text = base().replace("kind = \"go-to-goal\"", "kind = \"teleport\"");
+    let (code, err) = check(&text);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("controller.kind: unknown controller `teleport`"), "{err}");
+}

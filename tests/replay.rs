@@ -150,3 +150,22 @@ fn a_corrupt_video_is_an_error_not_a_hang() {
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(stderr(&out).contains("bad.avi"), "{}", stderr(&out));
 }
+
+#[test]
+fn every_swarm_controller_drives_the_rig_in_replay() {
+    for c in ["vgvo", "rvo", "apf", "hierarchical"] {
+        let out = demo(&["--controller", c, "--format", "json"]);
+        assert!(out.status.success(), "{c}: {}", stderr(&out));
+        let text = stdout(&out);
+        let v: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+        assert_eq!(v["controller"], c);
+        for (name, r) in v["robots"].as_object().unwrap() {
+            assert!(r["commands"].as_u64().unwrap() > 20, "{c}: {name} barely driven: {r}");
+        }
+        // Commands stay within the e-puck's wheel limit.
+        for l in text.lines().filter(|l| l.contains(" left=")) {
+            let f = fields(l);
+            assert!(f["left"].parse::<i32>().unwrap().abs() <= 1000, "{l}");
+        }
+    }
+}

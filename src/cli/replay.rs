@@ -31,6 +31,9 @@ pub struct Args {
     /// Drive simulated robots.
     #[arg(long)]
     pub sim: bool,
+    /// Controller, overriding `controller.kind` (go-to-goal, vgvo, rvo, apf, hierarchical).
+    #[arg(long)]
+    pub controller: Option<String>,
     /// Summary format (text on stderr, or JSON as the last stdout line).
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
@@ -51,6 +54,7 @@ pub fn parse_speed(s: &str) -> Result<Speed, String> {
 pub fn run(args: Args) -> Result<()> {
     let mut overrides = Overrides {
         calibration: args.calibration.clone(),
+        controller: args.controller.clone(),
         ..Default::default()
     };
     if let Some(v) = &args.video {

@@ -19,6 +19,9 @@ pub struct Args {
     /// Print commands instead of transmitting them.
     #[arg(long)]
     pub dry_run: bool,
+    /// Controller, overriding `controller.kind` (go-to-goal, vgvo, rvo, apf, hierarchical).
+    #[arg(long)]
+    pub controller: Option<String>,
     /// Summary format.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
@@ -28,6 +31,7 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let overrides = Overrides {
         force_link: args.dry_run.then_some(LinkKind::DryRun),
+        controller: args.controller.clone(),
         ..Default::default()
     };
     let settings = config::load(&args.config, &overrides)?;

@@ -12,7 +12,7 @@ mod validate;
 
 pub use error::{ConfigError, FieldPath, Location, Problem, Seg, SpanIndex};
 pub use raw::RawConfig;
-pub use validate::{classify_source, parse_colour, MAX_LINKS_PER_ADAPTER};
+pub use validate::{apply_table, classify_source, parse_colour, MAX_LINKS_PER_ADAPTER};
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -191,6 +191,25 @@ pub struct Robot {
 pub enum ControllerKind {
     /// Straight to the team goal (the walking skeleton's controller).
     GoToGoal,
+    /// Virtual Group Velocity Obstacle.
+    Vgvo,
+    /// Reciprocal Velocity Obstacle.
+    Rvo,
+    /// Attractive/repulsive potential field.
+    Apf,
+    /// Hierarchical abstraction.
+    Hierarchical,
+}
+
+/// Validated parameters of a swarm controller.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SwarmParams {
+    /// VGVO or RVO.
+    Vo(crate::control::vo::VoParams),
+    /// APF.
+    Apf(crate::control::apf::ApfParams),
+    /// Hierarchical abstraction.
+    Hierarchical(crate::control::hierarchical::HierParams),
 }
 
 /// `[controller]`, validated.
@@ -208,6 +227,8 @@ pub struct ControllerSettings {
     pub gain: f64,
     /// Virtual sensing radius, metres.
     pub sensing_radius: f64,
+    /// Parameters of a swarm controller (`None` for go-to-goal).
+    pub swarm: Option<SwarmParams>,
 }
 
 impl ControllerSettings {

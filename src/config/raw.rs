@@ -233,6 +233,9 @@ pub struct RawController {
     pub gain: f64,
     #[serde(default = "default_sensing_radius")]
     pub sensing_radius: f64,
+    /// Parameters of the swarm controllers (docs/controllers.md), by name.
+    #[serde(default)]
+    pub params: toml::Table,
 }
 
 impl Default for RawController {
@@ -244,6 +247,7 @@ impl Default for RawController {
             max_accel: default_max_accel(),
             gain: default_gain(),
             sensing_radius: default_sensing_radius(),
+            params: toml::Table::new(),
         }
     }
 }

@@ -59,10 +59,62 @@ pub trait Controller: Send {
     fn step(&mut self, world: &World<'_>, dt: f64) -> Vec<Vec2>;
 }
 
-/// Build the configured controller.
-pub fn build(settings: &ControllerSettings, robots: usize) -> Box<dyn Controller> {
-    match settings.kind {
-        ControllerKind::GoToGoal => Box::new(GoToGoal::new(settings, robots)),
+/// Build the configured controller for robots of the given body radii.
+pub fn build(settings: &ControllerSettings, radii: &[f64], seed: u64) -> Box<dyn Controller> {
+    use crate::config::SwarmParams;
+    let swarm: Box<dyn swarm::SwarmController> = match (settings.kind, settings.swarm) {
+        (ControllerKind::GoToGoal, _) | (_, None) => return Box::new(GoToGoal::new(settings, radii.len())),
+        (_, Some(SwarmParams::Vo(params))) => Box::new(swarm::Sampled { params, seed }),
+        (_, Some(SwarmParams::Apf(params))) => Box::new(apf::Apf { params }),
+        (_, Some(SwarmParams::Hierarchical(params))) => Box::new(hierarchical::Hierarchical::new(params, seed)),
+    };
+    Box::new(SwarmAdapter {
+        inner: swarm,
+        radii: radii.to_vec(),
+        step: 0,
+    })
+}
+
+/// Runs a swarm controller on the tracked world: every robot is an obstacle
+/// (inactive ones standing still where last seen), only active ones move.
+pub struct SwarmAdapter {
+    inner: Box<dyn swarm::SwarmController>,
+    radii: Vec<f64>,
+    step: u64,
+}
+
+impl Controller for SwarmAdapter {
+    fn name(&self) -> &'static str {
+        self.inner.name()
+    }
+
+    fn step(&mut self, world: &World<'_>, dt: f64) -> Vec<Vec2> {
+        let state = swarm::SwarmState {
+            q: world.robots.iter().map(|r| r.pose.position()).collect(),
+            v: world
+                .robots
+                .iter()
+                .map(|r| if r.active { r.velocity } else { Vec2::zeros() })
+                .collect(),
+            team: world.robots.iter().map(|r| r.team).collect(),
+            goal: world.robots.iter().map(|r| world.goals[r.team].position).collect(),
+            radius: self.radii.clone(),
+        };
+        let v = self.inner.velocities(&state, dt, self.step);
+        self.step += 1;
+        world
+            .robots
+            .iter()
+            .zip(v)
+            .map(|(r, v)| {
+                let goal = world.goals[r.team];
+                if !r.active || (goal.position - r.pose.position()).norm() <= goal.radius {
+                    Vec2::zeros()
+                } else {
+                    v
+                }
+            })
+            .collect()
     }
 }
 
@@ -139,6 +191,7 @@ mod tests {
             max_accel: 1.0,
             gain: 1.0,
             sensing_radius: 0.5,
+            swarm: None,
         }
     }
 

@@ -36,9 +36,10 @@ pub struct ControlLoop {
 impl ControlLoop {
     /// Build from settings.
     pub fn new(s: &Settings) -> Self {
-        let models = s.robots.iter().map(|r| r.model.geometry()).collect();
+        let models: Vec<_> = s.robots.iter().map(|r| r.model.geometry()).collect();
+        let radii: Vec<f64> = models.iter().map(|m| m.body_radius).collect();
         Self {
-            controller: control::build(&s.controller, s.robots.len()),
+            controller: control::build(&s.controller, &radii, 1),
             drive: Drive::new(s.drive, models),
             goals: s
                 .teams
