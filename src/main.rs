@@ -22,6 +22,15 @@ fn main() -> ExitCode {
         .init();
     match swarmrig::cli::dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,
+        // A closed pipe (`swarmrig localize … | head`) is the reader's choice, not an error.
+        Err(err)
+            if err.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>()
+                    .is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe)
+            }) =>
+        {
+            ExitCode::SUCCESS
+        }
         Err(err) => {
             eprintln!("error: {err:#}");
             ExitCode::from(swarmrig::cli::exit_code(&err))

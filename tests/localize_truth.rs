@@ -16,11 +16,10 @@ fn percentile(v: &mut [f64], q: f64) -> f64 {
     v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
 }
 
-#[test]
-fn default_fixture_poses_match_ground_truth() {
+/// Localise the default fixture with `calib` and check the accuracy targets.
+fn check_accuracy(calib: Calibration) {
     let settings = config::load(&common::path("configs/demo.toml"), &Overrides::default()).unwrap();
     let cal_path = common::path("fixtures/default/camera.toml");
-    let calib = Calibration::load(&cal_path).unwrap();
     let mut vision = Vision::new(&settings, calib, &cal_path).unwrap();
     let truth = read_truth(&common::path("fixtures/default/truth.csv")).unwrap();
     let mut src = FrameSource::open_video(&common::path("fixtures/default/video.avi")).unwrap();
@@ -53,4 +52,26 @@ fn default_fixture_poses_match_ground_truth() {
     assert!(median <= 3.0, "median {median} mm");
     assert!(p95 <= 8.0, "p95 {p95} mm");
     assert!(head <= 1.5, "heading median {head} deg");
+}
+
+#[test]
+fn default_fixture_poses_match_ground_truth() {
+    check_accuracy(Calibration::load(&common::path("fixtures/default/camera.toml")).unwrap());
+}
+
+#[test]
+fn floor_calibrated_pose_meets_the_accuracy_targets() {
+    // True intrinsics, pose from `calibrate floor` on the first frame.
+    let truth = Calibration::load(&common::path("fixtures/default/camera.toml")).unwrap();
+    let mut src = FrameSource::open_video(&common::path("fixtures/default/video.avi")).unwrap();
+    let frame = src.next_frame().unwrap().unwrap();
+    let dets = swarmrig::vision::TagDetector::new(&swarmrig::config::DetectorSettings::default())
+        .unwrap()
+        .detect(&frame.gray)
+        .unwrap();
+    let mut intrinsics_only = truth.clone();
+    intrinsics_only.pose = None;
+    let fitted =
+        swarmrig::vision::floor_calib::calibrate_floor(&intrinsics_only, &truth.references, &dets, 5.0).unwrap();
+    check_accuracy(fitted.calibration);
 }

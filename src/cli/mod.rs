@@ -4,9 +4,11 @@
 //! the process exit code (2 for bad input, 1 for other failures) and `main`
 //! prints the chain with `{:#}`.
 
+mod calibrate;
 mod check_config;
 mod detect;
 mod fixture;
+mod localize;
 mod replay;
 mod run;
 mod session;
@@ -32,6 +34,9 @@ pub struct Cli {
 /// Subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Calibrate the camera against the floor.
+    #[command(subcommand)]
+    Calibrate(calibrate::Command),
     /// Validate a lab config and print a summary.
     CheckConfig(check_config::Args),
     /// Detect AprilTags in images or videos.
@@ -39,6 +44,8 @@ pub enum Command {
     /// Fixture tools: render synthetic footage with ground truth.
     #[command(subcommand)]
     Fixture(fixture::Command),
+    /// Floor poses of every robot in every frame of a video.
+    Localize(localize::Args),
     /// Replay recorded footage through the pipeline.
     Replay(replay::Args),
     /// Run a live lab session.
@@ -66,9 +73,11 @@ pub struct BadInput(pub String);
 /// Run the parsed command.
 pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Calibrate(c) => calibrate::run(c),
         Command::CheckConfig(a) => check_config::run(a),
         Command::Detect(a) => detect::run(a),
         Command::Fixture(c) => fixture::run(c),
+        Command::Localize(a) => localize::run(a),
         Command::Replay(a) => replay::run(a),
         Command::Run(a) => run::run(a),
         Command::Simulate(c) => simulate::run(c),

@@ -5,6 +5,7 @@
 //! not `Send`, so the runtime runs it on a dedicated thread.
 
 pub mod detect;
+pub mod floor_calib;
 pub mod localize;
 pub mod track;
 
@@ -52,6 +53,9 @@ pub struct Vision {
     localizer: Localizer,
     tracker: Tracker,
     heights: HashMap<u32, f64>,
+    /// Height of markers that belong to no configured robot (discovery mode).
+    default_height: Option<f64>,
+    references: Vec<u32>,
 }
 
 impl Vision {
@@ -65,8 +69,36 @@ impl Vision {
             detector: TagDetector::new(&settings.detector)?,
             tracker: Tracker::new(&tags, &offsets, &refs, settings.safety.loss_timeout),
             heights: settings.robots.iter().map(|r| (r.tag, r.marker_height)).collect(),
+            default_height: None,
+            references: refs,
             localizer: Localizer::new(calib, pose),
         })
+    }
+
+    /// A stage without a lab config: every tag that is not a reference marker
+    /// becomes a track, localised at `marker_height`.
+    pub fn discovering(
+        detector: &crate::config::DetectorSettings,
+        calib: Calibration,
+        calib_path: &std::path::Path,
+        marker_height: f64,
+        loss_timeout: Duration,
+    ) -> Result<Self, VisionError> {
+        let pose = calib.require_pose(calib_path)?;
+        let refs: Vec<u32> = calib.references.iter().map(|m| m.id).collect();
+        Ok(Self {
+            detector: TagDetector::new(detector)?,
+            tracker: Tracker::discovering(&refs, loss_timeout),
+            heights: HashMap::new(),
+            default_height: Some(marker_height),
+            references: refs,
+            localizer: Localizer::new(calib, pose),
+        })
+    }
+
+    /// Tag id of each track.
+    pub fn track_tags(&self) -> &[u32] {
+        self.tracker.tags()
     }
 
     /// Process one grayscale frame captured at `t`.
@@ -74,7 +106,12 @@ impl Vision {
         let detections = self.detector.detect(gray)?;
         let mut markers = Vec::with_capacity(detections.len());
         for d in &detections {
-            let Some(&h) = self.heights.get(&d.id) else {
+            let height = self
+                .heights
+                .get(&d.id)
+                .copied()
+                .or(self.default_height.filter(|_| !self.references.contains(&d.id)));
+            let Some(h) = height else {
                 // Not a robot: let the tracker log it (or ignore a reference marker).
                 markers.push(MarkerPose {
                     tag: d.id,
@@ -89,7 +126,8 @@ impl Vision {
             }
         }
         let (tracks, events) = self.tracker.step(t, &markers);
-        markers.retain(|m| self.heights.contains_key(&m.tag));
+        let known = self.tracker.tags();
+        markers.retain(|m| known.contains(&m.tag));
         Ok(VisionOutput {
             t,
             detections,

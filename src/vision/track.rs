@@ -53,6 +53,9 @@ pub struct Tracker {
     ignored: HashSet<u32>,
     loss_timeout: Duration,
     states: Vec<Option<State>>,
+    /// Start a track for every new tag instead of ignoring it.
+    discover: bool,
+    tags: Vec<u32>,
 }
 
 impl Tracker {
@@ -65,7 +68,23 @@ impl Tracker {
             ignored: reference_tags.iter().copied().collect(),
             loss_timeout,
             states: vec![None; tags.len()],
+            discover: false,
+            tags: tags.to_vec(),
         }
+    }
+
+    /// A tracker with no configured robots that starts a track for every tag
+    /// it sees (except `reference_tags`), in order of first sighting.
+    pub fn discovering(reference_tags: &[u32], loss_timeout: Duration) -> Self {
+        Self {
+            discover: true,
+            ..Self::new(&[], &[], reference_tags, loss_timeout)
+        }
+    }
+
+    /// Tag id of each track, by track index.
+    pub fn tags(&self) -> &[u32] {
+        &self.tags
     }
 
     /// Take the markers seen in the frame captured at `t`.
@@ -87,6 +106,13 @@ impl Tracker {
                     events.duplicate_tags.push(m.tag);
                 }
                 continue;
+            }
+            if self.discover && !self.by_tag.contains_key(&m.tag) && !self.ignored.contains(&m.tag) {
+                self.by_tag.insert(m.tag, self.states.len());
+                self.tags.push(m.tag);
+                self.states.push(None);
+                self.heading_offsets.push(0.0);
+                seen_now.push(false);
             }
             let Some(&robot) = self.by_tag.get(&m.tag) else {
                 if self.ignored.insert(m.tag) {

@@ -1,0 +1,77 @@
+//! `swarmrig localize` over the default fixture.
+
+mod common;
+
+use common::{stderr, stdout, swarmrig};
+
+#[test]
+fn jsonl_has_one_record_per_frame_with_named_robots() {
+    let out = swarmrig(&[
+        "localize",
+        "fixtures/default/video.avi",
+        "--calibration",
+        "fixtures/default/camera.toml",
+        "--config",
+        "configs/demo.toml",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    let recs: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(recs.len(), 36);
+    let truth = swarmrig::fixture::read_truth(&common::path("fixtures/default/truth.csv")).unwrap();
+    for rec in &recs {
+        let robots = rec["robots"].as_array().unwrap();
+        assert_eq!(robots.len(), 12);
+        let frame = rec["frame"].as_u64().unwrap();
+        for r in robots {
+            let name = r["robot"].as_str().unwrap();
+            let row = truth.iter().find(|t| t.frame == frame && t.robot == name).unwrap();
+            assert_eq!(r["seen"].as_bool().unwrap(), row.visible == 1, "{name} frame {frame}");
+            let err = ((r["x"].as_f64().unwrap() - row.x).powi(2) + (r["y"].as_f64().unwrap() - row.y).powi(2)).sqrt();
+            if row.visible == 1 {
+                assert!(err < 0.005, "{name} frame {frame}: {err} m");
+                assert_eq!(r["age_ms"].as_f64().unwrap(), 0.0);
+            } else {
+                assert!(r["age_ms"].as_f64().unwrap() > 0.0);
+            }
+        }
+    }
+}
+
+#[test]
+fn without_a_config_every_robot_tag_becomes_a_track() {
+    let out = swarmrig(&[
+        "localize",
+        "fixtures/default/video.avi",
+        "--calibration",
+        "fixtures/default/camera.toml",
+        "--format",
+        "csv",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("frame,t,tag,robot,x,y,theta,seen,age_ms"));
+    let first: Vec<&str> = text.lines().skip(1).take_while(|l| l.starts_with("0,")).collect();
+    assert_eq!(first.len(), 12, "12 robots, reference markers excluded: {first:?}");
+}
+
+#[test]
+fn mismatched_calibration_and_missing_video_are_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let cal = std::fs::read_to_string(common::path("fixtures/default/camera.toml"))
+        .unwrap()
+        .replace("image_width = 1280", "image_width = 640");
+    let cal = common::write(dir.path(), "cal.toml", &cal);
+    let out = swarmrig(&[
+        "localize",
+        "fixtures/default/video.avi",
+        "--calibration",
+        cal.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("640×720"), "{}", stderr(&out));
+    let out = swarmrig(&["localize", "nope.avi", "--calibration", cal.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("nope.avi"));
+}
