@@ -2,8 +2,6 @@
 
 use std::path::PathBuf;
 
-use std::io::IsTerminal;
-
 use anyhow::Result;
 
 use crate::fixture::{self, Scenario};
@@ -31,17 +29,7 @@ pub fn run(cmd: Command) -> Result<()> {
         Command::Render { scenario, out, preview } => {
             let s = Scenario::load(&scenario)?;
             let started = std::time::Instant::now();
-            let bar = if std::io::stderr().is_terminal() {
-                indicatif::ProgressBar::new(s.frame_count())
-            } else {
-                indicatif::ProgressBar::hidden()
-            };
-            bar.set_style(
-                indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} frames ({eta})")
-                    .expect("valid template")
-                    .progress_chars("=> "),
-            );
-            bar.set_message(format!("rendering {}", s.name));
+            let bar = super::progress_bar(s.frame_count(), format!("rendering {} (frames)", s.name));
             let report = fixture::render_to_dir_with(&s, &out, preview, &|done, _| bar.set_position(done))?;
             bar.finish_and_clear();
             tracing::info!(

@@ -2,7 +2,6 @@
 //! experiments, with one JSON object (`--format json`) or a text table, and
 //! per-step CSV series with `--out DIR`.
 
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
@@ -175,21 +174,6 @@ struct Report<'a, P: Serialize> {
     aggregate: Aggregate,
 }
 
-fn bar(len: u64, msg: String) -> indicatif::ProgressBar {
-    let b = if std::io::stderr().is_terminal() {
-        indicatif::ProgressBar::new(len)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    b.set_style(
-        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({eta})")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    b.set_message(msg);
-    b
-}
-
 fn write_series(dir: &Path, name: &str, s: &Series) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let path = dir.join(name);
@@ -318,7 +302,7 @@ pub fn run(cmd: Command) -> Result<()> {
             if a.runs == 0 {
                 return Err(BadInput("--runs must be at least 1".into()).into());
             }
-            let b = bar(
+            let b = super::progress_bar(
                 a.runs as u64,
                 format!("clustering {} robots, {} types", a.robots, a.types),
             );
@@ -340,7 +324,7 @@ pub fn run(cmd: Command) -> Result<()> {
             if a.runs == 0 {
                 return Err(BadInput("--runs must be at least 1".into()).into());
             }
-            let b = bar(a.max_steps * a.runs as u64, format!("crossroad {:?}", a.controller));
+            let b = super::progress_bar(a.max_steps * a.runs as u64, format!("crossroad {:?}", a.controller));
             let mut results = Vec::new();
             for r in 0..a.runs {
                 let seed = a.seed + r as u64;
@@ -374,7 +358,7 @@ pub fn run(cmd: Command) -> Result<()> {
             }
             let mut setup = navigation::circle(a.agents);
             setup.max_steps = a.max_steps;
-            let b = bar(a.max_steps, format!("circle {:?}", a.controller));
+            let b = super::progress_bar(a.max_steps, format!("circle {:?}", a.controller));
             let results = vec![run_nav(&setup, a.controller, a.samples, &a.params, a.seed, &|s| {
                 b.set_position(s)
             })?];
