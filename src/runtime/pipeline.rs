@@ -55,7 +55,7 @@ impl Default for SessionOptions {
 }
 
 enum VisionMsg {
-    Frame(Box<VisionOutput>, Instant),
+    Frame(Box<VisionOutput>, Duration),
     Failed(RuntimeError),
     Done { corrupt: u64 },
 }
@@ -129,7 +129,7 @@ fn vision_thread(
             return;
         }
         let msg = match vision.step(&frame.gray, frame.t) {
-            Ok(out) => VisionMsg::Frame(Box::new(out), read_at),
+            Ok(out) => VisionMsg::Frame(Box::new(out), read_at.elapsed()),
             Err(e) => VisionMsg::Failed(e.into()),
         };
         let failed = matches!(msg, VisionMsg::Failed(_));
@@ -259,7 +259,7 @@ pub async fn run_session(
         })
         .collect();
     let mut last_frame: Option<Duration> = None;
-    let mut pending_latency: Option<Instant> = None;
+    let mut pending_latency: Option<Duration> = None;
     let wall_start = tokio::time::Instant::now();
     let mut fatal: Option<RuntimeError> = None;
     let mut ended_by = StopReason::EndOfInput;
@@ -270,7 +270,7 @@ pub async fn run_session(
             _ = shutdown.recv() => { ended_by = StopReason::Shutdown; break; }
         };
         match msg {
-            Some(VisionMsg::Frame(out, read_at)) => {
+            Some(VisionMsg::Frame(out, vision_time)) => {
                 if let Speed::Realtime(k) = opts.speed {
                     let due = wall_start + out.t.div_f64(k);
                     tokio::select! {
@@ -279,10 +279,14 @@ pub async fn run_session(
                     }
                 }
                 while next_tick < out.t {
+                    let started = Instant::now();
                     let tick = control.tick(next_tick, &tracks, last_frame);
                     send_all(links, &mut books, tick.t, &tick.commands).await;
-                    if let Some(at) = pending_latency.take() {
-                        books.latencies.push(at.elapsed().as_secs_f64() * 1e3);
+                    if let Some(vision_time) = pending_latency.take() {
+                        // Localising the frame, then the tick that first uses it up to the hand-off.
+                        books
+                            .latencies
+                            .push((vision_time + started.elapsed()).as_secs_f64() * 1e3);
                     }
                     books.summary.ticks += 1;
                     next_tick += period;
@@ -291,7 +295,7 @@ pub async fn run_session(
                 books.summary.frames += 1;
                 tracks = out.tracks;
                 last_frame = Some(out.t);
-                pending_latency = Some(read_at);
+                pending_latency = Some(vision_time);
             }
             Some(VisionMsg::Done { corrupt }) => {
                 books.summary.frames_corrupt = corrupt;

@@ -71,7 +71,8 @@ pub struct Summary {
     pub safety_stops: BTreeMap<String, u64>,
     /// Per robot.
     pub robots: BTreeMap<String, RobotSummary>,
-    /// Frame-to-command latency.
+    /// Frame-to-command latency: localising a frame (after decode) plus the
+    /// control tick that first uses it, up to the hand-off to the links.
     pub latency: Latency,
     /// How the session ended (`end-of-input`, `shutdown`, `fatal`).
     pub ended_by: String,
@@ -87,7 +88,7 @@ impl fmt::Display for Summary {
         )?;
         writeln!(
             f,
-            "  latency frame→command: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms ({} samples)",
+            "  latency frame→command (decode excluded): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms ({} samples)",
             self.latency.p50_ms, self.latency.p99_ms, self.latency.max_ms, self.latency.count
         )?;
         if self.safety_stops.is_empty() {
