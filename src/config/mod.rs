@@ -6,13 +6,15 @@
 //! cross-field rule, and reports *all* problems at once, each with the file,
 //! line, column and field path.
 
+mod controller_params;
 mod error;
 mod raw;
 mod validate;
 
+pub use controller_params::apply_table;
 pub use error::{ConfigError, FieldPath, Location, Problem, Seg, SpanIndex};
 pub use raw::RawConfig;
-pub use validate::{apply_table, classify_source, parse_colour, MAX_LINKS_PER_ADAPTER};
+pub use validate::{classify_source, parse_colour, MAX_LINKS_PER_ADAPTER};
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;

@@ -12,6 +12,7 @@
 pub mod apf;
 pub mod geom;
 pub mod grid;
+mod group;
 pub mod hierarchical;
 pub mod segclu;
 pub mod swarm;

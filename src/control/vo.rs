@@ -23,8 +23,9 @@
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
-use super::geom::{self, convex_hull, ray_circle, ray_circle_exit, ray_rounded_polygon, smallest_enclosing_disc};
+use super::geom::{self, convex_hull, ray_circle_exit, smallest_enclosing_disc};
 use super::grid::Grid;
+use super::group::Group;
 use super::swarm::SwarmState;
 use crate::geometry::Vec2;
 
@@ -166,71 +167,6 @@ pub fn admissible(v: Vec2, current: Vec2, max_speed: f64, max_dv: f64) -> Vec2 {
         out *= max_speed / s;
     }
     out
-}
-
-/// A group obstacle built from one other team's neighbours.
-enum Group {
-    Disc { centre: Vec2, radius: f64, velocity: Vec2 },
-    Hull { hull: Vec<Vec2>, grow: f64, velocity: Vec2 },
-}
-
-impl Group {
-    fn velocity(&self) -> Vec2 {
-        match self {
-            Group::Disc { velocity, .. } | Group::Hull { velocity, .. } => *velocity,
-        }
-    }
-
-    fn centre(&self) -> Vec2 {
-        match self {
-            Group::Disc { centre, .. } => *centre,
-            Group::Hull { hull, .. } => hull.iter().sum::<Vec2>() / hull.len().max(1) as f64,
-        }
-    }
-
-    fn contains(&self, p: Vec2) -> bool {
-        match self {
-            Group::Disc { centre, radius, .. } => (p - centre).norm() < *radius,
-            Group::Hull { hull, grow, .. } => geom::inside_rounded(hull, *grow, p),
-        }
-    }
-
-    /// Time until the ray from `p` along `rel` hits (outside) the shape.
-    fn hit(&self, p: Vec2, rel: Vec2) -> Option<f64> {
-        match self {
-            Group::Disc { centre, radius, .. } => ray_circle(p, rel, *centre, *radius),
-            Group::Hull { hull, grow, .. } => ray_rounded_polygon(p, rel, hull, *grow),
-        }
-    }
-
-    /// Time until the ray from `p` (inside) along `rel` leaves the shape.
-    fn exit(&self, p: Vec2, rel: Vec2) -> Option<f64> {
-        match self {
-            Group::Disc { centre, radius, .. } => ray_circle_exit(p, rel, *centre, *radius),
-            Group::Hull { hull, grow, .. } => {
-                if rel.norm_squared() <= 0.0 {
-                    return None;
-                }
-                // March out along the ray: the grown hull is convex, so the
-                // first point outside bounds the exit time; refine by bisection.
-                let scale = hull.iter().map(|h| (h - p).norm()).fold(0.0, f64::max) + grow;
-                let mut hi = scale / rel.norm() * 2.0 + 1e-9;
-                while self.contains(p + rel * hi) {
-                    hi *= 2.0;
-                }
-                let mut lo = 0.0;
-                for _ in 0..30 {
-                    let mid = 0.5 * (lo + hi);
-                    if self.contains(p + rel * mid) {
-                        lo = mid;
-                    } else {
-                        hi = mid;
-                    }
-                }
-                Some(hi)
-            }
-        }
-    }
 }
 
 /// Deterministic per-robot, per-step random stream.
