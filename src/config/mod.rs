@@ -139,6 +139,10 @@ pub struct DetectorSettings {
     pub max_hamming: u32,
     /// Smallest accepted decision margin.
     pub min_decision_margin: f32,
+    /// Detect in windows around the predicted markers between full sweeps.
+    pub roi_tracking: bool,
+    /// Full-frame sweep every this many frames (every 3 while a robot is missing).
+    pub full_sweep_every: u32,
 }
 
 impl Default for DetectorSettings {
@@ -152,6 +156,8 @@ impl Default for DetectorSettings {
             bits_corrected: 2,
             max_hamming: 1,
             min_decision_margin: 20.0,
+            roi_tracking: true,
+            full_sweep_every: 15,
         }
     }
 }

@@ -96,6 +96,10 @@ pub struct RawDetector {
     pub max_hamming: u32,
     #[serde(default = "default_min_margin")]
     pub min_decision_margin: f64,
+    #[serde(default = "yes")]
+    pub roi_tracking: bool,
+    #[serde(default = "default_sweep")]
+    pub full_sweep_every: u32,
 }
 
 impl Default for RawDetector {
@@ -109,8 +113,17 @@ impl Default for RawDetector {
             bits_corrected: default_bits(),
             max_hamming: default_max_hamming(),
             min_decision_margin: default_min_margin(),
+            roi_tracking: true,
+            full_sweep_every: default_sweep(),
         }
     }
+}
+
+fn yes() -> bool {
+    true
+}
+fn default_sweep() -> u32 {
+    15
 }
 
 fn default_family() -> String {

@@ -331,6 +331,9 @@ fn validate_detector(raw: &RawConfig, r: &mut Report<'_, '_>) -> DetectorSetting
         r.add("detector.max_hamming", "cannot exceed detector.bits_corrected");
     }
     r.non_negative("detector.min_decision_margin", d.min_decision_margin);
+    if d.full_sweep_every == 0 {
+        r.add("detector.full_sweep_every", "must be at least 1");
+    }
     DetectorSettings {
         family: d.family.clone(),
         quad_decimate: d.quad_decimate as f32,
@@ -340,6 +343,8 @@ fn validate_detector(raw: &RawConfig, r: &mut Report<'_, '_>) -> DetectorSetting
         bits_corrected: d.bits_corrected as usize,
         max_hamming: d.max_hamming,
         min_decision_margin: d.min_decision_margin as f32,
+        roi_tracking: d.roi_tracking,
+        full_sweep_every: d.full_sweep_every.max(1),
     }
 }
 

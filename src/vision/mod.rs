@@ -7,6 +7,7 @@
 pub mod detect;
 pub mod floor_calib;
 pub mod localize;
+pub mod roi;
 pub mod track;
 
 use std::collections::HashMap;
@@ -56,9 +57,61 @@ pub struct Vision {
     /// Height of markers that belong to no configured robot (discovery mode).
     default_height: Option<f64>,
     references: Vec<u32>,
+    /// Window planner (ROI tracking), if enabled.
+    planner: Option<roi::RoiPlanner>,
+    /// Some robot was not seen in the previous frame.
+    missing: bool,
+    /// Decimation of tracked windows (the configured one).
+    decimate: f32,
+    /// Decimation of full-frame sweeps when tracking.
+    sweep_decimate: f32,
+    /// Configured detector threads (full-frame sweeps use them).
+    threads: u8,
+}
+
+fn planner(d: &crate::config::DetectorSettings) -> Option<roi::RoiPlanner> {
+    d.roi_tracking
+        .then(|| roi::RoiPlanner::new(d.full_sweep_every as u64, 3, 5))
 }
 
 impl Vision {
+    /// Detect in the whole frame or in the planned windows.
+    fn detect(&mut self, gray: &Mat) -> Result<Vec<Detection>, VisionError> {
+        use opencv::prelude::MatTraitConst;
+        let Some(planner) = self.planner.as_mut() else {
+            return Ok(self.detector.detect(gray)?);
+        };
+        let size = gray.size().map_err(detect::DetectError::from)?;
+        let windows = match planner.plan(size.width, size.height, self.missing) {
+            // A sweep finds the tags coarsely (decimate 2) and measures them
+            // in windows at full resolution, like the tracked frames.
+            roi::Plan::Full => {
+                self.detector.set_decimation(self.sweep_decimate);
+                let coarse = self.detector.detect(gray);
+                self.detector.set_decimation(self.decimate);
+                roi::windows_around(&coarse?, size.width, size.height)
+            }
+            roi::Plan::Windows(w) => w,
+        };
+        // Windows are disjoint after merging, so a tag is found at most once;
+        // the same id twice is two physical markers (flagged by the tracker).
+        // Small windows: one thread each (the worker pool costs more than it gives).
+        self.detector.set_threads(1);
+        let mut found: Vec<Detection> = Vec::new();
+        for w in windows {
+            match self.detector.detect_roi(gray, w) {
+                Ok(d) => found.extend(d),
+                Err(e) => {
+                    self.detector.set_threads(self.threads);
+                    return Err(e.into());
+                }
+            }
+        }
+        self.detector.set_threads(self.threads);
+        planner.observe(&found);
+        Ok(found)
+    }
+
     /// Build the stage from validated settings and a calibration with a floor pose.
     pub fn new(settings: &Settings, calib: Calibration, calib_path: &std::path::Path) -> Result<Self, VisionError> {
         let pose = calib.require_pose(calib_path)?;
@@ -72,6 +125,11 @@ impl Vision {
             default_height: None,
             references: refs,
             localizer: Localizer::new(calib, pose),
+            planner: planner(&settings.detector),
+            missing: true,
+            decimate: settings.detector.quad_decimate,
+            sweep_decimate: settings.detector.quad_decimate.max(2.0),
+            threads: settings.detector.threads,
         })
     }
 
@@ -93,6 +151,11 @@ impl Vision {
             default_height: Some(marker_height),
             references: refs,
             localizer: Localizer::new(calib, pose),
+            planner: planner(detector),
+            missing: true,
+            decimate: detector.quad_decimate,
+            sweep_decimate: detector.quad_decimate.max(2.0),
+            threads: detector.threads,
         })
     }
 
@@ -103,7 +166,7 @@ impl Vision {
 
     /// Process one grayscale frame captured at `t`.
     pub fn step(&mut self, gray: &Mat, t: Duration) -> Result<VisionOutput, VisionError> {
-        let detections = self.detector.detect(gray)?;
+        let detections = self.detect(gray)?;
         let mut markers = Vec::with_capacity(detections.len());
         for d in &detections {
             let height = self
@@ -126,6 +189,7 @@ impl Vision {
             }
         }
         let (tracks, events) = self.tracker.step(t, &markers);
+        self.missing = tracks.iter().any(|t| !t.seen);
         let known = self.tracker.tags();
         markers.retain(|m| known.contains(&m.tag));
         Ok(VisionOutput {
