@@ -97,11 +97,6 @@ impl TagDetector {
         })
     }
 
-    /// Change the number of worker threads.
-    pub fn set_threads(&mut self, n: u8) {
-        self.detector.set_thread_number(n.max(1));
-    }
-
     /// Change the decimation (full-frame sweeps may use a coarser one).
     pub fn set_decimation(&mut self, d: f32) {
         self.detector.set_decimation(d);

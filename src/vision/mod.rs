@@ -61,12 +61,32 @@ pub struct Vision {
     planner: Option<roi::RoiPlanner>,
     /// Some robot was not seen in the previous frame.
     missing: bool,
-    /// Decimation of tracked windows (the configured one).
-    decimate: f32,
-    /// Decimation of full-frame sweeps when tracking.
-    sweep_decimate: f32,
-    /// Configured detector threads (full-frame sweeps use them).
-    threads: u8,
+    /// With ROI tracking: the detector for windows (configured decimation,
+    /// one thread), while `detector` does the coarse sweeps. Two detectors,
+    /// so that neither changes its settings between calls.
+    window_detector: Option<TagDetector>,
+}
+
+/// The full-frame detector: as configured, or coarse (decimate ≥ 2) when it
+/// only sweeps for ROI tracking.
+fn sweep_detector(d: &crate::config::DetectorSettings) -> Result<TagDetector, detect::DetectError> {
+    let mut s = d.clone();
+    if d.roi_tracking {
+        s.quad_decimate = d.quad_decimate.max(2.0);
+    }
+    TagDetector::new(&s)
+}
+
+fn window_detector(d: &crate::config::DetectorSettings) -> Result<Option<TagDetector>, detect::DetectError> {
+    if !d.roi_tracking {
+        return Ok(None);
+    }
+    // Small windows: one thread (the worker pool costs more than it gives).
+    TagDetector::new(&crate::config::DetectorSettings {
+        threads: 1,
+        ..d.clone()
+    })
+    .map(Some)
 }
 
 fn planner(d: &crate::config::DetectorSettings) -> Option<roi::RoiPlanner> {
@@ -78,36 +98,22 @@ impl Vision {
     /// Detect in the whole frame or in the planned windows.
     fn detect(&mut self, gray: &Mat) -> Result<Vec<Detection>, VisionError> {
         use opencv::prelude::MatTraitConst;
-        let Some(planner) = self.planner.as_mut() else {
+        let (Some(planner), Some(windowed)) = (self.planner.as_mut(), self.window_detector.as_mut()) else {
             return Ok(self.detector.detect(gray)?);
         };
         let size = gray.size().map_err(detect::DetectError::from)?;
         let windows = match planner.plan(size.width, size.height, self.missing) {
-            // A sweep finds the tags coarsely (decimate 2) and measures them
-            // in windows at full resolution, like the tracked frames.
-            roi::Plan::Full => {
-                self.detector.set_decimation(self.sweep_decimate);
-                let coarse = self.detector.detect(gray);
-                self.detector.set_decimation(self.decimate);
-                roi::windows_around(&coarse?, size.width, size.height)
-            }
+            // A sweep finds the tags coarsely (the sweep detector: decimate 2,
+            // all threads) and measures them in windows like tracked frames.
+            roi::Plan::Full => roi::windows_around(&self.detector.detect(gray)?, size.width, size.height),
             roi::Plan::Windows(w) => w,
         };
         // Windows are disjoint after merging, so a tag is found at most once;
         // the same id twice is two physical markers (flagged by the tracker).
-        // Small windows: one thread each (the worker pool costs more than it gives).
-        self.detector.set_threads(1);
         let mut found: Vec<Detection> = Vec::new();
         for w in windows {
-            match self.detector.detect_roi(gray, w) {
-                Ok(d) => found.extend(d),
-                Err(e) => {
-                    self.detector.set_threads(self.threads);
-                    return Err(e.into());
-                }
-            }
+            found.extend(windowed.detect_roi(gray, w)?);
         }
-        self.detector.set_threads(self.threads);
         planner.observe(&found);
         Ok(found)
     }
@@ -119,7 +125,7 @@ impl Vision {
         let offsets: Vec<f64> = settings.robots.iter().map(|r| r.heading_offset).collect();
         let refs: Vec<u32> = calib.references.iter().map(|m| m.id).collect();
         Ok(Self {
-            detector: TagDetector::new(&settings.detector)?,
+            detector: sweep_detector(&settings.detector)?,
             tracker: Tracker::new(&tags, &offsets, &refs, settings.safety.loss_timeout),
             heights: settings.robots.iter().map(|r| (r.tag, r.marker_height)).collect(),
             default_height: None,
@@ -127,9 +133,7 @@ impl Vision {
             localizer: Localizer::new(calib, pose),
             planner: planner(&settings.detector),
             missing: true,
-            decimate: settings.detector.quad_decimate,
-            sweep_decimate: settings.detector.quad_decimate.max(2.0),
-            threads: settings.detector.threads,
+            window_detector: window_detector(&settings.detector)?,
         })
     }
 
@@ -145,7 +149,7 @@ impl Vision {
         let pose = calib.require_pose(calib_path)?;
         let refs: Vec<u32> = calib.references.iter().map(|m| m.id).collect();
         Ok(Self {
-            detector: TagDetector::new(detector)?,
+            detector: sweep_detector(detector)?,
             tracker: Tracker::discovering(&refs, loss_timeout),
             heights: HashMap::new(),
             default_height: Some(marker_height),
@@ -153,9 +157,7 @@ impl Vision {
             localizer: Localizer::new(calib, pose),
             planner: planner(detector),
             missing: true,
-            decimate: detector.quad_decimate,
-            sweep_decimate: detector.quad_decimate.max(2.0),
-            threads: detector.threads,
+            window_detector: window_detector(detector)?,
         })
     }
 
