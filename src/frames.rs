@@ -77,6 +77,13 @@ pub struct FrameSource {
 /// Image file extensions read from folders.
 const IMAGE_EXTS: &[&str] = &["png", "jpg", "jpeg", "bmp", "tif", "tiff", "pgm", "ppm", "webp"];
 
+/// Whether a path names an image file (by extension) rather than a video.
+pub fn is_image_path(p: &Path) -> bool {
+    p.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| IMAGE_EXTS.contains(&e.to_ascii_lowercase().as_str()))
+}
+
 impl FrameSource {
     /// Open a source; `fps` is used for image folders and when a video does not state its rate.
     pub fn open(source: &CameraSource, fps: Option<f64>) -> Result<Self, FrameError> {
@@ -90,11 +97,7 @@ impl FrameSource {
                 let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
                     .map_err(|e| open_err(e.to_string()))?
                     .filter_map(|e| e.ok().map(|e| e.path()))
-                    .filter(|p| {
-                        p.extension()
-                            .and_then(|e| e.to_str())
-                            .is_some_and(|e| IMAGE_EXTS.contains(&e.to_ascii_lowercase().as_str()))
-                    })
+                    .filter(|p| is_image_path(p))
                     .collect();
                 files.sort();
                 if files.is_empty() {

@@ -15,7 +15,7 @@ use serde::Serialize;
 
 use super::{BadInput, Format};
 use crate::config::DetectorSettings;
-use crate::frames::{to_gray, FrameSource};
+use crate::frames::{is_image_path, to_gray, FrameSource};
 use crate::vision::{Detection, TagDetector};
 
 /// Arguments.
@@ -52,14 +52,6 @@ struct Entry<'a> {
     source: String,
     frame: u64,
     detections: &'a [Detection],
-}
-
-const IMAGE_EXTS: &[&str] = &["png", "jpg", "jpeg", "bmp", "tif", "tiff", "pgm", "ppm", "webp"];
-
-fn is_image(p: &Path) -> bool {
-    p.extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| IMAGE_EXTS.contains(&e.to_ascii_lowercase().as_str()))
 }
 
 fn emit(out: &mut impl Write, format: Format, source: &Path, frame: u64, dets: &[Detection]) -> Result<()> {
@@ -109,7 +101,7 @@ pub fn run(args: Args) -> Result<()> {
         if !path.exists() {
             return Err(BadInput(format!("{}: no such file", path.display())).into());
         }
-        if is_image(path) {
+        if is_image_path(path) {
             let img = imgcodecs::imread(path.as_os_str(), imgcodecs::IMREAD_GRAYSCALE)?;
             if img.empty() {
                 return Err(BadInput(format!("{}: not an image OpenCV can read", path.display())).into());

@@ -11,10 +11,10 @@
 use opencv::core::{Mat, Point2d, Point3d, Vector};
 use opencv::prelude::*;
 
-use crate::camera::{apriltag_to_opencv, Calibration, CameraError, CameraPose, RayCaster, ReferenceMarker};
+use crate::camera::{apriltag_to_opencv, Calibration, CameraError, CameraPose, ReferenceMarker};
 
 use super::detect::Detection;
-use super::localize::diagonal_intersection;
+use super::localize::Localizer;
 
 /// Why a floor calibration was refused.
 #[derive(Debug, thiserror::Error)]
@@ -213,17 +213,14 @@ pub fn calibrate_floor(
     calibration.pose = Some(pose);
     calibration.homography = Some(homography);
     calibration.references = used.iter().map(|(m, _)| **m).collect();
-    // Residuals through the estimated pose.
-    let caster = RayCaster::new(&pose);
+    // Residuals through the estimated pose: each marker located on the floor
+    // (z = 0) exactly as robots' markers are, against its surveyed centre.
+    let localizer = Localizer::new(calibration.clone(), pose);
     let mut residuals = Vec::with_capacity(used.len());
     for (m, d) in &used {
-        let px: Vec<[f64; 2]> = d.corners.iter().map(|&c| apriltag_to_opencv(c)).collect();
-        let norm = calibration.undistort(&px)?;
-        let mut q = [[0.0; 2]; 4];
-        for (qq, n) in q.iter_mut().zip(&norm) {
-            *qq = caster.hit_plane(*n, 0.0).map(|(p, _)| p).unwrap_or([f64::NAN; 2]);
-        }
-        let c = diagonal_intersection(&q).unwrap_or([f64::NAN; 2]);
+        let c = localizer
+            .locate(d, 0.0)?
+            .map_or([f64::NAN; 2], |p| [p.pose.x, p.pose.y]);
         residuals.push(Residual {
             id: m.id,
             mm: ((c[0] - m.x).powi(2) + (c[1] - m.y).powi(2)).sqrt() * 1000.0,
