@@ -2,8 +2,10 @@
 //! twice in one run, ROI tracking (decimate 1, windows around predicted
 //! markers, periodic full sweeps) against full-frame detection at decimate 2
 //! on all cores; frames per second, their ratio, and recall (visible
-//! robot-frames localised) for both, at 720p (the default fixture) and 1080p
-//! (the default scenario re-rendered at 1920×1080).
+//! robot-frames localised) for both: the bundled 720p fixture (12 fps, 3 s)
+//! and the default scenario re-rendered at 30 fps (a lab camera's rate) for
+//! 4 s at 1280×720 and 1920×1080. Five interleaved passes
+//! of each; the medians are reported.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -14,38 +16,70 @@ use swarmrig::fixture::{read_truth, render_to_dir, Scenario};
 use swarmrig::frames::FrameSource;
 use swarmrig::vision::Vision;
 
-fn run(dir: &Path, detector: DetectorSettings, quick: bool) -> (f64, f64) {
-    let mut settings = config::load(Path::new("configs/demo.toml"), &Overrides::default()).expect("demo config");
-    settings.detector = detector;
-    let cal_path = dir.join("camera.toml");
-    let calib = Calibration::load(&cal_path).expect("calibration");
-    let truth = read_truth(&dir.join("truth.csv")).expect("truth");
-    // Decode everything first: decode is not part of the figure.
+/// Decoded footage: decode is not part of the figure.
+struct Footage {
+    dir: std::path::PathBuf,
+    /// `(index, capture time, grayscale)`; the colour image is dropped.
+    frames: Vec<(u64, Duration, opencv::core::Mat)>,
+}
+
+fn decode(dir: &Path, quick: bool) -> Footage {
     let mut src = FrameSource::open_video(&dir.join("video.avi")).expect("video");
     let mut frames = Vec::new();
     while let Some(f) = src.next_frame().expect("frame") {
-        frames.push(f);
+        frames.push((f.index, f.t, f.gray));
         if quick && frames.len() >= 4 {
             break;
         }
     }
+    Footage {
+        dir: dir.to_path_buf(),
+        frames,
+    }
+}
+
+/// One pass: frames per second of `Vision::step`, and recall.
+fn run(footage: &Footage, detector: DetectorSettings) -> (f64, f64) {
+    let mut settings = config::load(Path::new("configs/demo.toml"), &Overrides::default()).expect("demo config");
+    settings.detector = detector;
+    let cal_path = footage.dir.join("camera.toml");
+    let calib = Calibration::load(&cal_path).expect("calibration");
+    let truth = read_truth(&footage.dir.join("truth.csv")).expect("truth");
     let mut vision = Vision::new(&settings, calib, &cal_path).expect("vision");
     let (mut visible, mut found) = (0usize, 0usize);
     let mut busy = Duration::ZERO;
-    for f in &frames {
+    for (index, t, gray) in &footage.frames {
         let t0 = Instant::now();
-        let out = vision.step(&f.gray, f.t).expect("step");
+        let out = vision.step(gray, *t).expect("step");
         busy += t0.elapsed();
-        for row in truth.iter().filter(|r| r.frame == f.index && r.visible == 1) {
+        for row in truth.iter().filter(|r| r.frame == *index && r.visible == 1) {
             visible += 1;
             let i = settings.robots.iter().position(|r| r.name == row.robot).expect("robot");
             found += usize::from(out.tracks[i].seen);
         }
     }
     (
-        frames.len() as f64 / busy.as_secs_f64(),
+        footage.frames.len() as f64 / busy.as_secs_f64(),
         found as f64 / visible.max(1) as f64,
     )
+}
+
+/// The default scenario at `fps` for `seconds`, scaled to `width` pixels.
+fn render(dir: &Path, width: u32, fps: f64, seconds: f64) -> std::path::PathBuf {
+    let mut s = Scenario::load(Path::new("fixtures/scenarios/default.toml")).expect("scenario");
+    let k = f64::from(width) / f64::from(s.camera.width);
+    s.camera.width = width;
+    s.camera.height = (f64::from(s.camera.height) * k).round() as u32;
+    s.camera.fx *= k;
+    s.camera.fy *= k;
+    // Pixel centres scale about the image corner at (-0.5, -0.5).
+    s.camera.cx = (s.camera.cx + 0.5) * k - 0.5;
+    s.camera.cy = (s.camera.cy + 0.5) * k - 0.5;
+    s.fps = fps;
+    s.duration = seconds;
+    let out = dir.join(format!("{}p{fps}", s.camera.height));
+    render_to_dir(&s, &out).expect("render");
+    out
 }
 
 fn main() {
@@ -58,31 +92,44 @@ fn main() {
         ..DetectorSettings::default()
     };
     let tmp = tempfile::tempdir().expect("tempdir");
-    let hd = tmp.path().join("1080p");
-    let mut s = Scenario::load(Path::new("fixtures/scenarios/default.toml")).expect("scenario");
-    let k = 1.5;
-    s.camera.width = 1920;
-    s.camera.height = 1080;
-    s.camera.fx *= k;
-    s.camera.fy *= k;
-    s.camera.cx = s.camera.cx * k + 0.25;
-    s.camera.cy = s.camera.cy * k + 0.25;
-    if quick {
-        s.duration = 0.5;
-    }
-    render_to_dir(&s, &hd).expect("render 1080p");
+    let seconds = if quick { 0.3 } else { 4.0 };
+    let videos = [
+        (
+            "720p 12 fps (bundled fixture)",
+            Path::new("fixtures/default").to_path_buf(),
+        ),
+        ("720p 30 fps", render(tmp.path(), 1280, 30.0, seconds)),
+        ("1080p 30 fps", render(tmp.path(), 1920, 30.0, seconds)),
+    ];
     if quick {
         println!("smoke run (figures are not meaningful; use `cargo bench --bench localize`)");
     }
     println!(
-        "{:>6} {:>12} {:>12} {:>8} {:>10} {:>10}",
-        "video", "ROI fps", "full fps", "ratio", "ROI recall", "full recall"
+        "{:<30} {:>8} {:>9} {:>9} {:>7} {:>10} {:>11}",
+        "video", "frames", "ROI fps", "full fps", "ratio", "ROI recall", "full recall"
     );
-    for (name, dir) in [("720p", Path::new("fixtures/default").to_path_buf()), ("1080p", hd)] {
-        let (roi_fps, roi_recall) = run(&dir, roi.clone(), quick);
-        let (full_fps, full_recall) = run(&dir, full.clone(), quick);
+    // Interleaved passes, median fps of each: the machine is noisy.
+    let passes = if quick { 1 } else { 5 };
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    for (name, dir) in videos {
+        let footage = decode(&dir, quick);
+        let (mut roi_runs, mut full_runs) = (Vec::new(), Vec::new());
+        let (mut roi_recall, mut full_recall) = (0.0, 0.0);
+        for _ in 0..passes {
+            let (fps, recall) = run(&footage, roi.clone());
+            roi_runs.push(fps);
+            roi_recall = recall;
+            let (fps, recall) = run(&footage, full.clone());
+            full_runs.push(fps);
+            full_recall = recall;
+        }
+        let (roi_fps, full_fps) = (median(roi_runs), median(full_runs));
         println!(
-            "{name:>6} {roi_fps:>12.1} {full_fps:>12.1} {:>8.2} {roi_recall:>10.3} {full_recall:>10.3}",
+            "{name:<30} {:>8} {roi_fps:>9.1} {full_fps:>9.1} {:>7.2} {roi_recall:>10.3} {full_recall:>11.3}",
+            footage.frames.len(),
             roi_fps / full_fps
         );
     }

@@ -118,12 +118,7 @@ impl TagDetector {
         if w < 8 || h < 8 {
             return Ok(Vec::new());
         }
-        let reuse = matches!(&self.buffer, Some(b) if b.width() == w && b.height() == h);
-        if !reuse {
-            self.buffer =
-                Some(apriltag::Image::zeros_with_stride(w, h, w).map_err(|e| DetectError::AprilTag(e.to_string()))?);
-        }
-        let img = self.buffer.as_mut().expect("buffer just set");
+        let img = self.buffer_of(w, h)?;
         let stride = img.stride();
         let dst = img.as_slice_mut();
         for row in 0..h {
@@ -132,23 +127,77 @@ impl TagDetector {
             dst[row * stride..row * stride + w].copy_from_slice(&src[start..start + w]);
         }
         let (ox, oy) = (roi.x as f64, roi.y as f64);
-        let found = self.detector.detect(img);
+        let found = self.detector.detect(self.buffer.as_ref().expect("buffer just set"));
         Ok(found
             .into_iter()
             .filter(|d| d.hamming() as u32 <= self.max_hamming && d.decision_margin() >= self.min_margin)
-            .map(|d| {
+            .map(|d| self.convert(&d, ox, oy))
+            .collect())
+    }
+}
+
+impl TagDetector {
+    /// Detect tags in several windows of a frame in one library call: the
+    /// windows are packed into a mosaic (see [`super::mosaic`]); coordinates
+    /// are those of the frame. A tag is reported in the window holding its
+    /// centre, so windows should not overlap.
+    pub fn detect_windows(&mut self, gray: &Mat, windows: &[Rect]) -> Result<Vec<Detection>, DetectError> {
+        if gray.typ() != opencv::core::CV_8UC1 {
+            return Err(DetectError::NotGray(gray.typ()));
+        }
+        let size = gray.size()?;
+        let inside = |r: &&Rect| r.x >= 0 && r.y >= 0 && r.x + r.width <= size.width && r.y + r.height <= size.height;
+        let windows: Vec<Rect> = windows.iter().filter(inside).copied().collect();
+        let mosaic = super::mosaic::Mosaic::pack(&windows);
+        if mosaic.tiles.is_empty() {
+            return Ok(Vec::new());
+        }
+        let (w, h) = (mosaic.width as usize, mosaic.height as usize);
+        let img = self.buffer_of(w, h)?;
+        let stride = img.stride();
+        let dst = img.as_slice_mut();
+        dst.fill(255);
+        for (r, [x, y]) in &mosaic.tiles {
+            let (x, len) = (*x as usize, r.width as usize);
+            for row in 0..r.height {
+                let src = gray.at_row::<u8>(r.y + row)?;
+                let at = (*y + row) as usize * stride + x;
+                dst[at..at + len].copy_from_slice(&src[r.x as usize..r.x as usize + len]);
+            }
+        }
+        let found = self.detector.detect(self.buffer.as_ref().expect("buffer just set"));
+        Ok(found
+            .into_iter()
+            .filter(|d| d.hamming() as u32 <= self.max_hamming && d.decision_margin() >= self.min_margin)
+            .filter_map(|d| {
                 let c = d.center();
-                let k = d.corners();
-                Detection {
-                    family: self.family.clone(),
-                    id: d.id() as u32,
-                    hamming: d.hamming() as u32,
-                    decision_margin: d.decision_margin(),
-                    center: [c[0] + ox, c[1] + oy],
-                    corners: k.map(|p| [p[0] + ox, p[1] + oy]),
-                }
+                let [ox, oy] = mosaic.to_frame([c[0], c[1]])?;
+                Some(self.convert(&d, ox, oy))
             })
             .collect())
+    }
+
+    /// The reused library image, reallocated when the size changes.
+    fn buffer_of(&mut self, w: usize, h: usize) -> Result<&mut apriltag::Image, DetectError> {
+        let reuse = matches!(&self.buffer, Some(b) if b.width() == w && b.height() == h);
+        if !reuse {
+            self.buffer =
+                Some(apriltag::Image::zeros_with_stride(w, h, w).map_err(|e| DetectError::AprilTag(e.to_string()))?);
+        }
+        Ok(self.buffer.as_mut().expect("buffer just set"))
+    }
+
+    /// A library detection as ours, shifted by `(ox, oy)`.
+    fn convert(&self, d: &apriltag::Detection, ox: f64, oy: f64) -> Detection {
+        let c = d.center();
+        Detection {
+            family: self.family.clone(),
+            id: d.id() as u32,
+            hamming: d.hamming() as u32,
+            decision_margin: d.decision_margin(),
+            center: [c[0] + ox, c[1] + oy],
+            corners: d.corners().map(|p| [p[0] + ox, p[1] + oy]),
+        }
     }
 }
 

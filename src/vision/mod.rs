@@ -7,6 +7,7 @@
 pub mod detect;
 pub mod floor_calib;
 pub mod localize;
+pub mod mosaic;
 pub mod roi;
 pub mod track;
 
@@ -81,17 +82,11 @@ fn window_detector(d: &crate::config::DetectorSettings) -> Result<Option<TagDete
     if !d.roi_tracking {
         return Ok(None);
     }
-    // Small windows: one thread (the worker pool costs more than it gives).
-    TagDetector::new(&crate::config::DetectorSettings {
-        threads: 1,
-        ..d.clone()
-    })
-    .map(Some)
+    TagDetector::new(d).map(Some)
 }
 
 fn planner(d: &crate::config::DetectorSettings) -> Option<roi::RoiPlanner> {
-    d.roi_tracking
-        .then(|| roi::RoiPlanner::new(d.full_sweep_every as u64, 3, 5))
+    d.roi_tracking.then(|| roi::RoiPlanner::new(d.full_sweep_every as u64))
 }
 
 impl Vision {
@@ -110,11 +105,14 @@ impl Vision {
         };
         // Windows are disjoint after merging, so a tag is found at most once;
         // the same id twice is two physical markers (flagged by the tracker).
-        let mut found: Vec<Detection> = Vec::new();
-        for w in windows {
-            found.extend(windowed.detect_roi(gray, w)?);
-        }
-        planner.observe(&found);
+        let found = windowed.detect_windows(gray, &windows)?;
+        // Reference markers lie still on the floor: no windows for them.
+        let robots: Vec<Detection> = found
+            .iter()
+            .filter(|d| !self.references.contains(&d.id))
+            .cloned()
+            .collect();
+        planner.observe(&robots);
         Ok(found)
     }
 

@@ -1,10 +1,17 @@
 //! Where to look: detection windows around the predicted markers, with
-//! full-frame sweeps on the first frame, periodically, and more often while
-//! an expected robot is missing.
+//! full-frame sweeps on the first frame, periodically, and while an expected
+//! robot is missing.
 //!
-//! Prediction is in pixels: each tag's last centre plus its pixel velocity
-//! times the frames elapsed; the window is the tag's size (white border
-//! included) plus a margin that grows with speed and time unseen.
+//! Prediction is in pixels: each tag's last corners shifted by its pixel
+//! velocity times the frames elapsed. The window is the bounding box of the
+//! predicted black square plus a margin for the white border, the
+//! prediction's error (growing with speed, rotation and frames unseen).
+//!
+//! A robot going missing triggers sweeps with a back-off: 1, 2, 4, 8 …
+//! frames after it was last seen, until the periodic cadence takes over, so
+//! a robot that left the view does not make every frame a sweep. Its window
+//! stays open where it was last seen, grown, so a robot freed from under a
+//! hand is found in the first frame it shows again.
 
 use std::collections::HashMap;
 
@@ -23,60 +30,106 @@ pub enum Plan {
 
 #[derive(Debug, Clone, Copy)]
 struct PixelTrack {
-    centre: [f64; 2],
+    corners: [[f64; 2]; 4],
     velocity: [f64; 2],
-    size: f64,
     frame: u64,
+}
+
+impl PixelTrack {
+    fn centre(&self) -> [f64; 2] {
+        let c = &self.corners;
+        [
+            c.iter().map(|p| p[0]).sum::<f64>() / 4.0,
+            c.iter().map(|p| p[1]).sum::<f64>() / 4.0,
+        ]
+    }
+
+    /// The black square's diagonal, pixels.
+    fn diagonal(&self) -> f64 {
+        let c = &self.corners;
+        (c[0][0] - c[2][0])
+            .hypot(c[0][1] - c[2][1])
+            .max((c[1][0] - c[3][0]).hypot(c[1][1] - c[3][1]))
+    }
 }
 
 /// Plans detection windows frame by frame.
 #[derive(Debug, Clone)]
 pub struct RoiPlanner {
     sweep_every: u64,
-    missing_every: u64,
-    stale_frames: u64,
     frame: u64,
     last_full: Option<u64>,
+    /// While a robot is missing: the frame of the next back-off sweep and
+    /// the current step.
+    missing_since: Option<(u64, u64)>,
     tracks: HashMap<u32, PixelTrack>,
 }
 
 impl RoiPlanner {
-    /// Full sweeps every `sweep_every` frames, every `missing_every` frames
-    /// while a robot is missing; tags unseen for `stale_frames` get no window.
-    pub fn new(sweep_every: u64, missing_every: u64, stale_frames: u64) -> Self {
+    /// Full sweeps every `sweep_every` frames, and with a back-off while a
+    /// robot is missing.
+    pub fn new(sweep_every: u64) -> Self {
         Self {
             sweep_every: sweep_every.max(1),
-            missing_every: missing_every.max(1),
-            stale_frames,
             frame: 0,
             last_full: None,
+            missing_since: None,
             tracks: HashMap::new(),
         }
     }
 
-    /// The plan for the next frame of a `width × height` image.
+    /// Whether this frame sweeps: first frame, periodic, or a back-off step
+    /// of an absence.
+    fn sweeps(&mut self, missing: bool) -> bool {
+        let frame = self.frame;
+        if !missing {
+            self.missing_since = None;
+        } else if self.missing_since.is_none() {
+            self.missing_since = Some((frame + 1, 1));
+        }
+        let Some(last) = self.last_full else { return true };
+        if frame - last >= self.sweep_every {
+            return true;
+        }
+        match self.missing_since {
+            Some((next, step)) if frame >= next && step < self.sweep_every => {
+                self.missing_since = Some((frame + 2 * step, 2 * step));
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// The plan for the next frame of a `width × height` image; `missing`
+    /// says that an expected robot was not seen in the previous frame.
     pub fn plan(&mut self, width: i32, height: i32, missing: bool) -> Plan {
         let frame = self.frame;
-        let since_full = self.last_full.map(|f| frame - f);
-        let full = match since_full {
-            None => true,
-            Some(n) => n >= self.sweep_every || (missing && n >= self.missing_every),
-        };
+        let full = self.sweeps(missing);
         let mut windows: Vec<Rect> = Vec::new();
         if !full {
             for t in self.tracks.values() {
-                let age = frame - t.frame;
-                if age > self.stale_frames {
-                    continue;
-                }
-                let k = age as f64;
-                let c = [t.centre[0] + t.velocity[0] * k, t.centre[1] + t.velocity[1] * k];
+                // Tags unseen for a while keep a window where they were last
+                // seen (a hand lifted off a robot frees it there), grown to
+                // at most twice the tag's size.
+                let k = (frame - t.frame) as f64;
+                // Extrapolate a few frames at most.
+                let (dx, dy) = (t.velocity[0] * k.min(3.0), t.velocity[1] * k.min(3.0));
                 let speed = t.velocity[0].hypot(t.velocity[1]);
-                let half = 0.75 * t.size + 6.0 + 2.0 * speed * k.max(1.0);
-                let x0 = ((c[0] - half).floor() as i32).clamp(0, width);
-                let y0 = ((c[1] - half).floor() as i32).clamp(0, height);
-                let x1 = ((c[0] + half).ceil() as i32).clamp(0, width);
-                let y1 = ((c[1] + half).ceil() as i32).clamp(0, height);
+                // A ring of white border (AprilTag needs a few pixels of it
+                // around the black square), prediction error (speed, and a
+                // rotation of up to ~0.2 rad per frame), growth while unseen.
+                let d = t.diagonal();
+                let margin =
+                    (0.05 * d + 2.0 + 0.1 * d * k.max(1.0) + 0.5 * speed * k.max(1.0) + 2.0 * (k - 1.0).max(0.0))
+                        .min(d + 4.0);
+                let xs = t.corners.iter().map(|p| p[0] + dx);
+                let ys = t.corners.iter().map(|p| p[1] + dy);
+                let (x0, x1) = xs.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
+                let (y0, y1) = ys.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
+                let x0 = ((x0 - margin).floor() as i32).clamp(0, width);
+                let y0 = ((y0 - margin).floor() as i32).clamp(0, height);
+                let x1 = ((x1 + margin).ceil() as i32).clamp(0, width);
+                let y1 = ((y1 + margin).ceil() as i32).clamp(0, height);
                 if x1 - x0 >= 8 && y1 - y0 >= 8 {
                     windows.push(Rect::new(x0, y0, x1 - x0, y1 - y0));
                 }
@@ -89,35 +142,25 @@ impl RoiPlanner {
         Plan::Windows(merge(windows))
     }
 
-    /// Record this frame's detections and advance to the next frame.
+    /// Record this frame's detections (of the tags to track) and advance to
+    /// the next frame.
     pub fn observe(&mut self, detections: &[Detection]) {
         let frame = self.frame;
         for d in detections {
-            let c = [
-                d.corners.iter().map(|p| p[0]).sum::<f64>() / 4.0,
-                d.corners.iter().map(|p| p[1]).sum::<f64>() / 4.0,
-            ];
-            let size = d
-                .corners
-                .iter()
-                .flat_map(|a| d.corners.iter().map(move |b| (a[0] - b[0]).hypot(a[1] - b[1])))
-                .fold(0.0, f64::max);
+            let next = PixelTrack {
+                corners: d.corners,
+                velocity: [0.0, 0.0],
+                frame,
+            };
             let velocity = match self.tracks.get(&d.id) {
                 Some(prev) if frame > prev.frame => {
                     let n = (frame - prev.frame) as f64;
-                    [(c[0] - prev.centre[0]) / n, (c[1] - prev.centre[1]) / n]
+                    let (a, b) = (prev.centre(), next.centre());
+                    [(b[0] - a[0]) / n, (b[1] - a[1]) / n]
                 }
                 _ => [0.0, 0.0],
             };
-            self.tracks.insert(
-                d.id,
-                PixelTrack {
-                    centre: c,
-                    velocity,
-                    size,
-                    frame,
-                },
-            );
+            self.tracks.insert(d.id, PixelTrack { velocity, ..next });
         }
         self.frame += 1;
     }
@@ -135,7 +178,8 @@ pub fn windows_around(detections: &[Detection], width: i32, height: i32) -> Vec<
                 x1 = x1.max(p[0]);
                 y1 = y1.max(p[1]);
             }
-            let pad = 0.5 * (x1 - x0).max(y1 - y0) + 6.0;
+            // The white border (1/8 of the side) plus the coarse corners' error.
+            let pad = 0.25 * (x1 - x0).max(y1 - y0) + 4.0;
             let (ax, ay) = (
                 ((x0 - pad).floor() as i32).clamp(0, width),
                 ((y0 - pad).floor() as i32).clamp(0, height),
@@ -200,7 +244,7 @@ mod tests {
 
     #[test]
     fn sweeps_first_then_tracks_in_windows_then_sweeps_again() {
-        let mut p = RoiPlanner::new(4, 2, 5);
+        let mut p = RoiPlanner::new(10);
         assert_eq!(p.plan(640, 480, false), Plan::Full);
         p.observe(&[det(1, 100.0, 100.0), det(2, 400.0, 300.0)]);
         let Plan::Windows(w) = p.plan(640, 480, false) else {
@@ -208,14 +252,32 @@ mod tests {
         };
         assert_eq!(w.len(), 2);
         assert!(w.iter().any(|r| r.contains(opencv::core::Point::new(100, 100))));
+        // Tight: the 20 px tag plus a margin, not a multiple of it.
+        assert!(w.iter().all(|r| r.width <= 40 && r.height <= 40), "{w:?}");
         p.observe(&[det(1, 104.0, 100.0), det(2, 400.0, 300.0)]);
-        // Robot missing: a sweep two frames after the last one.
-        assert_eq!(p.plan(640, 480, true), Plan::Full);
-        for _ in 0..3 {
-            p.observe(&[det(1, 108.0, 100.0)]);
-            let _ = p.plan(640, 480, false);
+        let _ = p.plan(640, 480, false);
+        p.observe(&[det(1, 108.0, 100.0)]);
+        // Robot 2 missing: sweeps back off (1, 3, 7 frames after the loss);
+        // in between its window stays open, grown.
+        let plans: Vec<bool> = (0..8)
+            .map(|_| {
+                let plan = p.plan(640, 480, true);
+                if let Plan::Windows(w) = &plan {
+                    assert!(
+                        w.iter().any(|r| r.contains(opencv::core::Point::new(400, 300))),
+                        "{w:?}"
+                    );
+                }
+                p.observe(&[det(1, 108.0, 100.0)]);
+                plan == Plan::Full
+            })
+            .collect();
+        assert_eq!(plans, [false, true, false, true, false, false, false, true]);
+        // Found again: windows until the periodic sweep, ten frames after the last.
+        for _ in 1..10 {
+            assert!(matches!(p.plan(640, 480, false), Plan::Windows(_)));
+            p.observe(&[det(1, 108.0, 100.0), det(2, 400.0, 300.0)]);
         }
-        p.observe(&[]);
         assert_eq!(p.plan(640, 480, false), Plan::Full, "periodic sweep");
     }
 
