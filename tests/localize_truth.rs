@@ -1,6 +1,10 @@
-//! Floor poses from the vision stage agree with the renderer's ground truth
-//! when the true calibration is used (a check of the pixel convention, the
-//! corner order and the marker-height ray intersection).
+//! Floor poses from the vision stage agree with the renderer's ground truth:
+//! with the true calibration (a check of the pixel convention, the corner
+//! order and the marker-height ray intersection), with the true intrinsics
+//! and a floor pose from `calibrate floor`, and through the whole chain a lab
+//! uses: intrinsics from `calibrate intrinsics` on rendered chessboard views,
+//! then `calibrate floor`. The default fixture has a robot spinning in place
+//! and one hidden by a hand; a fresh render adds one leaving the view.
 
 mod common;
 
@@ -16,13 +20,37 @@ fn percentile(v: &mut [f64], q: f64) -> f64 {
     v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
 }
 
+/// The accuracy figures of one localisation run.
+#[derive(Debug)]
+struct Figures {
+    localised: f64,
+    median_mm: f64,
+    p95_mm: f64,
+    heading_deg: f64,
+    /// `(frame, robot)` pairs that were seen.
+    seen: Vec<(u64, String)>,
+}
+
 /// Localise the default fixture with `calib` and check the accuracy targets.
-fn check_accuracy(calib: Calibration) {
-    let settings = config::load(&common::path("configs/demo.toml"), &Overrides::default()).unwrap();
-    let cal_path = common::path("fixtures/default/camera.toml");
+fn check_accuracy(calib: Calibration) -> Figures {
+    check_accuracy_in(&common::path("fixtures/default"), calib, Default::default())
+}
+
+/// Localise the fixture in `dir` and check the accuracy targets: no robot
+/// reported seen while hidden or out of view, ≥ 98 % of visible
+/// robot-frames localised, median ≤ 3 mm, p95 ≤ 8 mm, heading median ≤ 1.5°.
+fn check_accuracy_in(
+    dir: &std::path::Path,
+    calib: Calibration,
+    detector: swarmrig::config::DetectorSettings,
+) -> Figures {
+    let mut settings = config::load(&common::path("configs/demo.toml"), &Overrides::default()).unwrap();
+    settings.detector = detector;
+    let cal_path = dir.join("camera.toml");
     let mut vision = Vision::new(&settings, calib, &cal_path).unwrap();
-    let truth = read_truth(&common::path("fixtures/default/truth.csv")).unwrap();
-    let mut src = FrameSource::open_video(&common::path("fixtures/default/video.avi")).unwrap();
+    let truth = read_truth(&dir.join("truth.csv")).unwrap();
+    let mut src = FrameSource::open_video(&dir.join("video.avi")).unwrap();
+    let mut seen = Vec::new();
     let (mut pos_mm, mut head_deg) = (Vec::new(), Vec::new());
     let mut visible = 0;
     while let Some(f) = src.next_frame().unwrap() {
@@ -30,20 +58,41 @@ fn check_accuracy(calib: Calibration) {
         for row in truth.iter().filter(|r| r.frame == f.index) {
             let robot = settings.robots.iter().position(|r| r.name == row.robot).unwrap();
             let tr = &out.tracks[robot];
+            // Partly in view (its white border cut by the image edge or a
+            // hand): seeing it is allowed, and then its pose must be right.
+            // Less than the black square's worth in view: never seen.
             if row.visible == 0 {
-                assert!(!tr.seen, "{} seen while hidden in frame {}", row.robot, row.frame);
-                continue;
+                assert!(
+                    !tr.seen || row.visible_fraction >= 0.36,
+                    "{} seen while hidden in frame {} (fraction {})",
+                    row.robot,
+                    row.frame,
+                    row.visible_fraction
+                );
+            } else {
+                visible += 1;
             }
-            visible += 1;
             if !tr.seen {
+                if row.visible == 1 {
+                    eprintln!("missed {} in frame {}", row.robot, row.frame);
+                }
                 continue;
             }
+            seen.push((row.frame, row.robot.clone()));
             let p = tr.pose.unwrap();
             pos_mm.push(((p.x - row.x).powi(2) + (p.y - row.y).powi(2)).sqrt() * 1000.0);
             head_deg.push(wrap_angle(p.theta - row.theta).abs().to_degrees());
         }
     }
-    let localised = pos_mm.len() as f64 / visible as f64;
+    let localised = seen
+        .iter()
+        .filter(|(frame, robot)| {
+            truth
+                .iter()
+                .any(|r| r.frame == *frame && &r.robot == robot && r.visible == 1)
+        })
+        .count() as f64
+        / visible as f64;
     let median = percentile(&mut pos_mm, 0.5);
     let p95 = percentile(&mut pos_mm, 0.95);
     let head = percentile(&mut head_deg, 0.5);
@@ -52,6 +101,13 @@ fn check_accuracy(calib: Calibration) {
     assert!(median <= 3.0, "median {median} mm");
     assert!(p95 <= 8.0, "p95 {p95} mm");
     assert!(head <= 1.5, "heading median {head} deg");
+    Figures {
+        localised,
+        median_mm: median,
+        p95_mm: p95,
+        heading_deg: head,
+        seen,
+    }
 }
 
 #[test]
@@ -74,4 +130,96 @@ fn floor_calibrated_pose_meets_the_accuracy_targets() {
     let fitted =
         swarmrig::vision::floor_calib::calibrate_floor(&intrinsics_only, &truth.references, &dets, 5.0).unwrap();
     check_accuracy(fitted.calibration);
+}
+
+/// Intrinsics from chessboard views rendered through the fixture's camera.
+fn calibrated_intrinsics() -> Calibration {
+    use swarmrig::camera::chessboard::{calibrate_intrinsics, Board, Limits};
+    let scenario = swarmrig::fixture::Scenario::load(&common::path("fixtures/scenarios/default.toml")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let board = Board::parse("9x6", 0.03).unwrap();
+    let paths = swarmrig::fixture::chessboard::render_chessboard_views(&scenario, &board, 12, dir.path()).unwrap();
+    let views: Vec<_> = paths
+        .into_iter()
+        .map(|p| {
+            let g = opencv::imgcodecs::imread(p.as_os_str(), opencv::imgcodecs::IMREAD_GRAYSCALE).unwrap();
+            (p, g)
+        })
+        .collect();
+    let limits = Limits {
+        min_views: 8,
+        max_rms_px: 1.0,
+    };
+    calibrate_intrinsics(&views, &board, &limits).unwrap().calibration
+}
+
+/// The floor pose by `calibrate floor` on the first frame of `dir`'s video.
+fn floor_pose(dir: &std::path::Path, intrinsics: &Calibration) -> Calibration {
+    let refs = Calibration::load(&dir.join("camera.toml")).unwrap().references;
+    let mut src = FrameSource::open_video(&dir.join("video.avi")).unwrap();
+    let frame = src.next_frame().unwrap().unwrap();
+    let dets = swarmrig::vision::TagDetector::new(&swarmrig::config::DetectorSettings::default())
+        .unwrap()
+        .detect(&frame.gray)
+        .unwrap();
+    swarmrig::vision::floor_calib::calibrate_floor(intrinsics, &refs, &dets, 5.0)
+        .unwrap()
+        .calibration
+}
+
+#[test]
+fn the_lab_calibration_chain_meets_the_accuracy_targets() {
+    let intrinsics = calibrated_intrinsics();
+    // The bundled fixture: a spinner and a robot under a hand.
+    let dir = common::path("fixtures/default");
+    let f = check_accuracy(floor_pose(&dir, &intrinsics));
+    eprintln!(
+        "chain, default fixture: {:?}",
+        (f.localised, f.median_mm, f.p95_mm, f.heading_deg)
+    );
+    // A fresh render in which epuck-02 drives out of the view at an
+    // e-puck2's top speed (0.155 m/s), waits, and comes back.
+    let mut scenario = swarmrig::fixture::Scenario::load(&common::path("fixtures/scenarios/default.toml")).unwrap();
+    scenario.duration = 4.0;
+    scenario.robots[1].motion = swarmrig::fixture::Motion::Waypoints {
+        points: vec![
+            [0.0, 0.0, 0.6, 180.0],
+            [1.8, -0.28, 0.6, 180.0],
+            [2.2, -0.28, 0.6, 0.0],
+            [4.0, 0.0, 0.6, 0.0],
+        ],
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    swarmrig::fixture::render_to_dir(&scenario, tmp.path()).unwrap();
+    let truth = read_truth(&tmp.path().join("truth.csv")).unwrap();
+    let out_of_view = truth.iter().filter(|r| r.robot == "epuck-02" && r.visible == 0).count();
+    assert!(out_of_view >= 5, "epuck-02 leaves the view ({out_of_view} frames)");
+    let f = check_accuracy_in(tmp.path(), floor_pose(tmp.path(), &intrinsics), Default::default());
+    let back = f
+        .seen
+        .iter()
+        .filter(|(frame, r)| r == "epuck-02" && *frame > 20)
+        .count();
+    assert!(back > 0, "epuck-02 is found again when it returns");
+    eprintln!(
+        "chain, leaving the view: {:?}",
+        (f.localised, f.median_mm, f.p95_mm, f.heading_deg)
+    );
+}
+
+#[test]
+fn roi_tracking_sees_what_full_frame_detection_sees() {
+    let dir = common::path("fixtures/default");
+    let calib = Calibration::load(&dir.join("camera.toml")).unwrap();
+    let roi = check_accuracy_in(&dir, calib.clone(), Default::default());
+    let full = check_accuracy_in(
+        &dir,
+        calib,
+        swarmrig::config::DetectorSettings {
+            roi_tracking: false,
+            ..Default::default()
+        },
+    );
+    assert_eq!(roi.seen, full.seen, "the same robot-frames localised");
+    assert!((roi.median_mm - full.median_mm).abs() < 0.2, "{roi:?} vs {full:?}");
 }

@@ -1,4 +1,5 @@
-//! `swarmrig fixture render --scenario FILE --out DIR`: synthetic footage with ground truth.
+//! `swarmrig fixture render --scenario FILE --out DIR`: synthetic footage with ground truth;
+//! `swarmrig fixture chessboard`: chessboard views through the same camera.
 
 use std::path::PathBuf;
 
@@ -20,6 +21,24 @@ pub enum Command {
         /// Also save this frame as `preview.png`.
         #[arg(long, value_name = "FRAME")]
         preview: Option<u64>,
+    },
+    /// Render chessboard views through a scenario's camera (for `calibrate intrinsics`).
+    Chessboard {
+        /// Scenario file (TOML); its camera and imaging effects are used.
+        #[arg(long)]
+        scenario: PathBuf,
+        /// Output folder: `view_NN.png`, `board.toml`, `camera.toml` (the true intrinsics).
+        #[arg(long)]
+        out: PathBuf,
+        /// Number of views.
+        #[arg(long, default_value_t = 16)]
+        views: usize,
+        /// Inner corners, `COLSxROWS`.
+        #[arg(long, default_value = "9x6")]
+        board: String,
+        /// Side of a square, metres.
+        #[arg(long, default_value_t = 0.03)]
+        square: f64,
     },
 }
 
@@ -48,6 +67,28 @@ pub fn run(cmd: Command) -> Result<()> {
                 report.visible_robot_frames,
                 report.robot_frames,
                 report.video_bytes as f64 / 1e6
+            );
+            Ok(())
+        }
+        Command::Chessboard {
+            scenario,
+            out,
+            views,
+            board,
+            square,
+        } => {
+            let s = Scenario::load(&scenario)?;
+            let board = crate::camera::chessboard::Board::parse(&board, square)
+                .map_err(|e| super::BadInput(format!("--board/--square: {e}")))?;
+            let paths = fixture::chessboard::render_chessboard_views(&s, &board, views, &out)?;
+            println!(
+                "rendered {} chessboard views ({}x{} inner corners, {} m squares) through `{}`'s camera to {}",
+                paths.len(),
+                board.cols,
+                board.rows,
+                board.square,
+                s.name,
+                out.display()
             );
             Ok(())
         }

@@ -7,6 +7,10 @@
 //! floor-to-image homography selects the inlier corners, the pose is solved
 //! on them (IPPE, refined iteratively), and the floor homography follows. Residuals are the distances, in the floor plane, between each
 //! marker's true centre and the centre seen through the estimated pose.
+//!
+//! Without intrinsics only the floor-to-pixel homography is estimated (RANSAC
+//! over the raw corners); positions through it keep the lens distortion and
+//! the parallax of markers above the floor, which the caller must say.
 
 use opencv::core::{Mat, Point2d, Point3d, Vector};
 use opencv::prelude::*;
@@ -85,13 +89,11 @@ pub fn marker_corners(m: &ReferenceMarker) -> [[f64; 3]; 4] {
     ]
 }
 
-/// Estimate the floor pose from detections of reference markers.
-pub fn calibrate_floor(
-    intrinsics_from: &Calibration,
-    references: &[ReferenceMarker],
-    detections: &[Detection],
-    max_rms_mm: f64,
-) -> Result<FloorCalibration, FloorCalibError> {
+/// Reference markers paired with their detections, checked for count and spread.
+fn pair<'a>(
+    references: &'a [ReferenceMarker],
+    detections: &'a [Detection],
+) -> Result<Vec<(&'a ReferenceMarker, &'a Detection)>, FloorCalibError> {
     let used: Vec<(&ReferenceMarker, &Detection)> = references
         .iter()
         .filter_map(|m| detections.iter().find(|d| d.id == m.id).map(|d| (m, d)))
@@ -124,6 +126,23 @@ pub fn calibrate_floor(
     if small < 0.05 {
         return Err(FloorCalibError::Degenerate { spread_m: 2.0 * small });
     }
+    Ok(used)
+}
+
+/// Estimate the floor pose from detections of reference markers. `camera`
+/// gives the image size and, if it has them, the intrinsics; without them
+/// the result is a homography-only calibration.
+pub fn calibrate_floor(
+    camera: &Calibration,
+    references: &[ReferenceMarker],
+    detections: &[Detection],
+    max_rms_mm: f64,
+) -> Result<FloorCalibration, FloorCalibError> {
+    let used = pair(references, detections)?;
+    let Some(intrinsics) = camera.intrinsics else {
+        return homography_only(camera, &used, max_rms_mm);
+    };
+    let intrinsics_from = camera;
     let mut obj: Vector<Point3d> = Vector::new();
     let mut img: Vector<Point2d> = Vector::new();
     for (m, d) in &used {
@@ -143,7 +162,7 @@ pub fn calibrate_floor(
     let src: Vector<Point2d> = obj.iter().map(|p| Point2d::new(p.x, p.y)).collect();
     let dst: Vector<Point2d> = norm.iter().map(|n| Point2d::new(n[0], n[1])).collect();
     let mut mask = Mat::default();
-    let thresh = 3.0 / intrinsics_from.intrinsics.fx.max(1.0);
+    let thresh = 3.0 / intrinsics.fx.max(1.0);
     let h = opencv::calib3d::find_homography(&src, &dst, &mut mask, opencv::calib3d::RANSAC, thresh)?;
     if h.empty() {
         return Err(FloorCalibError::NoPose);
@@ -189,7 +208,7 @@ pub fn calibrate_floor(
     };
     // Homography floor (z = 0) → undistorted pixels: K [r1 r2 t].
     let r = pose.rotation();
-    let i = &intrinsics_from.intrinsics;
+    let i = &intrinsics;
     let kk = nalgebra::Matrix3::new(i.fx, 0.0, i.cx, 0.0, i.fy, i.cy, 0.0, 0.0, 1.0);
     let m = nalgebra::Matrix3::from_columns(&[
         r.column(0).into_owned(),
@@ -213,11 +232,19 @@ pub fn calibrate_floor(
     calibration.pose = Some(pose);
     calibration.homography = Some(homography);
     calibration.references = used.iter().map(|(m, _)| **m).collect();
-    // Residuals through the estimated pose: each marker located on the floor
-    // (z = 0) exactly as robots' markers are, against its surveyed centre.
-    let localizer = Localizer::new(calibration.clone(), pose);
+    finish(calibration, &used, max_rms_mm)
+}
+
+/// Residuals through the estimated calibration: each marker located on the
+/// floor (z = 0) exactly as robots' markers are, against its surveyed centre.
+fn finish(
+    calibration: Calibration,
+    used: &[(&ReferenceMarker, &Detection)],
+    max_rms_mm: f64,
+) -> Result<FloorCalibration, FloorCalibError> {
+    let localizer = Localizer::new(calibration.clone(), std::path::Path::new("(estimated)"))?;
     let mut residuals = Vec::with_capacity(used.len());
-    for (m, d) in &used {
+    for (m, d) in used {
         let c = localizer
             .locate(d, 0.0)?
             .map_or([f64::NAN; 2], |p| [p.pose.x, p.pose.y]);
@@ -238,6 +265,42 @@ pub fn calibrate_floor(
         residuals,
         rms_mm,
     })
+}
+
+/// The floor → raw-pixel homography alone, by RANSAC over the corners.
+fn homography_only(
+    camera: &Calibration,
+    used: &[(&ReferenceMarker, &Detection)],
+    max_rms_mm: f64,
+) -> Result<FloorCalibration, FloorCalibError> {
+    let mut src: Vector<Point2d> = Vector::new();
+    let mut dst: Vector<Point2d> = Vector::new();
+    for (m, d) in used {
+        for (o, c) in marker_corners(m).iter().zip(&d.corners) {
+            src.push(Point2d::new(o[0], o[1]));
+            let p = apriltag_to_opencv(*c);
+            dst.push(Point2d::new(p[0], p[1]));
+        }
+    }
+    let mut mask = Mat::default();
+    let h = opencv::calib3d::find_homography(&src, &dst, &mut mask, opencv::calib3d::RANSAC, 3.0)?;
+    if h.empty() {
+        return Err(FloorCalibError::NoPose);
+    }
+    let mut homography = [0.0; 9];
+    for (k, v) in homography.iter_mut().enumerate() {
+        *v = *h.at_2d::<f64>(k as i32 / 3, k as i32 % 3)?;
+    }
+    let s = homography[8];
+    homography.iter_mut().for_each(|v| *v /= s);
+    let calibration = Calibration {
+        intrinsics: None,
+        pose: None,
+        homography: Some(homography),
+        references: used.iter().map(|(m, _)| **m).collect(),
+        ..camera.clone()
+    };
+    finish(calibration, used, max_rms_mm)
 }
 
 #[cfg(test)]

@@ -5,12 +5,16 @@
 //! height. Applying the floor homography instead would put a marker 5 cm up
 //! several millimetres off towards the image edge (parallax).
 //!
+//! A calibration without intrinsics (a homography-only floor calibration)
+//! has only the floor homography: corners are mapped through its inverse,
+//! so lens distortion and the markers' parallax stay uncorrected.
+//!
 //! The centre is the intersection of the diagonals of the four floor-plane
 //! corners (exact under perspective). The heading is the direction of the
 //! marker's +x axis (printed left edge → right edge), counter-clockwise from
 //! floor +x.
 
-use crate::camera::{apriltag_to_opencv, Calibration, CameraError, CameraPose, RayCaster};
+use crate::camera::{apriltag_to_opencv, Calibration, CameraError, RayCaster};
 use crate::geometry::{wrap_angle, Pose2};
 
 use super::detect::Detection;
@@ -28,20 +32,45 @@ pub struct MarkerPose {
     pub side: f64,
 }
 
+/// How pixels become floor points.
+#[derive(Debug, Clone)]
+enum Mapping {
+    /// Viewing rays intersected with the marker's plane.
+    Rays(RayCaster),
+    /// The inverse floor homography (pixels → floor at z = 0).
+    Homography(nalgebra::Matrix3<f64>),
+}
+
 /// Turns detections into floor poses for one calibrated camera.
 #[derive(Debug, Clone)]
 pub struct Localizer {
     calib: Calibration,
-    caster: RayCaster,
+    mapping: Mapping,
 }
 
 impl Localizer {
-    /// A localiser for a calibration that has a floor pose.
-    pub fn new(calib: Calibration, pose: CameraPose) -> Self {
-        Self {
-            caster: RayCaster::new(&pose),
-            calib,
-        }
+    /// A localiser for a calibration with intrinsics and a floor pose, or
+    /// failing those with a floor homography; `path` names the file in errors.
+    pub fn new(calib: Calibration, path: &std::path::Path) -> Result<Self, CameraError> {
+        let mapping = match (calib.intrinsics, calib.pose, calib.homography) {
+            (Some(_), Some(pose), _) => Mapping::Rays(RayCaster::new(&pose)),
+            (None, _, Some(h)) => {
+                let h = nalgebra::Matrix3::from_row_slice(&h);
+                let inv = h.try_inverse().ok_or_else(|| CameraError::Parse {
+                    path: path.to_path_buf(),
+                    message: "the floor homography is singular".into(),
+                })?;
+                Mapping::Homography(inv)
+            }
+            _ => return Err(CameraError::NoPose(path.to_path_buf())),
+        };
+        Ok(Self { calib, mapping })
+    }
+
+    /// Whether positions come from the floor homography alone (no
+    /// distortion or parallax correction).
+    pub fn homography_only(&self) -> bool {
+        matches!(self.mapping, Mapping::Homography(_))
     }
 
     /// The calibration.
@@ -52,12 +81,25 @@ impl Localizer {
     /// Locate one detection whose marker is `height` metres above the floor.
     pub fn locate(&self, det: &Detection, height: f64) -> Result<Option<MarkerPose>, CameraError> {
         let px: Vec<[f64; 2]> = det.corners.iter().map(|&c| apriltag_to_opencv(c)).collect();
-        let normalised = self.calib.undistort(&px)?;
         let mut floor = [[0.0; 2]; 4];
-        for (f, n) in floor.iter_mut().zip(&normalised) {
-            match self.caster.hit_plane(*n, height) {
-                Some((p, _)) => *f = p,
-                None => return Ok(None),
+        match &self.mapping {
+            Mapping::Rays(caster) => {
+                let normalised = self.calib.undistort(&px)?;
+                for (f, n) in floor.iter_mut().zip(&normalised) {
+                    match caster.hit_plane(*n, height) {
+                        Some((p, _)) => *f = p,
+                        None => return Ok(None),
+                    }
+                }
+            }
+            Mapping::Homography(inv) => {
+                for (f, p) in floor.iter_mut().zip(&px) {
+                    let q = inv * nalgebra::Vector3::new(p[0], p[1], 1.0);
+                    if q.z.abs() < 1e-12 {
+                        return Ok(None);
+                    }
+                    *f = [q.x / q.z, q.y / q.z];
+                }
             }
         }
         let Some(centre) = diagonal_intersection(&floor) else {

@@ -85,6 +85,19 @@ fn window_detector(d: &crate::config::DetectorSettings) -> Result<Option<TagDete
     TagDetector::new(d).map(Some)
 }
 
+/// The localiser, warning once when it has only a homography.
+fn located(calib: Calibration, path: &std::path::Path) -> Result<Localizer, VisionError> {
+    let l = Localizer::new(calib, path)?;
+    if l.homography_only() {
+        tracing::warn!(
+            calibration = %path.display(),
+            "the calibration has no intrinsics: positions come from the floor homography, with lens distortion \
+             and the markers' parallax uncorrected"
+        );
+    }
+    Ok(l)
+}
+
 fn planner(d: &crate::config::DetectorSettings) -> Option<roi::RoiPlanner> {
     d.roi_tracking.then(|| roi::RoiPlanner::new(d.full_sweep_every as u64))
 }
@@ -118,17 +131,17 @@ impl Vision {
 
     /// Build the stage from validated settings and a calibration with a floor pose.
     pub fn new(settings: &Settings, calib: Calibration, calib_path: &std::path::Path) -> Result<Self, VisionError> {
-        let pose = calib.require_pose(calib_path)?;
+        let refs: Vec<u32> = calib.references.iter().map(|m| m.id).collect();
+        let localizer = located(calib, calib_path)?;
         let tags: Vec<u32> = settings.robots.iter().map(|r| r.tag).collect();
         let offsets: Vec<f64> = settings.robots.iter().map(|r| r.heading_offset).collect();
-        let refs: Vec<u32> = calib.references.iter().map(|m| m.id).collect();
         Ok(Self {
             detector: sweep_detector(&settings.detector)?,
             tracker: Tracker::new(&tags, &offsets, &refs, settings.safety.loss_timeout),
             heights: settings.robots.iter().map(|r| (r.tag, r.marker_height)).collect(),
             default_height: None,
             references: refs,
-            localizer: Localizer::new(calib, pose),
+            localizer,
             planner: planner(&settings.detector),
             missing: true,
             window_detector: window_detector(&settings.detector)?,
@@ -144,15 +157,15 @@ impl Vision {
         marker_height: f64,
         loss_timeout: Duration,
     ) -> Result<Self, VisionError> {
-        let pose = calib.require_pose(calib_path)?;
         let refs: Vec<u32> = calib.references.iter().map(|m| m.id).collect();
+        let localizer = located(calib, calib_path)?;
         Ok(Self {
             detector: sweep_detector(detector)?,
             tracker: Tracker::discovering(&refs, loss_timeout),
             heights: HashMap::new(),
             default_height: Some(marker_height),
             references: refs,
-            localizer: Localizer::new(calib, pose),
+            localizer,
             planner: planner(detector),
             missing: true,
             window_detector: window_detector(detector)?,

@@ -20,6 +20,9 @@ use opencv::core::{Mat, Point2d, Point3d, TermCriteria, TermCriteria_Type, Vecto
 use opencv::prelude::*;
 use serde::{Deserialize, Serialize};
 
+pub mod chessboard;
+pub mod import;
+
 /// Camera errors.
 #[derive(Debug, thiserror::Error)]
 pub enum CameraError {
@@ -43,6 +46,9 @@ pub enum CameraError {
     /// The calibration has no floor pose.
     #[error("calibration {0} has no camera pose; run `swarmrig calibrate floor` first")]
     NoPose(PathBuf),
+    /// The calibration has a homography but no intrinsics.
+    #[error("the calibration has no intrinsics (a homography-only floor calibration)")]
+    NoIntrinsics,
     /// OpenCV failed.
     #[error("OpenCV: {0}")]
     OpenCv(#[from] opencv::Error),
@@ -133,12 +139,15 @@ pub struct Calibration {
     /// RMS reprojection error of the intrinsics, pixels (if estimated).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rms_px: Option<f64>,
-    /// Lens intrinsics.
-    pub intrinsics: Intrinsics,
+    /// Lens intrinsics; absent in a homography-only floor calibration.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub intrinsics: Option<Intrinsics>,
     /// Floor pose, absent until `calibrate floor` has run.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pose: Option<CameraPose>,
-    /// Floor (z = 0) → pixel homography, row-major.
+    /// Floor (z = 0) → pixel homography, row-major (OpenCV pixel convention):
+    /// to undistorted pixels when the calibration has intrinsics, to the raw
+    /// image's pixels when it has none (a homography-only calibration).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub homography: Option<[f64; 9]>,
     /// The reference markers used for the floor pose.
@@ -178,9 +187,14 @@ impl Calibration {
         self.pose.ok_or_else(|| CameraError::NoPose(path.to_path_buf()))
     }
 
+    /// The intrinsics, or [`CameraError::NoIntrinsics`].
+    pub fn intrinsics(&self) -> Result<&Intrinsics, CameraError> {
+        self.intrinsics.as_ref().ok_or(CameraError::NoIntrinsics)
+    }
+
     /// OpenCV camera matrix.
     pub fn camera_matrix(&self) -> Result<Mat, CameraError> {
-        let i = &self.intrinsics;
+        let i = self.intrinsics()?;
         Ok(Mat::from_slice_2d(&[
             [i.fx, 0.0, i.cx],
             [0.0, i.fy, i.cy],
@@ -190,7 +204,7 @@ impl Calibration {
 
     /// OpenCV distortion vector.
     pub fn dist_coeffs(&self) -> Result<Mat, CameraError> {
-        Ok(Mat::from_slice(&self.intrinsics.dist)?.try_clone()?)
+        Ok(Mat::from_slice(&self.intrinsics()?.dist)?.try_clone()?)
     }
 
     /// Project floor-frame points to pixels (OpenCV convention) with OpenCV.
@@ -292,13 +306,13 @@ mod tests {
             image_width: 1280,
             image_height: 720,
             rms_px: None,
-            intrinsics: Intrinsics {
+            intrinsics: Some(Intrinsics {
                 fx: 820.0,
                 fy: 820.0,
                 cx: 640.0,
                 cy: 360.0,
                 dist: [-0.08, 0.02, 0.0005, -0.0003, 0.0],
-            },
+            }),
             pose: Some(CameraPose::look_at([1.02, 0.62, 1.6], [1.1, 0.6, 0.0], 0.01)),
             homography: None,
             references: vec![],

@@ -1,0 +1,153 @@
+//! `swarmrig calibrate floor`: the camera pose above the floor from
+//! reference markers at known positions (or, without intrinsics, the floor
+//! homography alone).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use opencv::imgcodecs;
+use opencv::prelude::*;
+use serde::Deserialize;
+
+use crate::camera::{Calibration, ReferenceMarker};
+use crate::cli::BadInput;
+use crate::config::DetectorSettings;
+use crate::frames::FrameSource;
+use crate::vision::floor_calib::{calibrate_floor, FloorCalibError};
+use crate::vision::{Detection, TagDetector};
+
+/// `calibrate floor`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// An image showing the reference markers.
+    #[arg(long, conflicts_with = "video", required_unless_present = "video")]
+    pub image: Option<PathBuf>,
+    /// A video; its first frames that show the markers are used.
+    #[arg(long)]
+    pub video: Option<PathBuf>,
+    /// Reference markers: `[[marker]] id x y size` (metres).
+    #[arg(long)]
+    pub reference: PathBuf,
+    /// The camera's intrinsics: a swarmrig calibration, a ROS camera_info
+    /// YAML or an OpenCV FileStorage file. Without it only the floor
+    /// homography is estimated (distortion and parallax uncorrected).
+    #[arg(long)]
+    pub intrinsics: Option<PathBuf>,
+    /// Output calibration file.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Refuse when the RMS residual exceeds this, mm.
+    #[arg(long, default_value_t = 5.0)]
+    pub max_rms_mm: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct References {
+    marker: Vec<ReferenceMarker>,
+}
+
+fn load_references(path: &Path) -> Result<Vec<ReferenceMarker>> {
+    let text = std::fs::read_to_string(path).map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
+    let r: References = toml::from_str(&text).map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
+    Ok(r.marker)
+}
+
+/// Detections of the reference markers, and the image size.
+fn detect_refs(args: &Args, refs: &[ReferenceMarker]) -> Result<(Vec<Detection>, (u32, u32))> {
+    let mut det = TagDetector::new(&DetectorSettings::default())?;
+    let is_ref = |d: &Detection| refs.iter().any(|m| m.id == d.id);
+    if let Some(img) = &args.image {
+        if !img.is_file() {
+            return Err(BadInput(format!("{}: no such file", img.display())).into());
+        }
+        let gray = imgcodecs::imread(img.as_os_str(), imgcodecs::IMREAD_GRAYSCALE)?;
+        if gray.empty() {
+            return Err(BadInput(format!("{}: not an image OpenCV can read", img.display())).into());
+        }
+        let size = (gray.cols() as u32, gray.rows() as u32);
+        return Ok((det.detect(&gray)?.into_iter().filter(is_ref).collect(), size));
+    }
+    let video = args.video.as_ref().expect("clap requires one");
+    let mut src = FrameSource::open_video(video).with_context(|| format!("reading {}", video.display()))?;
+    let mut best: Vec<Detection> = Vec::new();
+    let mut size = (0, 0);
+    for _ in 0..60 {
+        let Some(frame) = src.next_frame()? else { break };
+        size = (frame.gray.cols() as u32, frame.gray.rows() as u32);
+        let found: Vec<Detection> = det.detect(&frame.gray)?.into_iter().filter(is_ref).collect();
+        if found.len() > best.len() {
+            best = found;
+        }
+        if best.len() == refs.len() {
+            break;
+        }
+    }
+    if size == (0, 0) {
+        return Err(BadInput(format!("{}: the video has no readable frame", video.display())).into());
+    }
+    Ok((best, size))
+}
+
+/// Run.
+pub fn run(args: Args) -> Result<()> {
+    let refs = load_references(&args.reference)?;
+    let camera = match &args.intrinsics {
+        Some(path) => {
+            let (c, format) = crate::camera::import::load_intrinsics(path).map_err(|e| BadInput(format!("{e:#}")))?;
+            tracing::info!(file = %path.display(), %format, "intrinsics read");
+            Some(c)
+        }
+        None => None,
+    };
+    let (detections, (w, h)) = detect_refs(&args, &refs)?;
+    let source = args.image.as_ref().or(args.video.as_ref()).expect("clap requires one");
+    let camera = match camera {
+        Some(c) if (c.image_width, c.image_height) != (w, h) => {
+            return Err(BadInput(format!(
+                "{}: the intrinsics are for {}×{} images but {} is {w}×{h}",
+                args.intrinsics.as_ref().expect("present").display(),
+                c.image_width,
+                c.image_height,
+                source.display()
+            ))
+            .into())
+        }
+        Some(c) => c,
+        None => {
+            tracing::warn!(
+                "no --intrinsics: estimating the floor homography only; lens distortion and the parallax of \
+                 markers above the floor stay uncorrected (run `swarmrig calibrate intrinsics` first for accurate poses)"
+            );
+            Calibration {
+                image_width: w,
+                image_height: h,
+                rms_px: None,
+                intrinsics: None,
+                pose: None,
+                homography: None,
+                references: Vec::new(),
+            }
+        }
+    };
+    let result = match calibrate_floor(&camera, &refs, &detections, args.max_rms_mm) {
+        Ok(r) => r,
+        Err(
+            e @ (FloorCalibError::TooFew { .. } | FloorCalibError::Degenerate { .. } | FloorCalibError::Rms { .. }),
+        ) => return Err(BadInput(format!("floor calibration refused: {e}")).into()),
+        Err(e) => return Err(e.into()),
+    };
+    for r in &result.residuals {
+        println!("marker {:>4}: residual {:.2} mm", r.id, r.mm);
+    }
+    println!("RMS {:.2} mm over {} markers", result.rms_mm, result.residuals.len());
+    if result.calibration.intrinsics.is_none() {
+        println!("homography only: distortion and parallax stay uncorrected");
+    }
+    result
+        .calibration
+        .save(&args.out)
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    println!("wrote {}", args.out.display());
+    Ok(())
+}
