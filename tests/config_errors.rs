@@ -207,3 +207,23 @@ fn swarm_controllers_take_params_and_reject_unknown_ones() {
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("controller.kind: unknown controller `teleport`"), "{err}");
 }
+
+#[test]
+fn a_missing_serial_device_is_exit_2_naming_the_robot() {
+    // The lab file puts epuck-01 on /dev/rfcomm0, which this machine lacks.
+    assert!(
+        !std::path::Path::new("/dev/rfcomm0").exists(),
+        "test needs a machine without /dev/rfcomm0"
+    );
+    let out = common::swarmrig(&[
+        "replay",
+        "fixtures/default",
+        "--config",
+        "configs/lab-12-epuck.toml",
+        "--speed",
+        "max",
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", common::stderr(&out));
+    let err = common::stderr(&out);
+    assert!(err.contains("epuck-01") && err.contains("/dev/rfcomm0"), "{err}");
+}

@@ -24,7 +24,7 @@ pub fn run_blocking(settings: Settings, opts: SessionOptions, format: Format) ->
         .build()?;
     rt.block_on(async move {
         let sink = dry_run::stdout_sink();
-        let mut links = runtime::open_links(&settings, &sink)?;
+        let mut links = runtime::open_links(&settings, &sink).await?;
         let ctl = ShutdownController::new();
         shutdown::spawn_signal_listener(ctl.trigger());
         let (sd, done) = ctl.subscribe();

@@ -6,6 +6,9 @@
 //! always-available implementations ([`dry_run::DryRunLink`]).
 
 pub mod dry_run;
+pub mod manager;
+pub mod protocol;
+pub mod serial;
 mod spec;
 
 pub use spec::{LinkKind, LinkSpec, MacAddress, Protocol, NUS_RX_CHARACTERISTIC};
@@ -44,6 +47,8 @@ pub enum StopReason {
     Fatal,
     /// Emergency stop.
     EStop,
+    /// After a reconnect the newest command was older than the staleness limit.
+    Stale,
 }
 
 impl StopReason {
@@ -59,6 +64,7 @@ impl StopReason {
             StopReason::Shutdown => "shutdown",
             StopReason::Fatal => "fatal",
             StopReason::EStop => "e-stop",
+            StopReason::Stale => "stale-command",
         }
     }
 }

@@ -56,6 +56,14 @@ pub enum RuntimeError {
         /// Kind.
         kind: &'static str,
     },
+    /// A configured serial device does not exist.
+    #[error("robot {robot}: serial device {} does not exist (is it bound with `rfcomm bind`, or plugged in?)", path.display())]
+    MissingDevice {
+        /// Robot.
+        robot: String,
+        /// Device path.
+        path: PathBuf,
+    },
     /// A thread could not be started.
     #[error("cannot start a thread")]
     Thread(#[source] std::io::Error),
@@ -75,6 +83,7 @@ impl RuntimeError {
     pub fn is_bad_input(&self) -> bool {
         match self {
             RuntimeError::NoCalibration | RuntimeError::ResolutionMismatch { .. } => true,
+            RuntimeError::MissingDevice { .. } => true,
             RuntimeError::Camera(_) => true,
             RuntimeError::Frames(crate::frames::FrameError::Open { .. }) => true,
             RuntimeError::Aborted { source, .. } => source.is_bad_input(),
@@ -83,18 +92,69 @@ impl RuntimeError {
     }
 }
 
-/// Open one link per robot, as configured (after `links.force`).
-pub fn open_links(settings: &Settings, sink: &dry_run::Sink) -> Result<Vec<Box<dyn Link>>, RuntimeError> {
-    (0..settings.robots.len())
-        .map(|i| {
-            let robot = &settings.robots[i];
-            match settings.effective_link(i) {
-                LinkSpec::DryRun => Ok(Box::new(dry_run::DryRunLink::new(&robot.name, sink.clone())) as Box<dyn Link>),
-                other => Err(RuntimeError::LinkUnavailable {
+/// The link manager's timing from the configuration.
+pub fn link_timing(settings: &Settings) -> crate::link::manager::Timing {
+    let l = &settings.links;
+    crate::link::manager::Timing {
+        connect: l.connect_timeout,
+        write: l.write_timeout,
+        read: l.read_timeout,
+        staleness: l.staleness,
+        ..Default::default()
+    }
+}
+
+/// Open one link per robot, as configured (after `links.force`). Hardware
+/// links are managed ([`crate::link::manager`]); they connect in the
+/// background, and this waits up to the connect timeout for them to come up,
+/// then logs a start-up report of what connected and what did not.
+pub async fn open_links(settings: &Settings, sink: &dry_run::Sink) -> Result<Vec<Box<dyn Link>>, RuntimeError> {
+    use crate::link::manager::ManagedLink;
+    let timing = link_timing(settings);
+    let mut links: Vec<Box<dyn Link>> = Vec::with_capacity(settings.robots.len());
+    let mut managed = Vec::new();
+    for (i, robot) in settings.robots.iter().enumerate() {
+        let link: Box<dyn Link> = match settings.effective_link(i) {
+            LinkSpec::DryRun => Box::new(dry_run::DryRunLink::new(&robot.name, sink.clone())),
+            LinkSpec::Serial { path, baud, protocol } => {
+                if !path.exists() {
+                    return Err(RuntimeError::MissingDevice {
+                        robot: robot.name.clone(),
+                        path,
+                    });
+                }
+                let connector = std::sync::Arc::new(crate::link::serial::SerialConnector { path, baud });
+                let l = ManagedLink::spawn(&robot.name, connector, crate::link::protocol::codec(protocol), timing);
+                managed.push(l.status());
+                Box::new(l)
+            }
+            other => {
+                return Err(RuntimeError::LinkUnavailable {
                     robot: robot.name.clone(),
                     kind: other.kind().as_str(),
-                }),
+                })
             }
-        })
-        .collect()
+        };
+        links.push(link);
+    }
+    if !managed.is_empty() {
+        let deadline = tokio::time::Instant::now() + timing.connect;
+        for rx in &mut managed {
+            let _ = tokio::time::timeout_at(deadline, rx.wait_for(|s| s.connected || s.connect_failures > 0)).await;
+        }
+        for rx in &managed {
+            let s = rx.borrow();
+            if s.connected {
+                tracing::info!(robot = %s.robot, target = %s.target, "start-up: link connected");
+            } else {
+                tracing::warn!(
+                    robot = %s.robot,
+                    target = %s.target,
+                    error = s.last_error.as_deref().unwrap_or("no answer yet"),
+                    "start-up: link not connected; retrying in the background"
+                );
+            }
+        }
+    }
+    Ok(links)
 }
