@@ -292,3 +292,51 @@ async fn garbled_replies_are_counted_not_fatal() {
     l.close().await;
     robot.hang_up();
 }
+
+#[test]
+fn a_replay_drives_a_serial_robot_and_leaves_it_stopped() {
+    // The real binary: epuck-01 on a serial link to the simulated robot,
+    // the other eleven on dry-run.
+    let dir = tempfile::tempdir().unwrap();
+    let tty = dir.path().join("rfcomm0");
+    let robot = SimRobot::start(&tty, Protocol::Epuck1Ascii);
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let demo = std::fs::read_to_string(root.join("configs/demo.toml")).unwrap();
+    let config = demo
+        .replace("force = \"dry-run\"", "")
+        .replace(
+            "../fixtures/default",
+            &root.join("fixtures/default").display().to_string(),
+        )
+        .replacen(
+            "model = \"epuck1\"\n",
+            &format!(
+                "model = \"epuck1\"\n[robots.link]\nkind = \"serial\"\npath = \"{}\"\nprotocol = \"epuck1-ascii\"\n",
+                tty.display()
+            ),
+            1,
+        );
+    let cfg = dir.path().join("lab.toml");
+    std::fs::write(&cfg, config).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_swarmrig"))
+        .args(["replay", "fixtures/default", "--config"])
+        .arg(&cfg)
+        .args(["--speed", "1", "--format", "json"])
+        .current_dir(&root)
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let text = String::from_utf8(robot.received()).unwrap();
+    let drives = text.matches("D,").count();
+    assert!(drives >= 10, "the robot was driven: {text:?}");
+    assert!(text.ends_with("S\r"), "and stopped at the end of input: {text:?}");
+    // The summary reports the link.
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let summary: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let link = &summary["robots"]["epuck-01"]["link"];
+    assert!(link["acked"].as_u64().unwrap() >= drives as u64, "{link}");
+    assert_eq!(link["malformed"], 0, "{link}");
+    robot.hang_up();
+}

@@ -170,6 +170,11 @@ impl ManagedLink {
         self.status.clone()
     }
 
+    /// The status now.
+    pub fn status_now(&self) -> LinkStatus {
+        self.status.borrow().clone()
+    }
+
     /// Wait until `pred` holds for the status, at most `limit`.
     pub async fn wait_status(&mut self, limit: Duration, pred: impl Fn(&LinkStatus) -> bool) -> bool {
         timeout(limit, self.status.wait_for(|s| pred(s)))
@@ -192,6 +197,10 @@ impl ManagedLink {
 impl Link for ManagedLink {
     fn robot(&self) -> &str {
         &self.robot
+    }
+
+    fn status(&self) -> Option<LinkStatus> {
+        Some(self.status_now())
     }
 
     async fn send(&mut self, out: Outgoing) -> Result<(), LinkError> {

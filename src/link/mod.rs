@@ -5,9 +5,11 @@
 //! description types shared with the configuration, the trait itself and the
 //! always-available implementations ([`dry_run::DryRunLink`]).
 
+pub mod ble;
 pub mod dry_run;
 pub mod manager;
 pub mod protocol;
+pub mod rfcomm;
 pub mod serial;
 mod spec;
 
@@ -109,4 +111,9 @@ pub trait Link: Send {
     async fn send(&mut self, out: Outgoing) -> Result<(), LinkError>;
     /// Flush anything buffered.
     async fn flush(&mut self) -> Result<(), LinkError>;
+    /// The link's connection status, for links that have one (managed
+    /// hardware links); dry-run links have none.
+    fn status(&self) -> Option<manager::LinkStatus> {
+        None
+    }
 }

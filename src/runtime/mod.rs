@@ -64,6 +64,14 @@ pub enum RuntimeError {
         /// Device path.
         path: PathBuf,
     },
+    /// A BLE characteristic that is not a UUID.
+    #[error("robot {robot}: characteristic `{uuid}` is not a UUID")]
+    BadCharacteristic {
+        /// Robot.
+        robot: String,
+        /// What was configured.
+        uuid: String,
+    },
     /// A thread could not be started.
     #[error("cannot start a thread")]
     Thread(#[source] std::io::Error),
@@ -83,7 +91,7 @@ impl RuntimeError {
     pub fn is_bad_input(&self) -> bool {
         match self {
             RuntimeError::NoCalibration | RuntimeError::ResolutionMismatch { .. } => true,
-            RuntimeError::MissingDevice { .. } => true,
+            RuntimeError::MissingDevice { .. } | RuntimeError::BadCharacteristic { .. } => true,
             RuntimeError::Camera(_) => true,
             RuntimeError::Frames(crate::frames::FrameError::Open { .. }) => true,
             RuntimeError::Aborted { source, .. } => source.is_bad_input(),
@@ -124,6 +132,41 @@ pub async fn open_links(settings: &Settings, sink: &dry_run::Sink) -> Result<Vec
                     });
                 }
                 let connector = std::sync::Arc::new(crate::link::serial::SerialConnector { path, baud });
+                let l = ManagedLink::spawn(&robot.name, connector, crate::link::protocol::codec(protocol), timing);
+                managed.push(l.status());
+                Box::new(l)
+            }
+            LinkSpec::Rfcomm {
+                address,
+                channel,
+                adapter,
+                protocol,
+            } => {
+                let connector = std::sync::Arc::new(crate::link::rfcomm::RfcommConnector {
+                    address,
+                    channel,
+                    adapter,
+                });
+                let l = ManagedLink::spawn(&robot.name, connector, crate::link::protocol::codec(protocol), timing);
+                managed.push(l.status());
+                Box::new(l)
+            }
+            LinkSpec::Ble {
+                name,
+                address,
+                characteristic,
+                protocol,
+            } => {
+                let characteristic = characteristic.parse().map_err(|_| RuntimeError::BadCharacteristic {
+                    robot: robot.name.clone(),
+                    uuid: characteristic.clone(),
+                })?;
+                let connector = std::sync::Arc::new(crate::link::ble::BleConnector {
+                    name,
+                    address,
+                    characteristic,
+                    scan: timing.connect.mul_f64(0.8),
+                });
                 let l = ManagedLink::spawn(&robot.name, connector, crate::link::protocol::codec(protocol), timing);
                 managed.push(l.status());
                 Box::new(l)

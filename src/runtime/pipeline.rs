@@ -336,7 +336,14 @@ pub async fn run_session(
             _ = shutdown.recv() => { tracing::warn!("flush skipped by second signal"); }
         }
     }
-    let summary = books.finish(next_tick, ended_by.as_str());
+    let mut summary = books.finish(next_tick, ended_by.as_str());
+    for (i, link) in links.iter().enumerate() {
+        if let (Some(status), Some(robot)) = (link.status(), settings.robots.get(i)) {
+            if let Some(r) = summary.robots.get_mut(&robot.name) {
+                r.link = Some(status);
+            }
+        }
+    }
     match fatal {
         Some(e) => Err(RuntimeError::Aborted {
             summary: Box::new(summary),

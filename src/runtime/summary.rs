@@ -48,6 +48,9 @@ pub struct RobotSummary {
     pub lost_seconds: f64,
     /// Frames in which the robot was seen.
     pub frames_seen: u64,
+    /// The link's status at the end (managed hardware links only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub link: Option<crate::link::manager::LinkStatus>,
 }
 
 /// What a session did.
@@ -108,6 +111,24 @@ impl fmt::Display for Summary {
                 "  {:<12} {:>8} {:>6} {:>6} {:>8.2} {:>6}",
                 name, r.commands, r.stops, r.lost_events, r.lost_seconds, r.frames_seen
             )?;
+        }
+        for (name, r) in &self.robots {
+            if let Some(l) = &r.link {
+                writeln!(
+                    f,
+                    "  link {name}: {} {}, {} written, {} acked, {} timeouts, {} errors, {} malformed, {} reconnects{}{}",
+                    l.target,
+                    if l.connected { "connected" } else { "not connected" },
+                    l.written,
+                    l.acked,
+                    l.timeouts,
+                    l.io_errors,
+                    l.malformed,
+                    l.connects.saturating_sub(1),
+                    l.rtt.map_or(String::new(), |r| format!(", rtt {:.1} ms", r.as_secs_f64() * 1e3)),
+                    l.battery.map_or(String::new(), |b| format!(", battery {b}")),
+                )?;
+            }
         }
         Ok(())
     }

@@ -1,0 +1,204 @@
+//! The `ble` link's real btleplug code path against a mocked BlueZ on a
+//! private D-Bus daemon (Debian's `dbus-daemon` and `python3-dbusmock`,
+//! installed by `scripts/setup`): the robot is found by name, connected,
+//! written without response on the Nordic UART RX characteristic, and after
+//! a disconnect it is reconnected and written again. The bytes are read back
+//! from the mock's record of `WriteValue` calls.
+//!
+//! One test in this binary: `DBUS_SYSTEM_BUS_ADDRESS` is set for the whole
+//! process before any D-Bus connection exists.
+
+use std::path::Path;
+use std::process::{Child, Command as Proc, Stdio};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use swarmrig::drive::WheelCommand;
+use swarmrig::link::ble::BleConnector;
+use swarmrig::link::manager::{ManagedLink, Timing};
+use swarmrig::link::protocol::codec;
+use swarmrig::link::{Command, Link, Outgoing, Protocol, StopReason};
+
+const DEVICE: &str = "/org/bluez/hci0/dev_AA_BB_CC_DD_EE_01";
+const CHAR: &str = "/org/bluez/hci0/dev_AA_BB_CC_DD_EE_01/service0010/char0011";
+
+struct Kill(Child);
+impl Drop for Kill {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn bus_call(address: &str, path: &str, iface_method: &str, args: &[&str]) -> String {
+    let out = Proc::new("dbus-send")
+        .arg(format!("--bus={address}"))
+        .args(["--print-reply", "--dest=org.bluez", path, iface_method])
+        .args(args)
+        .output()
+        .expect("dbus-send (package dbus)");
+    String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr)
+}
+
+/// The payloads of every WriteValue call so far, as text.
+fn writes(address: &str) -> Vec<String> {
+    let reply = bus_call(
+        address,
+        CHAR,
+        "org.freedesktop.DBus.Mock.GetMethodCalls",
+        &["string:WriteValue"],
+    );
+    // Each call: `array of bytes [ 44 2c ... ]` (hex) or as a string "…".
+    let mut out = Vec::new();
+    for block in reply.split("array of bytes").skip(1) {
+        if let Some(s) = block.trim_start().strip_prefix('"') {
+            out.push(s.split('"').next().unwrap_or_default().to_string());
+        } else {
+            let body = block
+                .split(']')
+                .next()
+                .unwrap_or_default()
+                .trim_start()
+                .trim_start_matches('[');
+            let bytes: Vec<u8> = body
+                .split_whitespace()
+                .filter_map(|h| u8::from_str_radix(h, 16).ok())
+                .collect();
+            out.push(String::from_utf8_lossy(&bytes).into_owned());
+        }
+    }
+    out
+}
+
+fn wait_until(what: &str, limit: Duration, mut f: impl FnMut() -> bool) {
+    let t0 = Instant::now();
+    while !f() {
+        assert!(t0.elapsed() < limit, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn drive(left: i32, right: i32) -> Outgoing {
+    Outgoing {
+        t: Duration::ZERO,
+        command: Command::Drive(WheelCommand {
+            v: 0.0,
+            w: 0.0,
+            left,
+            right,
+        }),
+    }
+}
+
+#[test]
+fn ble_link_writes_nus_lines_and_survives_a_disconnect() {
+    assert!(
+        Path::new("/usr/bin/dbus-daemon").exists()
+            && Proc::new("/usr/bin/python3")
+                .args(["-c", "import dbusmock"])
+                .status()
+                .is_ok_and(|s| s.success()),
+        "needs dbus-daemon and python3-dbusmock: run scripts/setup"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let address = format!("unix:path={}", dir.path().join("bus").display());
+    let _daemon = Kill(
+        Proc::new("dbus-daemon")
+            .args(["--session", "--nofork", "--nopidfile", &format!("--address={address}")])
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    wait_until("the private bus", Duration::from_secs(10), || {
+        dir.path().join("bus").exists()
+    });
+    // SAFETY (edition 2021: safe): the only test in this binary, before any D-Bus use.
+    std::env::set_var("DBUS_SYSTEM_BUS_ADDRESS", &address);
+    let template = swarmrig_root().join("tests/ble/bluez_nus.py");
+    let log = dir.path().join("mock.log");
+    let _mock = Kill(
+        Proc::new("/usr/bin/python3")
+            .args(["-m", "dbusmock", "--system", "-t"])
+            .arg(&template)
+            .arg("-l")
+            .arg(&log)
+            .env("DBUS_SYSTEM_BUS_ADDRESS", &address)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    wait_until("the mocked BlueZ", Duration::from_secs(20), || {
+        bus_call(
+            &address,
+            DEVICE,
+            "org.freedesktop.DBus.Properties.Get",
+            &["string:org.bluez.Device1", "string:Alias"],
+        )
+        .contains("nus-robot-01")
+    });
+
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    rt.block_on(async {
+        let connector = Arc::new(BleConnector {
+            name: Some("nus-robot-01".into()),
+            address: None,
+            characteristic: swarmrig::link::NUS_RX_CHARACTERISTIC.parse().unwrap(),
+            scan: Duration::from_secs(4),
+        });
+        let timing = Timing {
+            connect: Duration::from_secs(5),
+            write: Duration::from_secs(2),
+            read: Duration::from_secs(2),
+            staleness: Duration::from_millis(100),
+            backoff_min: Duration::from_millis(50),
+            backoff_max: Duration::from_millis(200),
+            ..Timing::default()
+        };
+        let mut link = ManagedLink::spawn("nus-01", connector, codec(Protocol::NusLine), timing);
+        assert!(
+            link.wait_status(Duration::from_secs(10), |s| s.connected).await,
+            "{:?}",
+            *link.status().borrow()
+        );
+        link.send(drive(465, -463)).await.unwrap();
+        link.flush().await.unwrap();
+        assert_eq!(writes(&address), ["D,465,-463\n"]);
+
+        // The robot drops the connection; the next command finds it gone,
+        // the link reconnects and writes the newest command.
+        bus_call(&address, DEVICE, "org.bluez.Device1.Disconnect", &[]);
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        link.send(drive(1, 2)).await.unwrap();
+        assert!(
+            link.wait_status(Duration::from_secs(10), |s| s.connects >= 2).await,
+            "{:?}",
+            *link.status().borrow()
+        );
+        link.send(drive(3, 4)).await.unwrap();
+        link.flush().await.unwrap();
+        link.send(Outgoing {
+            t: Duration::ZERO,
+            command: Command::Stop(StopReason::Shutdown),
+        })
+        .await
+        .unwrap();
+        link.flush().await.unwrap();
+        let w = writes(&address);
+        assert_eq!(w.first().map(String::as_str), Some("D,465,-463\n"));
+        assert_eq!(&w[w.len() - 2..], ["D,3,4\n", "S\n"], "{w:?}");
+        // In between: `D,1,2` if it was still fresh at the reconnect, or stop if stale.
+        assert!(matches!(w.len(), 3 | 4), "{w:?}");
+        let s = link.status().borrow().clone();
+        assert!(s.io_errors >= 1 && s.connects >= 2, "{s:?}");
+        link.close().await;
+    });
+}
+
+fn swarmrig_root() -> std::path::PathBuf {
+    std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
