@@ -49,6 +49,15 @@ pub enum FrameError {
         /// How many.
         count: u32,
     },
+    /// A frame of an image folder vanished while the session ran (the
+    /// folder was removed or its disk unmounted): the source is gone.
+    #[error("{source_desc}: {} disappeared while reading; source lost", path.display())]
+    Vanished {
+        /// Which source.
+        source_desc: String,
+        /// The missing file.
+        path: PathBuf,
+    },
     /// OpenCV failed.
     #[error("OpenCV: {0}")]
     OpenCv(#[from] opencv::Error),
@@ -213,6 +222,12 @@ impl FrameSource {
                         return Ok(None);
                     };
                     *next += 1;
+                    if !path.exists() {
+                        return Err(FrameError::Vanished {
+                            source_desc: self.desc.clone(),
+                            path,
+                        });
+                    }
                     image = imgcodecs::imread(path.as_os_str(), imgcodecs::IMREAD_COLOR)?;
                     !image.empty()
                 }
