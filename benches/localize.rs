@@ -12,9 +12,12 @@ use std::time::{Duration, Instant};
 
 use swarmrig::camera::Calibration;
 use swarmrig::config::{self, DetectorSettings, Overrides};
-use swarmrig::fixture::{read_truth, render_to_dir, Scenario};
+use swarmrig::fixture::read_truth;
 use swarmrig::frames::FrameSource;
 use swarmrig::vision::Vision;
+
+mod support;
+use support::render_default as render;
 
 /// Decoded footage: decode is not part of the figure.
 struct Footage {
@@ -64,26 +67,8 @@ fn run(footage: &Footage, detector: DetectorSettings) -> (f64, f64) {
     )
 }
 
-/// The default scenario at `fps` for `seconds`, scaled to `width` pixels.
-fn render(dir: &Path, width: u32, fps: f64, seconds: f64) -> std::path::PathBuf {
-    let mut s = Scenario::load(Path::new("fixtures/scenarios/default.toml")).expect("scenario");
-    let k = f64::from(width) / f64::from(s.camera.width);
-    s.camera.width = width;
-    s.camera.height = (f64::from(s.camera.height) * k).round() as u32;
-    s.camera.fx *= k;
-    s.camera.fy *= k;
-    // Pixel centres scale about the image corner at (-0.5, -0.5).
-    s.camera.cx = (s.camera.cx + 0.5) * k - 0.5;
-    s.camera.cy = (s.camera.cy + 0.5) * k - 0.5;
-    s.fps = fps;
-    s.duration = seconds;
-    let out = dir.join(format!("{}p{fps}", s.camera.height));
-    render_to_dir(&s, &out).expect("render");
-    out
-}
-
 fn main() {
-    let quick = std::env::var_os("SWARMRIG_BENCH_QUICK").is_some() || !std::env::args().any(|a| a == "--bench");
+    let quick = support::quick();
     let roi = DetectorSettings::default();
     let full = DetectorSettings {
         quad_decimate: 2.0,

@@ -141,3 +141,60 @@ fn the_camera_disappearing_stops_everyone_and_exits_non_zero() {
     assert!(err.contains("disappeared"), "{err}");
     assert_all_stopped(&out, "fatal");
 }
+
+#[test]
+fn an_e_stop_typed_in_the_terminal_holds_every_robot_until_released() {
+    use std::io::Write;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_swarmrig"))
+        .args([
+            "replay",
+            "fixtures/default",
+            "--config",
+            "configs/demo.toml",
+            "--dry-run",
+            "--speed",
+            "1",
+        ])
+        .current_dir(common::root())
+        .env("RUST_LOG", "warn")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let seen = wait_running(&mut child);
+    let mut stdin = child.stdin.take().unwrap();
+    stdin.write_all(b"e\n").unwrap();
+    stdin.flush().unwrap();
+    std::thread::sleep(Duration::from_millis(700));
+    stdin.write_all(b"r\n").unwrap();
+    stdin.flush().unwrap();
+    let (code, out, err) = finish(child, seen);
+    assert_eq!(code, Some(0), "{err}");
+    let lines: Vec<&str> = out.lines().filter(|l| l.contains("robot=")).collect();
+    let first_estop = lines
+        .iter()
+        .position(|l| l.contains("reason=e-stop"))
+        .expect("e-stop lines");
+    // Every robot is stopped at once…
+    let stopped: std::collections::BTreeSet<&str> = lines[first_estop..first_estop + 12]
+        .iter()
+        .filter(|l| l.contains("reason=e-stop"))
+        .filter_map(|l| l.split_whitespace().find_map(|f| f.strip_prefix("robot=")))
+        .collect();
+    assert_eq!(stopped.len(), 12, "{:?}", &lines[first_estop..first_estop + 12]);
+    // …held (only e-stop commands) until the release, then driven again.
+    let last_estop = lines.iter().rposition(|l| l.contains("reason=e-stop")).unwrap();
+    assert!(
+        lines[first_estop..=last_estop]
+            .iter()
+            .all(|l| l.contains("reason=e-stop")),
+        "held"
+    );
+    assert!(last_estop > first_estop + 12, "held over several ticks");
+    assert!(
+        lines[last_estop..].iter().any(|l| l.contains(" v=")),
+        "driven after the release"
+    );
+    drop(stdin);
+}

@@ -17,14 +17,18 @@ fn print_summary(summary: &Summary, format: Format) -> Result<()> {
 }
 
 /// Run one session to its end and print the summary.
-pub fn run_blocking(settings: Settings, opts: SessionOptions, format: Format) -> Result<()> {
+pub fn run_blocking(settings: Settings, mut opts: SessionOptions, format: Format) -> Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()?;
-    rt.block_on(async move {
+    let result = rt.block_on(async move {
         let sink = dry_run::stdout_sink();
         let mut links = runtime::open_links(&settings, &sink).await?;
+        if std::io::IsTerminal::is_terminal(&std::io::stdin()) {
+            eprintln!("type `e` + Enter to e-stop every robot, `r` + Enter to release");
+        }
+        opts.estop = Some(runtime::operator::spawn_stdin());
         let ctl = ShutdownController::new();
         shutdown::spawn_signal_listener(ctl.trigger());
         let (sd, done) = ctl.subscribe();
@@ -39,5 +43,9 @@ pub fn run_blocking(settings: Settings, opts: SessionOptions, format: Format) ->
             }
             Err(e) => Err(e.into()),
         }
-    })
+    });
+    // The stdin reader blocks a thread on a read that may never return:
+    // do not wait for it.
+    rt.shutdown_background();
+    result
 }

@@ -30,6 +30,8 @@ pub struct ControlLoop {
     min_separation: f64,
     camera_stall: Duration,
     dt: f64,
+    /// Time of the previous tick.
+    last_tick: Option<Duration>,
     held: Option<StopReason>,
 }
 
@@ -54,6 +56,7 @@ impl ControlLoop {
             min_separation: s.safety.min_separation,
             camera_stall: s.safety.camera_stall,
             dt: 1.0 / s.controller.rate_hz,
+            last_tick: None,
             held: None,
         }
     }
@@ -83,6 +86,13 @@ impl ControlLoop {
     /// Decide every robot's command at tick time `t`, given the latest tracks
     /// and the capture time of the newest frame.
     pub fn tick(&mut self, t: Duration, tracks: &[Track], last_frame: Option<Duration>) -> TickOutput {
+        // The controller and drive integrate over the time since the last
+        // tick (ticks follow frames, so it varies), within [½, 2] periods.
+        let dt = match self.last_tick {
+            Some(prev) if t > prev => (t - prev).as_secs_f64().clamp(0.5 * self.dt, 2.0 * self.dt),
+            _ => self.dt,
+        };
+        self.last_tick = Some(t);
         let n = self.teams.len();
         let mut stop: Vec<Option<StopReason>> = vec![None; n];
         let stalled = match last_frame {
@@ -129,7 +139,7 @@ impl ControlLoop {
             robots: &states,
             goals: &self.goals,
         };
-        let velocities = self.controller.step(&world, self.dt);
+        let velocities = self.controller.step(&world, dt);
         let commands = (0..n)
             .map(|i| {
                 if let Some(reason) = stop[i] {
@@ -148,7 +158,7 @@ impl ControlLoop {
                         pose: s.pose,
                         velocity: velocities[i],
                     },
-                    self.dt,
+                    dt,
                 ))
             })
             .collect();

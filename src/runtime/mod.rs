@@ -5,6 +5,7 @@
 //! pure per-tick core with the safety checks.
 
 pub mod control_loop;
+pub mod operator;
 pub mod pipeline;
 pub mod shutdown;
 pub mod summary;

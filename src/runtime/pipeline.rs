@@ -1,13 +1,16 @@
 //! The session pipeline: a vision thread feeding the control task, which
-//! ticks at the control rate and hands commands to the links.
+//! ticks at the control rate (at most) and hands commands to the links.
 //!
 //! ```text
 //! [vision thread: FrameSource → Vision::step] ──bounded(2)──▶ [control task: ControlLoop::tick → links]
 //! ```
 //!
 //! Time is the frames' capture time: a tick at time T uses every frame
-//! captured at or before T. On recorded footage this makes the commands a
-//! pure function of the input, whatever the pacing. Every exit path — end of
+//! captured at or before T. Ticks follow frames: the first frame at or after
+//! a tick's due time is used at once, so a command leaves one localisation
+//! and one tick after its frame; without frames, ticks continue on a timer
+//! so that the camera-stall check stops the robots. On recorded footage at
+//! `--speed max` the commands are a pure function of the input. Every exit path — end of
 //! input, shutdown signal, fatal error — sends stop to every robot first.
 
 use std::path::PathBuf;
@@ -43,6 +46,8 @@ pub struct SessionOptions {
     pub speed: Speed,
     /// Bound on waiting for links to flush at shutdown.
     pub flush_timeout: Duration,
+    /// The operator's e-stop (`true` = stop everything and hold).
+    pub estop: Option<tokio::sync::watch::Receiver<bool>>,
 }
 
 impl Default for SessionOptions {
@@ -50,6 +55,7 @@ impl Default for SessionOptions {
         Self {
             speed: Speed::Max,
             flush_timeout: Duration::from_secs(1),
+            estop: None,
         }
     }
 }
@@ -259,14 +265,45 @@ pub async fn run_session(
         })
         .collect();
     let mut last_frame: Option<Duration> = None;
-    let mut pending_latency: Option<Duration> = None;
     let wall_start = tokio::time::Instant::now();
     let mut fatal: Option<RuntimeError> = None;
     let mut ended_by = StopReason::EndOfInput;
 
+    // Ticks follow frames: a frame that arrives when a tick is due is
+    // used at once (so the latency is localisation plus one tick), and at
+    // most one tick runs per frame. When no frame comes for a whole period,
+    // ticks run anyway on the last tracks, so the camera-stall check fires.
+    let mut estop = opts.estop.clone();
     loop {
+        let overdue = match opts.speed {
+            Speed::Realtime(k) => wall_start + (next_tick + period).div_f64(k),
+            Speed::Max => tokio::time::Instant::now() + Duration::from_secs(3600),
+        };
         let msg = tokio::select! {
             m = rx.recv() => m,
+            _ = tokio::time::sleep_until(overdue) => {
+                let tick = control.tick(next_tick, &tracks, last_frame);
+                send_all(links, &mut books, tick.t, &tick.commands).await;
+                books.summary.ticks += 1;
+                next_tick += period;
+                continue;
+            }
+            // The e-stop acts at once, not at the next tick.
+            Some(held) = async {
+                match estop.as_mut() {
+                    Some(rx) => rx.changed().await.ok().map(|_| *rx.borrow_and_update()),
+                    None => std::future::pending().await,
+                }
+            } => {
+                if held {
+                    control.hold(StopReason::EStop);
+                    let stops = vec![Command::Stop(StopReason::EStop); links.len()];
+                    send_all(links, &mut books, last_frame.unwrap_or_default(), &stops).await;
+                } else {
+                    control.release();
+                }
+                continue;
+            }
             _ = shutdown.recv() => { ended_by = StopReason::Shutdown; break; }
         };
         match msg {
@@ -278,16 +315,10 @@ pub async fn run_session(
                         _ = shutdown.recv() => { ended_by = StopReason::Shutdown; break; }
                     }
                 }
-                while next_tick < out.t {
-                    let started = Instant::now();
+                // A gap in the footage: the ticks it skipped, on the old tracks.
+                while next_tick + period <= out.t {
                     let tick = control.tick(next_tick, &tracks, last_frame);
                     send_all(links, &mut books, tick.t, &tick.commands).await;
-                    if let Some(vision_time) = pending_latency.take() {
-                        // Localising the frame, then the tick that first uses it up to the hand-off.
-                        books
-                            .latencies
-                            .push((vision_time + started.elapsed()).as_secs_f64() * 1e3);
-                    }
                     books.summary.ticks += 1;
                     next_tick += period;
                 }
@@ -295,7 +326,17 @@ pub async fn run_session(
                 books.summary.frames += 1;
                 tracks = out.tracks;
                 last_frame = Some(out.t);
-                pending_latency = Some(vision_time);
+                if out.t >= next_tick {
+                    let started = Instant::now();
+                    let tick = control.tick(out.t, &tracks, last_frame);
+                    send_all(links, &mut books, tick.t, &tick.commands).await;
+                    // From the decoded frame to the hand-off of its commands.
+                    books
+                        .latencies
+                        .push((vision_time + started.elapsed()).as_secs_f64() * 1e3);
+                    books.summary.ticks += 1;
+                    next_tick += period;
+                }
             }
             Some(VisionMsg::Done { corrupt }) => {
                 books.summary.frames_corrupt = corrupt;
@@ -307,17 +348,6 @@ pub async fn run_session(
                 break;
             }
             None => break,
-        }
-    }
-    // Use the final frame for the ticks it covers (end of input only).
-    if ended_by == StopReason::EndOfInput {
-        if let Some(last) = last_frame {
-            while next_tick <= last {
-                let tick = control.tick(next_tick, &tracks, last_frame);
-                send_all(links, &mut books, tick.t, &tick.commands).await;
-                books.summary.ticks += 1;
-                next_tick += period;
-            }
         }
     }
     // Every exit path: stop every robot first.
