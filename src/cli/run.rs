@@ -8,7 +8,7 @@ use anyhow::Result;
 use super::{session, Format};
 use crate::config::{self, Overrides};
 use crate::link::LinkKind;
-use crate::runtime::{SessionOptions, Speed};
+use crate::runtime::{SessionOptions, Speed, StartupChecks};
 
 /// Arguments.
 #[derive(Debug, clap::Args)]
@@ -22,6 +22,11 @@ pub struct Args {
     /// Controller, overriding `controller.kind` (go-to-goal, vgvo, rvo, apf, hierarchical).
     #[arg(long)]
     pub controller: Option<String>,
+    /// Start at once even when the start-up checks (every robot visible,
+    /// every link connected) fail; without it robots are held stopped until
+    /// they pass, and the session is refused after 5 s.
+    #[arg(long)]
+    pub force: bool,
     /// Summary format.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
@@ -38,6 +43,10 @@ pub fn run(args: Args) -> Result<()> {
     let opts = SessionOptions {
         // Live sources pace themselves; recorded ones configured as the camera play in real time.
         speed: Speed::Realtime(1.0),
+        startup: Some(StartupChecks {
+            window: std::time::Duration::from_secs(5),
+            force: args.force,
+        }),
         ..Default::default()
     };
     session::run_blocking(settings, opts, args.format)

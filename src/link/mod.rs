@@ -51,6 +51,8 @@ pub enum StopReason {
     EStop,
     /// After a reconnect the newest command was older than the staleness limit.
     Stale,
+    /// Held until the start-up checks pass.
+    Startup,
 }
 
 impl StopReason {
@@ -67,6 +69,7 @@ impl StopReason {
             StopReason::Fatal => "fatal",
             StopReason::EStop => "e-stop",
             StopReason::Stale => "stale-command",
+            StopReason::Startup => "start-up",
         }
     }
 }

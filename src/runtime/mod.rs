@@ -12,7 +12,7 @@ pub mod summary;
 
 use std::path::PathBuf;
 
-pub use pipeline::{run_session, SessionOptions, Speed};
+pub use pipeline::{run_session, SessionOptions, Speed, StartupChecks};
 pub use shutdown::{Shutdown, ShutdownController, ShutdownKind};
 pub use summary::Summary;
 
@@ -73,6 +73,12 @@ pub enum RuntimeError {
         /// What was configured.
         uuid: String,
     },
+    /// The start-up checks did not pass (and `--force` was not given).
+    #[error("start-up checks failed: {}", problems.join("; "))]
+    StartupRefused {
+        /// What failed.
+        problems: Vec<String>,
+    },
     /// A thread could not be started.
     #[error("cannot start a thread")]
     Thread(#[source] std::io::Error),
@@ -93,6 +99,7 @@ impl RuntimeError {
         match self {
             RuntimeError::NoCalibration | RuntimeError::ResolutionMismatch { .. } => true,
             RuntimeError::MissingDevice { .. } | RuntimeError::BadCharacteristic { .. } => true,
+            RuntimeError::StartupRefused { .. } => true,
             RuntimeError::Camera(_) => true,
             RuntimeError::Frames(crate::frames::FrameError::Open { .. }) => true,
             RuntimeError::Aborted { source, .. } => source.is_bad_input(),

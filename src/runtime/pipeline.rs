@@ -48,6 +48,50 @@ pub struct SessionOptions {
     pub flush_timeout: Duration,
     /// The operator's e-stop (`true` = stop everything and hold).
     pub estop: Option<tokio::sync::watch::Receiver<bool>>,
+    /// Start-up checks before any robot moves (`run`), if wanted.
+    pub startup: Option<StartupChecks>,
+}
+
+/// Start-up checks: every configured robot visible and every hardware link
+/// connected. Until they pass, every robot is held stopped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StartupChecks {
+    /// How long (frame time) to wait for them to pass.
+    pub window: Duration,
+    /// Report, then start at once even when they fail.
+    pub force: bool,
+}
+
+/// The start-up report: what is missing, one line each; empty when all pass.
+fn startup_problems(settings: &Settings, tracks: &[Track], links: &[Box<dyn Link>]) -> Vec<String> {
+    let mut problems = Vec::new();
+    let unseen: Vec<&str> = tracks
+        .iter()
+        .zip(&settings.robots)
+        .filter(|(t, _)| !t.seen)
+        .map(|(_, r)| r.name.as_str())
+        .collect();
+    if !unseen.is_empty() {
+        problems.push(format!(
+            "robots not visible: {} of {} ({})",
+            unseen.len(),
+            settings.robots.len(),
+            unseen.join(", ")
+        ));
+    }
+    for l in links {
+        if let Some(s) = l.status() {
+            if !s.connected {
+                problems.push(format!(
+                    "link of {} not connected: {} ({})",
+                    s.robot,
+                    s.target,
+                    s.last_error.as_deref().unwrap_or("no answer yet")
+                ));
+            }
+        }
+    }
+    problems
 }
 
 impl Default for SessionOptions {
@@ -56,6 +100,7 @@ impl Default for SessionOptions {
             speed: Speed::Max,
             flush_timeout: Duration::from_secs(1),
             estop: None,
+            startup: None,
         }
     }
 }
@@ -232,6 +277,22 @@ impl Books {
     }
 }
 
+fn report_startup(problems: &[String], forced: bool) {
+    if problems.is_empty() {
+        eprintln!("start-up checks passed: every robot visible, every link connected");
+        return;
+    }
+    eprintln!("start-up checks failed:");
+    for p in problems {
+        eprintln!("  - {p}");
+    }
+    if forced {
+        eprintln!("starting anyway (--force); robots that are not seen stay stopped as lost");
+    } else {
+        eprintln!("no robot was moved; fix the above or pass --force");
+    }
+}
+
 /// Send one command to every robot's link; a failing link is logged, never fatal.
 async fn send_all(links: &mut [Box<dyn Link>], books: &mut Books, t: Duration, commands: &[Command]) {
     for (i, (link, command)) in links.iter_mut().zip(commands).enumerate() {
@@ -274,6 +335,12 @@ pub async fn run_session(
     // most one tick runs per frame. When no frame comes for a whole period,
     // ticks run anyway on the last tracks, so the camera-stall check fires.
     let mut estop = opts.estop.clone();
+    // Start-up: held until the checks pass (or the window ends).
+    let mut startup = opts.startup;
+    let mut startup_from: Option<Duration> = None;
+    if startup.is_some() {
+        control.hold(StopReason::Startup);
+    }
     loop {
         let overdue = match opts.speed {
             Speed::Realtime(k) => wall_start + (next_tick + period).div_f64(k),
@@ -299,8 +366,10 @@ pub async fn run_session(
                     control.hold(StopReason::EStop);
                     let stops = vec![Command::Stop(StopReason::EStop); links.len()];
                     send_all(links, &mut books, last_frame.unwrap_or_default(), &stops).await;
-                } else {
+                } else if startup.is_none() {
                     control.release();
+                } else {
+                    control.hold(StopReason::Startup);
                 }
                 continue;
             }
@@ -326,6 +395,24 @@ pub async fn run_session(
                 books.summary.frames += 1;
                 tracks = out.tracks;
                 last_frame = Some(out.t);
+                if let Some(checks) = startup {
+                    let from = *startup_from.get_or_insert(out.t);
+                    let problems = startup_problems(settings, &tracks, links);
+                    let timed_out = out.t.saturating_sub(from) >= checks.window;
+                    if problems.is_empty() || checks.force {
+                        report_startup(&problems, checks.force);
+                        startup = None;
+                        let held = estop.as_ref().is_some_and(|e| *e.borrow());
+                        if !held {
+                            control.release();
+                        }
+                    } else if timed_out {
+                        report_startup(&problems, false);
+                        ended_by = StopReason::Startup;
+                        fatal = Some(RuntimeError::StartupRefused { problems });
+                        break;
+                    }
+                }
                 if out.t >= next_tick {
                     let started = Instant::now();
                     let tick = control.tick(out.t, &tracks, last_frame);
@@ -340,6 +427,13 @@ pub async fn run_session(
             }
             Some(VisionMsg::Done { corrupt }) => {
                 books.summary.frames_corrupt = corrupt;
+                if startup.is_some() {
+                    // The input ended before the checks passed.
+                    let problems = startup_problems(settings, &tracks, links);
+                    report_startup(&problems, false);
+                    ended_by = StopReason::Startup;
+                    fatal = Some(RuntimeError::StartupRefused { problems });
+                }
                 break;
             }
             Some(VisionMsg::Failed(e)) => {
