@@ -196,6 +196,23 @@ fn ble_link_writes_nus_lines_and_survives_a_disconnect() {
         let s = link.status().borrow().clone();
         assert!(s.io_errors >= 1 && s.connects >= 2, "{s:?}");
         link.close().await;
+
+        // A robot that is not there: the error lists what the scan found.
+        let missing = BleConnector {
+            name: Some("nus-robot-99".into()),
+            address: None,
+            characteristic: swarmrig::link::NUS_RX_CHARACTERISTIC.parse().unwrap(),
+            scan: Duration::from_millis(500),
+        };
+        let e = swarmrig::link::manager::Connector::connect(&missing)
+            .await
+            .err()
+            .expect("not found");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("nus-robot-99") && msg.contains("nus-robot-01 (AA:BB:CC:DD:EE:01)"),
+            "{msg}"
+        );
     });
 }
 

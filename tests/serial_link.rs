@@ -340,3 +340,26 @@ fn a_replay_drives_a_serial_robot_and_leaves_it_stopped() {
     assert_eq!(link["malformed"], 0, "{link}");
     robot.hang_up();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robot_that_never_connects_does_not_slow_the_others() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = dir.path().join("rfcomm5");
+    let robot = SimRobot::start(&good, Protocol::Epuck1Ascii);
+    // The other robot's tty does not exist: every connect fails, with back-off.
+    let mut dead = link(&dir.path().join("rfcomm-absent"), Protocol::Epuck1Ascii);
+    let mut live = link(&good, Protocol::Epuck1Ascii);
+    wait(&mut live, "connect", |s| s.connected).await;
+    // Sending never blocks on the dead link, and the live one acknowledges
+    // every command while the dead one keeps failing in its own task.
+    for k in 0..20 {
+        dead.send(drive(k, k)).await.unwrap();
+        live.send(drive(k, k)).await.unwrap();
+        wait(&mut live, "ack", |s| s.acked >= (k + 1) as u64).await;
+    }
+    let d = dead.status().borrow().clone();
+    assert!(!d.connected && d.connect_failures >= 1 && d.written == 0, "{d:?}");
+    assert!(d.last_error.as_deref().unwrap_or("").contains("rfcomm-absent"), "{d:?}");
+    live.close().await;
+    robot.hang_up();
+}

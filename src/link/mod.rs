@@ -11,6 +11,7 @@ pub mod manager;
 pub mod protocol;
 pub mod rfcomm;
 pub mod serial;
+pub mod sim;
 mod spec;
 
 pub use spec::{LinkKind, LinkSpec, MacAddress, Protocol, NUS_RX_CHARACTERISTIC};

@@ -49,14 +49,6 @@ pub enum RuntimeError {
     /// Vision problems.
     #[error(transparent)]
     Vision(#[from] crate::vision::VisionError),
-    /// A link kind that this build cannot open yet.
-    #[error("robot {robot}: link kind `{kind}` is not available yet; use --dry-run")]
-    LinkUnavailable {
-        /// Robot.
-        robot: String,
-        /// Kind.
-        kind: &'static str,
-    },
     /// A configured serial device does not exist.
     #[error("robot {robot}: serial device {} does not exist (is it bound with `rfcomm bind`, or plugged in?)", path.display())]
     MissingDevice {
@@ -129,9 +121,20 @@ pub async fn open_links(settings: &Settings, sink: &dry_run::Sink) -> Result<Vec
     let timing = link_timing(settings);
     let mut links: Vec<Box<dyn Link>> = Vec::with_capacity(settings.robots.len());
     let mut managed = Vec::new();
+    // Simulated robots share one world; they start at the arena's origin
+    // facing +x (the virtual rig places them from its scenario).
+    let mut world: Option<crate::link::sim::SharedWorld> = None;
     for (i, robot) in settings.robots.iter().enumerate() {
         let link: Box<dyn Link> = match settings.effective_link(i) {
             LinkSpec::DryRun => Box::new(dry_run::DryRunLink::new(&robot.name, sink.clone())),
+            LinkSpec::Sim => {
+                let w = world.get_or_insert_with(|| {
+                    let models: Vec<_> = settings.robots.iter().map(|r| r.model.geometry()).collect();
+                    let poses = vec![crate::geometry::Pose2::default(); models.len()];
+                    crate::link::sim::SimWorld::new(&models, &poses, Default::default()).shared()
+                });
+                Box::new(crate::link::sim::SimLink::new(&robot.name, i, w.clone()))
+            }
             LinkSpec::Serial { path, baud, protocol } => {
                 if !path.exists() {
                     return Err(RuntimeError::MissingDevice {
@@ -178,12 +181,6 @@ pub async fn open_links(settings: &Settings, sink: &dry_run::Sink) -> Result<Vec
                 let l = ManagedLink::spawn(&robot.name, connector, crate::link::protocol::codec(protocol), timing);
                 managed.push(l.status());
                 Box::new(l)
-            }
-            other => {
-                return Err(RuntimeError::LinkUnavailable {
-                    robot: robot.name.clone(),
-                    kind: other.kind().as_str(),
-                })
             }
         };
         links.push(link);
