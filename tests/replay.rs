@@ -169,3 +169,40 @@ fn every_swarm_controller_drives_the_rig_in_replay() {
         }
     }
 }
+
+#[test]
+fn frames_that_fall_behind_real_time_are_dropped_and_counted() {
+    // 200× real time: the 12 fps fixture is due every 0.4 ms, faster than it is localised.
+    let out = swarmrig(&[
+        "replay",
+        "fixtures/default",
+        "--config",
+        "configs/demo.toml",
+        "--dry-run",
+        "--speed",
+        "200",
+        "--format",
+        "json",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    let summary: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    let (frames, dropped) = (
+        summary["frames"].as_u64().unwrap(),
+        summary["frames_dropped"].as_u64().unwrap(),
+    );
+    assert!(dropped > 0, "{summary}");
+    assert_eq!(
+        frames + dropped,
+        36,
+        "every frame processed or counted as dropped: {summary}"
+    );
+    // And every robot still ends stopped.
+    for r in 1..=12 {
+        let last = text
+            .lines()
+            .rfind(|l| l.contains(&format!("robot=epuck-{r:02} ")))
+            .unwrap();
+        assert!(last.contains("stop reason=end-of-input"), "{last}");
+    }
+}

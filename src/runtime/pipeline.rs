@@ -14,6 +14,8 @@
 //! input, shutdown signal, fatal error — sends stop to every robot first.
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use opencv::prelude::*;
@@ -116,7 +118,16 @@ struct Started {
 }
 
 /// Open the camera and calibration, check they agree, and start the vision thread.
-fn start_vision(settings: &Settings) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
+/// Real-time pacing the vision thread keeps up with: `(wall clock at time
+/// zero, speed)`. A frame whose due time has passed by more than a frame
+/// period is dropped before localisation, and counted.
+type Pacing = Option<(tokio::time::Instant, f64)>;
+
+fn start_vision(
+    settings: &Settings,
+    pacing: Pacing,
+    dropped: Arc<AtomicU64>,
+) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
     let calib_path: PathBuf = settings.camera.calibration.clone().ok_or(RuntimeError::NoCalibration)?;
     let calib = Calibration::load(&calib_path)?;
     let source = FrameSource::open(&settings.camera.source, settings.camera.fps)?;
@@ -135,7 +146,7 @@ fn start_vision(settings: &Settings) -> Result<(Started, mpsc::Receiver<VisionMs
     let settings = settings.clone();
     std::thread::Builder::new()
         .name("vision".into())
-        .spawn(move || vision_thread(settings, calib, calib_path, source, tx))
+        .spawn(move || vision_thread(settings, calib, calib_path, source, tx, pacing, dropped))
         .map_err(RuntimeError::Thread)?;
     Ok((Started { source: desc }, rx))
 }
@@ -146,7 +157,10 @@ fn vision_thread(
     calib_path: PathBuf,
     mut source: FrameSource,
     tx: mpsc::Sender<VisionMsg>,
+    pacing: Pacing,
+    dropped: Arc<AtomicU64>,
 ) {
+    let frame_period = Duration::from_secs_f64(1.0 / source.fps().max(1e-3));
     let (cw, ch) = (calib.image_width, calib.image_height);
     let mut vision = match Vision::new(&settings, calib, &calib_path) {
         Ok(v) => v,
@@ -164,6 +178,15 @@ fn vision_thread(
                 return;
             }
         };
+        // Behind real time by more than a frame: drop it rather than fall further behind.
+        if let Some((start, k)) = pacing {
+            let due = start + frame.t.div_f64(k);
+            if tokio::time::Instant::now() > due + frame_period.div_f64(k) {
+                dropped.fetch_add(1, Ordering::Relaxed);
+                tracing::debug!(frame = frame.index, "behind real time; frame dropped");
+                continue;
+            }
+        }
         let read_at = Instant::now();
         let size = frame
             .gray
@@ -184,7 +207,17 @@ fn vision_thread(
             Err(e) => VisionMsg::Failed(e.into()),
         };
         let failed = matches!(msg, VisionMsg::Failed(_));
-        if tx.blocking_send(msg).is_err() || failed {
+        if source.is_live() && !failed {
+            // A live camera does not wait: when control has not taken the
+            // previous frames, this one is dropped.
+            match tx.try_send(msg) {
+                Ok(()) => {}
+                Err(mpsc::error::TrySendError::Full(_)) => {
+                    dropped.fetch_add(1, Ordering::Relaxed);
+                }
+                Err(mpsc::error::TrySendError::Closed(_)) => return,
+            }
+        } else if tx.blocking_send(msg).is_err() || failed {
             return;
         }
     }
@@ -310,7 +343,13 @@ pub async fn run_session(
     opts: &SessionOptions,
     mut shutdown: Shutdown,
 ) -> Result<Summary, RuntimeError> {
-    let (started, mut rx) = start_vision(settings)?;
+    let wall_start = tokio::time::Instant::now();
+    let dropped = Arc::new(AtomicU64::new(0));
+    let pacing = match opts.speed {
+        Speed::Realtime(k) => Some((wall_start, k)),
+        Speed::Max => None,
+    };
+    let (started, mut rx) = start_vision(settings, pacing, dropped.clone())?;
     let mut control = ControlLoop::new(settings);
     let mut books = Books::new(settings, started.source, control.controller_name());
     let period = settings.controller.period();
@@ -326,7 +365,6 @@ pub async fn run_session(
         })
         .collect();
     let mut last_frame: Option<Duration> = None;
-    let wall_start = tokio::time::Instant::now();
     let mut fatal: Option<RuntimeError> = None;
     let mut ended_by = StopReason::EndOfInput;
 
@@ -461,6 +499,7 @@ pub async fn run_session(
         }
     }
     let mut summary = books.finish(next_tick, ended_by.as_str());
+    summary.frames_dropped = dropped.load(Ordering::Relaxed);
     for (i, link) in links.iter().enumerate() {
         if let (Some(status), Some(robot)) = (link.status(), settings.robots.get(i)) {
             if let Some(r) = summary.robots.get_mut(&robot.name) {
