@@ -8,16 +8,18 @@
 //! One test in this binary: `DBUS_SYSTEM_BUS_ADDRESS` is set for the whole
 //! process before any D-Bus connection exists.
 
+mod common;
+
 use std::path::Path;
 use std::process::{Child, Command as Proc, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use swarmrig::drive::WheelCommand;
+use common::{drive, stop};
 use swarmrig::link::ble::BleConnector;
 use swarmrig::link::manager::{ManagedLink, Timing};
 use swarmrig::link::protocol::codec;
-use swarmrig::link::{Command, Link, Outgoing, Protocol, StopReason};
+use swarmrig::link::{Link, Protocol, StopReason};
 
 const DEVICE: &str = "/org/bluez/hci0/dev_AA_BB_CC_DD_EE_01";
 const CHAR: &str = "/org/bluez/hci0/dev_AA_BB_CC_DD_EE_01/service0010/char0011";
@@ -75,18 +77,6 @@ fn wait_until(what: &str, limit: Duration, mut f: impl FnMut() -> bool) {
     while !f() {
         assert!(t0.elapsed() < limit, "timed out waiting for {what}");
         std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-fn drive(left: i32, right: i32) -> Outgoing {
-    Outgoing {
-        t: Duration::ZERO,
-        command: Command::Drive(WheelCommand {
-            v: 0.0,
-            w: 0.0,
-            left,
-            right,
-        }),
     }
 }
 
@@ -181,12 +171,7 @@ fn ble_link_writes_nus_lines_and_survives_a_disconnect() {
         );
         link.send(drive(3, 4)).await.unwrap();
         link.flush().await.unwrap();
-        link.send(Outgoing {
-            t: Duration::ZERO,
-            command: Command::Stop(StopReason::Shutdown),
-        })
-        .await
-        .unwrap();
+        link.send(stop(StopReason::Shutdown)).await.unwrap();
         link.flush().await.unwrap();
         let w = writes(&address);
         assert_eq!(w.first().map(String::as_str), Some("D,465,-463\n"));

@@ -8,14 +8,16 @@
 //! It shares the protocol and manager code that `tests/serial_link.rs`
 //! checks against a simulated firmware.
 
+mod common;
+
 use std::sync::Arc;
 use std::time::Duration;
 
-use swarmrig::drive::WheelCommand;
+use common::{drive, stop};
 use swarmrig::link::manager::{ManagedLink, Timing};
 use swarmrig::link::protocol::codec;
 use swarmrig::link::rfcomm::RfcommConnector;
-use swarmrig::link::{Command, Link, Outgoing, Protocol, StopReason};
+use swarmrig::link::{Link, Protocol, StopReason};
 
 #[tokio::test]
 #[ignore = "needs a Bluetooth adapter and a paired e-puck: set SWARMRIG_RFCOMM=MAC,CHANNEL,ADAPTER"]
@@ -35,25 +37,10 @@ async fn rfcomm_link_drives_and_stops_a_real_epuck() {
         *link.status().borrow()
     );
     // A slow turn in place for half a second, then stop.
-    link.send(Outgoing {
-        t: Duration::ZERO,
-        command: Command::Drive(WheelCommand {
-            v: 0.0,
-            w: 0.5,
-            left: -100,
-            right: 100,
-        }),
-    })
-    .await
-    .unwrap();
+    link.send(drive(-100, 100)).await.unwrap();
     link.flush().await.unwrap();
     tokio::time::sleep(Duration::from_millis(500)).await;
-    link.send(Outgoing {
-        t: Duration::ZERO,
-        command: Command::Stop(StopReason::Shutdown),
-    })
-    .await
-    .unwrap();
+    link.send(stop(StopReason::Shutdown)).await.unwrap();
     link.flush().await.unwrap();
     let s = link.status().borrow().clone();
     assert!(s.acked >= 2 && s.malformed == 0, "{s:?}");

@@ -3,6 +3,8 @@
 //! battery, reconnects, no stale commands after a stall, garbled replies,
 //! and stop on shutdown.
 
+mod common;
+
 use std::io::{Read, Write};
 use std::os::fd::{FromRawFd, OwnedFd};
 use std::path::{Path, PathBuf};
@@ -10,11 +12,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use swarmrig::drive::WheelCommand;
+use common::{drive, stop};
 use swarmrig::link::manager::{LinkStatus, ManagedLink, Timing};
 use swarmrig::link::protocol::{codec, firmware::Firmware};
 use swarmrig::link::serial::SerialConnector;
-use swarmrig::link::{Command, Link, Outgoing, Protocol, StopReason};
+use swarmrig::link::{Link, Protocol, StopReason};
 
 /// How the simulated robot behaves.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -136,18 +138,6 @@ fn timing() -> Timing {
     }
 }
 
-fn drive(left: i32, right: i32) -> Outgoing {
-    Outgoing {
-        t: Duration::ZERO,
-        command: Command::Drive(WheelCommand {
-            v: 0.0,
-            w: 0.0,
-            left,
-            right,
-        }),
-    }
-}
-
 fn link(path: &Path, protocol: Protocol) -> ManagedLink {
     let connector = Arc::new(SerialConnector {
         path: path.to_path_buf(),
@@ -176,12 +166,7 @@ async fn ascii_commands_are_written_exactly_and_acknowledged() {
     assert_eq!(s.battery, Some(3812));
     assert!(s.rtt.is_some() && s.malformed == 0 && s.timeouts == 0, "{s:?}");
     // Stop on shutdown, flushed.
-    l.send(Outgoing {
-        t: Duration::ZERO,
-        command: Command::Stop(StopReason::Shutdown),
-    })
-    .await
-    .unwrap();
+    l.send(stop(StopReason::Shutdown)).await.unwrap();
     l.flush().await.unwrap();
     wait(&mut l, "stop ack", |s| s.acked == 2).await;
     assert!(robot.received().ends_with(b"S\r"));

@@ -40,3 +40,24 @@ pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     std::fs::write(&p, text).expect("write file");
     p
 }
+
+/// A drive command at time zero with these wheel speeds (steps/s).
+pub fn drive(left: i32, right: i32) -> swarmrig::link::Outgoing {
+    swarmrig::link::Outgoing {
+        t: std::time::Duration::ZERO,
+        command: swarmrig::link::Command::Drive(swarmrig::drive::WheelCommand {
+            v: 0.0,
+            w: 0.0,
+            left,
+            right,
+        }),
+    }
+}
+
+/// A stop command at time zero.
+pub fn stop(reason: swarmrig::link::StopReason) -> swarmrig::link::Outgoing {
+    swarmrig::link::Outgoing {
+        t: std::time::Duration::ZERO,
+        command: swarmrig::link::Command::Stop(reason),
+    }
+}
