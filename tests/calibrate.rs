@@ -5,19 +5,9 @@ mod common;
 
 use common::{stderr, stdout, swarmrig, write};
 
+/// `calibrate floor` with the fixture's true intrinsics.
 fn floor(reference: &str, out: &std::path::Path) -> std::process::Output {
-    swarmrig(&[
-        "calibrate",
-        "floor",
-        "--video",
-        "fixtures/default/video.avi",
-        "--reference",
-        reference,
-        "--intrinsics",
-        "fixtures/default/camera.toml",
-        "--out",
-        out.to_str().unwrap(),
-    ])
+    common::calibrate_floor(reference, Some(&common::path("fixtures/default/camera.toml")), out)
 }
 
 #[test]

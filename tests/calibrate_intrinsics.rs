@@ -12,6 +12,9 @@ use std::sync::OnceLock;
 use common::{stderr, stdout, swarmrig, write};
 use swarmrig::camera::Calibration;
 
+/// The default fixture's floor references.
+const REFERENCE: &str = "fixtures/default/reference.toml";
+
 /// Chessboard views of the default scenario's camera, rendered once.
 fn views() -> &'static Path {
     static DIR: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
@@ -173,18 +176,7 @@ fn ros_and_opencv_files_are_imported_and_usable_for_the_floor() {
         assert_eq!(Calibration::load(&converted).unwrap().intrinsics.unwrap().fx, 820.0);
         // `calibrate floor` takes the foreign file directly.
         let floor = dir.path().join("floor.toml");
-        let out = swarmrig(&[
-            "calibrate",
-            "floor",
-            "--video",
-            "fixtures/default/video.avi",
-            "--reference",
-            "fixtures/default/reference.toml",
-            "--intrinsics",
-            src.to_str().unwrap(),
-            "--out",
-            floor.to_str().unwrap(),
-        ]);
+        let out = common::calibrate_floor(REFERENCE, Some(src), &floor);
         assert!(out.status.success(), "{}", stderr(&out));
         assert!(Calibration::load(&floor).unwrap().pose.is_some());
     }
@@ -194,18 +186,7 @@ fn ros_and_opencv_files_are_imported_and_usable_for_the_floor() {
         "small.yaml",
         &std::fs::read_to_string(&ros).unwrap().replace("1280", "640"),
     );
-    let out = swarmrig(&[
-        "calibrate",
-        "floor",
-        "--video",
-        "fixtures/default/video.avi",
-        "--reference",
-        "fixtures/default/reference.toml",
-        "--intrinsics",
-        small.to_str().unwrap(),
-        "--out",
-        dir.path().join("f.toml").to_str().unwrap(),
-    ]);
+    let out = common::calibrate_floor(REFERENCE, Some(&small), &dir.path().join("f.toml"));
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(
         stderr(&out).contains("640×720") && stderr(&out).contains("small.yaml"),
@@ -218,16 +199,7 @@ fn ros_and_opencv_files_are_imported_and_usable_for_the_floor() {
 fn without_intrinsics_the_floor_homography_is_estimated_with_a_warning() {
     let dir = tempfile::tempdir().unwrap();
     let floor = dir.path().join("floor.toml");
-    let out = swarmrig(&[
-        "calibrate",
-        "floor",
-        "--video",
-        "fixtures/default/video.avi",
-        "--reference",
-        "fixtures/default/reference.toml",
-        "--out",
-        floor.to_str().unwrap(),
-    ]);
+    let out = common::calibrate_floor(REFERENCE, None, &floor);
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(
         stderr(&out).contains("distortion") && stderr(&out).contains("parallax"),

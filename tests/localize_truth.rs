@@ -52,7 +52,8 @@ fn check_accuracy_in(
     let mut src = FrameSource::open_video(&dir.join("video.avi")).unwrap();
     let mut seen = Vec::new();
     let (mut pos_mm, mut head_deg) = (Vec::new(), Vec::new());
-    let mut visible = 0;
+    // Fully visible robot-frames, and how many of them were localised.
+    let (mut visible, mut visible_seen) = (0, 0);
     while let Some(f) = src.next_frame().unwrap() {
         let out = vision.step(&f.gray, f.t).unwrap();
         for row in truth.iter().filter(|r| r.frame == f.index) {
@@ -78,21 +79,14 @@ fn check_accuracy_in(
                 }
                 continue;
             }
+            visible_seen += usize::from(row.visible == 1);
             seen.push((row.frame, row.robot.clone()));
             let p = tr.pose.unwrap();
             pos_mm.push(((p.x - row.x).powi(2) + (p.y - row.y).powi(2)).sqrt() * 1000.0);
             head_deg.push(wrap_angle(p.theta - row.theta).abs().to_degrees());
         }
     }
-    let localised = seen
-        .iter()
-        .filter(|(frame, robot)| {
-            truth
-                .iter()
-                .any(|r| r.frame == *frame && &r.robot == robot && r.visible == 1)
-        })
-        .count() as f64
-        / visible as f64;
+    let localised = visible_seen as f64 / visible as f64;
     let median = percentile(&mut pos_mm, 0.5);
     let p95 = percentile(&mut pos_mm, 0.95);
     let head = percentile(&mut head_deg, 0.5);

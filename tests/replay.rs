@@ -7,7 +7,13 @@ use std::collections::BTreeMap;
 
 use common::{stderr, stdout, swarmrig};
 
+/// The demo replay at `--speed max`, with `extra` arguments.
 fn demo(extra: &[&str]) -> std::process::Output {
+    demo_at("max", extra)
+}
+
+/// The demo replay (dry-run) at `speed`.
+fn demo_at(speed: &str, extra: &[&str]) -> std::process::Output {
     let mut args = vec![
         "replay",
         "fixtures/default",
@@ -15,7 +21,7 @@ fn demo(extra: &[&str]) -> std::process::Output {
         "configs/demo.toml",
         "--dry-run",
         "--speed",
-        "max",
+        speed,
     ];
     args.extend_from_slice(extra);
     swarmrig(&args)
@@ -173,17 +179,7 @@ fn every_swarm_controller_drives_the_rig_in_replay() {
 #[test]
 fn frames_that_fall_behind_real_time_are_dropped_and_counted() {
     // 200× real time: the 12 fps fixture is due every 0.4 ms, faster than it is localised.
-    let out = swarmrig(&[
-        "replay",
-        "fixtures/default",
-        "--config",
-        "configs/demo.toml",
-        "--dry-run",
-        "--speed",
-        "200",
-        "--format",
-        "json",
-    ]);
+    let out = demo_at("200", &["--format", "json"]);
     assert!(out.status.success(), "{}", stderr(&out));
     let text = stdout(&out);
     let summary: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();

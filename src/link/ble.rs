@@ -12,7 +12,7 @@ use std::time::Duration;
 use btleplug::api::{Central, Characteristic, Manager as _, Peripheral as _, ScanFilter, WriteType};
 use btleplug::platform::{Adapter, Manager, Peripheral};
 
-use super::manager::{Connector, Transport};
+use super::manager::{to_io_error as err, Connector, Transport};
 use super::MacAddress;
 
 /// Finds and connects one BLE robot.
@@ -31,10 +31,6 @@ pub struct BleConnector {
 struct BleTransport {
     peripheral: Peripheral,
     characteristic: Characteristic,
-}
-
-fn err(e: impl std::fmt::Display) -> std::io::Error {
-    std::io::Error::other(e.to_string())
 }
 
 #[async_trait::async_trait]

@@ -25,6 +25,11 @@ use super::protocol::{Codec, Reply, Wire};
 use super::{Command, Link, LinkError, Outgoing};
 use crate::drive::WheelCommand;
 
+/// Any transport error (BlueZ, D-Bus) as an I/O error with its message.
+pub(crate) fn to_io_error(e: impl std::fmt::Display) -> std::io::Error {
+    std::io::Error::other(e.to_string())
+}
+
 /// A connected byte transport to one robot.
 #[async_trait::async_trait]
 pub trait Transport: Send {
@@ -101,7 +106,7 @@ pub struct LinkStatus {
     pub malformed: u64,
     /// Commands replaced by stop because they were stale after a reconnect.
     pub stale_replaced: u64,
-    /// Time since the session started of the last acknowledgement.
+    /// When the last acknowledgement arrived.
     #[serde(skip)]
     pub last_ack: Option<Instant>,
     /// Round-trip time of the last acknowledged command.
@@ -170,11 +175,6 @@ impl ManagedLink {
         self.status.clone()
     }
 
-    /// The status now.
-    pub fn status_now(&self) -> LinkStatus {
-        self.status.borrow().clone()
-    }
-
     /// Wait until `pred` holds for the status, at most `limit`.
     pub async fn wait_status(&mut self, limit: Duration, pred: impl Fn(&LinkStatus) -> bool) -> bool {
         timeout(limit, self.status.wait_for(|s| pred(s)))
@@ -182,8 +182,8 @@ impl ManagedLink {
             .is_ok_and(|r| r.is_ok())
     }
 
-    /// End the task after it has written the last command it holds, or at
-    /// once when it is not connected.
+    /// End the task after it has written the last command it holds; when
+    /// not connected, after its current connect attempt at most.
     pub async fn close(mut self) {
         let task = self.task.take();
         drop(self);
@@ -200,7 +200,7 @@ impl Link for ManagedLink {
     }
 
     fn status(&self) -> Option<LinkStatus> {
-        Some(self.status_now())
+        Some(self.status.borrow().clone())
     }
 
     async fn send(&mut self, out: Outgoing) -> Result<(), LinkError> {

@@ -5,7 +5,7 @@
 
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
-use super::manager::{Connector, Transport};
+use super::manager::{to_io_error as err, Connector, Transport};
 use super::MacAddress;
 
 /// Opens an RFCOMM stream to one robot.
@@ -31,10 +31,6 @@ impl Transport for RfcommTransport {
     async fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         self.0.read(buf).await
     }
-}
-
-fn err(e: impl std::fmt::Display) -> std::io::Error {
-    std::io::Error::other(e.to_string())
 }
 
 #[async_trait::async_trait]

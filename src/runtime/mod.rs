@@ -117,7 +117,8 @@ pub fn link_timing(settings: &Settings) -> crate::link::manager::Timing {
 /// background, and this waits up to the connect timeout for them to come up,
 /// then logs a start-up report of what connected and what did not.
 pub async fn open_links(settings: &Settings, sink: &dry_run::Sink) -> Result<Vec<Box<dyn Link>>, RuntimeError> {
-    use crate::link::manager::ManagedLink;
+    use crate::link::manager::{Connector, ManagedLink};
+    use std::sync::Arc;
     let timing = link_timing(settings);
     let mut links: Vec<Box<dyn Link>> = Vec::with_capacity(settings.robots.len());
     let mut managed = Vec::new();
@@ -125,15 +126,20 @@ pub async fn open_links(settings: &Settings, sink: &dry_run::Sink) -> Result<Vec
     // facing +x (the virtual rig places them from its scenario).
     let mut world: Option<crate::link::sim::SharedWorld> = None;
     for (i, robot) in settings.robots.iter().enumerate() {
-        let link: Box<dyn Link> = match settings.effective_link(i) {
-            LinkSpec::DryRun => Box::new(dry_run::DryRunLink::new(&robot.name, sink.clone())),
+        // Hardware links: a connector for the link manager, and the protocol.
+        let (connector, protocol): (Arc<dyn Connector>, _) = match settings.effective_link(i) {
+            LinkSpec::DryRun => {
+                links.push(Box::new(dry_run::DryRunLink::new(&robot.name, sink.clone())));
+                continue;
+            }
             LinkSpec::Sim => {
                 let w = world.get_or_insert_with(|| {
                     let models: Vec<_> = settings.robots.iter().map(|r| r.model.geometry()).collect();
                     let poses = vec![crate::geometry::Pose2::default(); models.len()];
                     crate::link::sim::SimWorld::new(&models, &poses, Default::default()).shared()
                 });
-                Box::new(crate::link::sim::SimLink::new(&robot.name, i, w.clone()))
+                links.push(Box::new(crate::link::sim::SimLink::new(&robot.name, i, w.clone())));
+                continue;
             }
             LinkSpec::Serial { path, baud, protocol } => {
                 if !path.exists() {
@@ -142,26 +148,21 @@ pub async fn open_links(settings: &Settings, sink: &dry_run::Sink) -> Result<Vec
                         path,
                     });
                 }
-                let connector = std::sync::Arc::new(crate::link::serial::SerialConnector { path, baud });
-                let l = ManagedLink::spawn(&robot.name, connector, crate::link::protocol::codec(protocol), timing);
-                managed.push(l.status());
-                Box::new(l)
+                (Arc::new(crate::link::serial::SerialConnector { path, baud }), protocol)
             }
             LinkSpec::Rfcomm {
                 address,
                 channel,
                 adapter,
                 protocol,
-            } => {
-                let connector = std::sync::Arc::new(crate::link::rfcomm::RfcommConnector {
+            } => (
+                Arc::new(crate::link::rfcomm::RfcommConnector {
                     address,
                     channel,
                     adapter,
-                });
-                let l = ManagedLink::spawn(&robot.name, connector, crate::link::protocol::codec(protocol), timing);
-                managed.push(l.status());
-                Box::new(l)
-            }
+                }),
+                protocol,
+            ),
             LinkSpec::Ble {
                 name,
                 address,
@@ -172,18 +173,18 @@ pub async fn open_links(settings: &Settings, sink: &dry_run::Sink) -> Result<Vec
                     robot: robot.name.clone(),
                     uuid: characteristic.clone(),
                 })?;
-                let connector = std::sync::Arc::new(crate::link::ble::BleConnector {
+                let connector = crate::link::ble::BleConnector {
                     name,
                     address,
                     characteristic,
                     scan: timing.connect.mul_f64(0.8),
-                });
-                let l = ManagedLink::spawn(&robot.name, connector, crate::link::protocol::codec(protocol), timing);
-                managed.push(l.status());
-                Box::new(l)
+                };
+                (Arc::new(connector), protocol)
             }
         };
-        links.push(link);
+        let l = ManagedLink::spawn(&robot.name, connector, crate::link::protocol::codec(protocol), timing);
+        managed.push(l.status());
+        links.push(Box::new(l));
     }
     if !managed.is_empty() {
         let deadline = tokio::time::Instant::now() + timing.connect;

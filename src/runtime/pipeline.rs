@@ -326,6 +326,26 @@ fn report_startup(problems: &[String], forced: bool) {
     }
 }
 
+/// One control tick at `t` on `tracks`, its commands handed to the links.
+async fn tick_and_send(
+    control: &mut ControlLoop,
+    links: &mut [Box<dyn Link>],
+    books: &mut Books,
+    t: Duration,
+    tracks: &[Track],
+    last_frame: Option<Duration>,
+) {
+    let tick = control.tick(t, tracks, last_frame);
+    send_all(links, books, tick.t, &tick.commands).await;
+    books.summary.ticks += 1;
+}
+
+/// Report failed start-up checks and the error that ends the session.
+fn refuse_startup(problems: Vec<String>) -> RuntimeError {
+    report_startup(&problems, false);
+    RuntimeError::StartupRefused { problems }
+}
+
 /// Send one command to every robot's link; a failing link is logged, never fatal.
 async fn send_all(links: &mut [Box<dyn Link>], books: &mut Books, t: Duration, commands: &[Command]) {
     for (i, (link, command)) in links.iter_mut().zip(commands).enumerate() {
@@ -387,9 +407,7 @@ pub async fn run_session(
         let msg = tokio::select! {
             m = rx.recv() => m,
             _ = tokio::time::sleep_until(overdue) => {
-                let tick = control.tick(next_tick, &tracks, last_frame);
-                send_all(links, &mut books, tick.t, &tick.commands).await;
-                books.summary.ticks += 1;
+                tick_and_send(&mut control, links, &mut books, next_tick, &tracks, last_frame).await;
                 next_tick += period;
                 continue;
             }
@@ -424,9 +442,7 @@ pub async fn run_session(
                 }
                 // A gap in the footage: the ticks it skipped, on the old tracks.
                 while next_tick + period <= out.t {
-                    let tick = control.tick(next_tick, &tracks, last_frame);
-                    send_all(links, &mut books, tick.t, &tick.commands).await;
-                    books.summary.ticks += 1;
+                    tick_and_send(&mut control, links, &mut books, next_tick, &tracks, last_frame).await;
                     next_tick += period;
                 }
                 books.observe(&out);
@@ -445,21 +461,18 @@ pub async fn run_session(
                             control.release();
                         }
                     } else if timed_out {
-                        report_startup(&problems, false);
                         ended_by = StopReason::Startup;
-                        fatal = Some(RuntimeError::StartupRefused { problems });
+                        fatal = Some(refuse_startup(problems));
                         break;
                     }
                 }
                 if out.t >= next_tick {
                     let started = Instant::now();
-                    let tick = control.tick(out.t, &tracks, last_frame);
-                    send_all(links, &mut books, tick.t, &tick.commands).await;
+                    tick_and_send(&mut control, links, &mut books, out.t, &tracks, last_frame).await;
                     // From the decoded frame to the hand-off of its commands.
                     books
                         .latencies
                         .push((vision_time + started.elapsed()).as_secs_f64() * 1e3);
-                    books.summary.ticks += 1;
                     next_tick += period;
                 }
             }
@@ -467,10 +480,8 @@ pub async fn run_session(
                 books.summary.frames_corrupt = corrupt;
                 if startup.is_some() {
                     // The input ended before the checks passed.
-                    let problems = startup_problems(settings, &tracks, links);
-                    report_startup(&problems, false);
                     ended_by = StopReason::Startup;
-                    fatal = Some(RuntimeError::StartupRefused { problems });
+                    fatal = Some(refuse_startup(startup_problems(settings, &tracks, links)));
                 }
                 break;
             }

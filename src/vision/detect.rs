@@ -97,11 +97,6 @@ impl TagDetector {
         })
     }
 
-    /// Change the decimation (full-frame sweeps may use a coarser one).
-    pub fn set_decimation(&mut self, d: f32) {
-        self.detector.set_decimation(d);
-    }
-
     /// Detect tags in a whole grayscale frame.
     pub fn detect(&mut self, gray: &Mat) -> Result<Vec<Detection>, DetectError> {
         let size = gray.size()?;
@@ -130,7 +125,7 @@ impl TagDetector {
         let found = self.detector.detect(self.buffer.as_ref().expect("buffer just set"));
         Ok(found
             .into_iter()
-            .filter(|d| d.hamming() as u32 <= self.max_hamming && d.decision_margin() >= self.min_margin)
+            .filter(|d| self.accepted(d))
             .map(|d| self.convert(&d, ox, oy))
             .collect())
     }
@@ -168,7 +163,7 @@ impl TagDetector {
         let found = self.detector.detect(self.buffer.as_ref().expect("buffer just set"));
         Ok(found
             .into_iter()
-            .filter(|d| d.hamming() as u32 <= self.max_hamming && d.decision_margin() >= self.min_margin)
+            .filter(|d| self.accepted(d))
             .filter_map(|d| {
                 let c = d.center();
                 let [ox, oy] = mosaic.to_frame([c[0], c[1]])?;
@@ -185,6 +180,11 @@ impl TagDetector {
                 Some(apriltag::Image::zeros_with_stride(w, h, w).map_err(|e| DetectError::AprilTag(e.to_string()))?);
         }
         Ok(self.buffer.as_mut().expect("buffer just set"))
+    }
+
+    /// Whether a library detection passes the hamming and margin limits.
+    fn accepted(&self, d: &apriltag::Detection) -> bool {
+        d.hamming() as u32 <= self.max_hamming && d.decision_margin() >= self.min_margin
     }
 
     /// A library detection as ours, shifted by `(ox, oy)`.

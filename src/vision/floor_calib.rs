@@ -89,6 +89,18 @@ pub fn marker_corners(m: &ReferenceMarker) -> [[f64; 3]; 4] {
     ]
 }
 
+/// Every corner of the used markers: its floor point and its pixel (OpenCV convention).
+fn corner_pairs(used: &[(&ReferenceMarker, &Detection)]) -> Vec<([f64; 3], [f64; 2])> {
+    used.iter()
+        .flat_map(|(m, d)| {
+            marker_corners(m)
+                .into_iter()
+                .zip(d.corners)
+                .map(|(o, c)| (o, apriltag_to_opencv(c)))
+        })
+        .collect()
+}
+
 /// Reference markers paired with their detections, checked for count and spread.
 fn pair<'a>(
     references: &'a [ReferenceMarker],
@@ -143,15 +155,9 @@ pub fn calibrate_floor(
         return homography_only(camera, &used, max_rms_mm);
     };
     let intrinsics_from = camera;
-    let mut obj: Vector<Point3d> = Vector::new();
-    let mut img: Vector<Point2d> = Vector::new();
-    for (m, d) in &used {
-        for (o, c) in marker_corners(m).iter().zip(&d.corners) {
-            obj.push(Point3d::new(o[0], o[1], o[2]));
-            let p = apriltag_to_opencv(*c);
-            img.push(Point2d::new(p[0], p[1]));
-        }
-    }
+    let pairs = corner_pairs(&used);
+    let obj: Vector<Point3d> = pairs.iter().map(|(o, _)| Point3d::new(o[0], o[1], o[2])).collect();
+    let img: Vector<Point2d> = pairs.iter().map(|(_, p)| Point2d::new(p[0], p[1])).collect();
     let k = intrinsics_from.camera_matrix()?;
     let dist = intrinsics_from.dist_coeffs()?;
     // RANSAC on the floor → (undistorted, normalised) image homography picks
@@ -273,15 +279,9 @@ fn homography_only(
     used: &[(&ReferenceMarker, &Detection)],
     max_rms_mm: f64,
 ) -> Result<FloorCalibration, FloorCalibError> {
-    let mut src: Vector<Point2d> = Vector::new();
-    let mut dst: Vector<Point2d> = Vector::new();
-    for (m, d) in used {
-        for (o, c) in marker_corners(m).iter().zip(&d.corners) {
-            src.push(Point2d::new(o[0], o[1]));
-            let p = apriltag_to_opencv(*c);
-            dst.push(Point2d::new(p[0], p[1]));
-        }
-    }
+    let pairs = corner_pairs(used);
+    let src: Vector<Point2d> = pairs.iter().map(|(o, _)| Point2d::new(o[0], o[1])).collect();
+    let dst: Vector<Point2d> = pairs.iter().map(|(_, p)| Point2d::new(p[0], p[1])).collect();
     let mut mask = Mat::default();
     let h = opencv::calib3d::find_homography(&src, &dst, &mut mask, opencv::calib3d::RANSAC, 3.0)?;
     if h.empty() {

@@ -61,3 +61,22 @@ pub fn stop(reason: swarmrig::link::StopReason) -> swarmrig::link::Outgoing {
         command: swarmrig::link::Command::Stop(reason),
     }
 }
+
+/// `swarmrig calibrate floor` on the default fixture's video with these
+/// references and intrinsics (none: homography only), writing `out`.
+pub fn calibrate_floor(reference: &str, intrinsics: Option<&Path>, out: &Path) -> Output {
+    let mut args = vec![
+        "calibrate".to_string(),
+        "floor".into(),
+        "--video".into(),
+        "fixtures/default/video.avi".into(),
+        "--reference".into(),
+        reference.into(),
+    ];
+    if let Some(i) = intrinsics {
+        args.extend(["--intrinsics".into(), i.display().to_string()]);
+    }
+    args.extend(["--out".into(), out.display().to_string()]);
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    swarmrig(&refs)
+}
