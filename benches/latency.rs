@@ -3,8 +3,8 @@
 //! into a null sink) and reports the summary's latency, measured from the
 //! moment a frame is decoded to the moment its first command is handed to
 //! the links (localisation, tracking, control, drive). Decoding is timed
-//! separately. The bundled 720p fixture and the default scenario rendered at
-//! 1080p, 30 fps.
+//! separately. The bundled 720p fixture (3 s), and the default scenario
+//! rendered for 10 s at 720p and 1080p, 30 fps.
 
 use std::path::Path;
 use std::time::Instant;
@@ -42,7 +42,7 @@ fn session(dir: &Path) -> swarmrig::runtime::Summary {
         .expect("runtime");
     rt.block_on(async {
         let sink: dry_run::Sink = std::sync::Arc::new(std::sync::Mutex::new(Box::new(std::io::sink())));
-        let mut links: Vec<Box<dyn Link>> = runtime::open_links(&settings, &sink).await.expect("links");
+        let mut links: Vec<Box<dyn Link>> = runtime::open_links(&settings, &sink, None).await.expect("links");
         let ctl = ShutdownController::new();
         let (sd, done) = ctl.subscribe();
         let opts = SessionOptions {
@@ -61,7 +61,11 @@ fn session(dir: &Path) -> swarmrig::runtime::Summary {
 fn main() {
     let quick = support::quick();
     let tmp = tempfile::tempdir().expect("tempdir");
-    let hd = support::render_default(tmp.path(), 1920, 30.0, if quick { 0.3 } else { 4.0 });
+    // Ten seconds of each, so that the p99 is not the first frame (which
+    // sweeps in line: nothing is tracked yet) but the steady state.
+    let seconds = if quick { 0.3 } else { 10.0 };
+    let hd = support::render_default(tmp.path(), 1920, 30.0, seconds);
+    let sd = support::render_default(tmp.path(), 1280, 30.0, seconds);
     if quick {
         println!("smoke run (figures are not meaningful; use `cargo bench --bench latency`)");
     }
@@ -70,7 +74,8 @@ fn main() {
         "video", "frames", "p50 ms", "p99 ms", "max ms", "decode ms", "decode p99"
     );
     for (name, dir) in [
-        ("720p (bundled fixture)", Path::new("fixtures/default").to_path_buf()),
+        ("720p (bundled, 12 fps)", Path::new("fixtures/default").to_path_buf()),
+        ("720p 30 fps", sd),
         ("1080p 30 fps", hd),
     ] {
         let (dec, dec99) = decode_ms(&dir.join("video.avi"));

@@ -1,7 +1,8 @@
 //! Localisation throughput (`cargo bench --bench localize`): the same footage
-//! twice in one run, ROI tracking (decimate 1, windows around predicted
-//! markers, periodic full sweeps) against full-frame detection at decimate 2
-//! on all cores; frames per second, their ratio, and recall (visible
+//! three ways in one run, ROI tracking (decimate 1, windows around predicted
+//! markers, periodic full sweeps; as configured by default, sweeps on their
+//! own thread, and with sweeps in line) against full-frame detection at
+//! decimate 2 on all cores; frames per second, their ratio, and recall (visible
 //! robot-frames localised) for both: the bundled 720p fixture (12 fps, 3 s)
 //! and the default scenario re-rendered at 30 fps (a lab camera's rate) for
 //! 4 s at 1280×720 and 1920×1080. Five interleaved passes
@@ -70,6 +71,10 @@ fn run(footage: &Footage, detector: DetectorSettings) -> (f64, f64) {
 fn main() {
     let quick = support::quick();
     let roi = DetectorSettings::default();
+    let inline = DetectorSettings {
+        sweep_in_background: false,
+        ..DetectorSettings::default()
+    };
     let full = DetectorSettings {
         quad_decimate: 2.0,
         threads: std::thread::available_parallelism().map_or(2, |n| n.get() as u8),
@@ -90,8 +95,8 @@ fn main() {
         println!("smoke run (figures are not meaningful; use `cargo bench --bench localize`)");
     }
     println!(
-        "{:<30} {:>8} {:>9} {:>9} {:>7} {:>10} {:>11}",
-        "video", "frames", "ROI fps", "full fps", "ratio", "ROI recall", "full recall"
+        "{:<30} {:>6} {:>8} {:>10} {:>8} {:>6} {:>10} {:>10} {:>11}",
+        "video", "frames", "ROI fps", "in-line fps", "full fps", "ratio", "in-line ×", "ROI recall", "full recall"
     );
     // Interleaved passes, median fps of each: the machine is noisy.
     let passes = if quick { 1 } else { 5 };
@@ -101,21 +106,23 @@ fn main() {
     };
     for (name, dir) in videos {
         let footage = decode(&dir, quick);
-        let (mut roi_runs, mut full_runs) = (Vec::new(), Vec::new());
+        let (mut roi_runs, mut inline_runs, mut full_runs) = (Vec::new(), Vec::new(), Vec::new());
         let (mut roi_recall, mut full_recall) = (0.0, 0.0);
         for _ in 0..passes {
             let (fps, recall) = run(&footage, roi.clone());
             roi_runs.push(fps);
             roi_recall = recall;
+            inline_runs.push(run(&footage, inline.clone()).0);
             let (fps, recall) = run(&footage, full.clone());
             full_runs.push(fps);
             full_recall = recall;
         }
-        let (roi_fps, full_fps) = (median(roi_runs), median(full_runs));
+        let (roi_fps, inline_fps, full_fps) = (median(roi_runs), median(inline_runs), median(full_runs));
         println!(
-            "{name:<30} {:>8} {roi_fps:>9.1} {full_fps:>9.1} {:>7.2} {roi_recall:>10.3} {full_recall:>11.3}",
+            "{name:<30} {:>6} {roi_fps:>8.1} {inline_fps:>10.1} {full_fps:>8.1} {:>6.2} {:>10.2} {roi_recall:>10.3} {full_recall:>11.3}",
             footage.frames.len(),
-            roi_fps / full_fps
+            roi_fps / full_fps,
+            inline_fps / full_fps
         );
     }
 }

@@ -58,6 +58,14 @@ pub enum FrameError {
         /// The missing file.
         path: PathBuf,
     },
+    /// A producer (the virtual camera) could not make a frame.
+    #[error("{source_desc}: {reason}")]
+    Produce {
+        /// Which source.
+        source_desc: String,
+        /// Why.
+        reason: String,
+    },
     /// OpenCV failed.
     #[error("OpenCV: {0}")]
     OpenCv(#[from] opencv::Error),
@@ -69,6 +77,22 @@ const MAX_CONSECUTIVE_FAILURES: u32 = 25;
 enum Backend {
     Capture { cap: VideoCapture, live: bool },
     Images { files: Vec<PathBuf>, next: usize },
+    Producer(Box<dyn Producer>),
+}
+
+/// A live source that makes its own frames (the virtual rig's camera): it
+/// blocks until its next frame is due, like a camera, and stamps it.
+pub trait Producer: Send {
+    /// Frame size.
+    fn size(&self) -> (u32, u32);
+    /// Frames per second.
+    fn fps(&self) -> f64;
+    /// When its clock started: capture times count from here.
+    fn epoch(&self) -> Instant;
+    /// The next frame: its index (a live source that fell behind skips
+    /// indices, as a camera loses the exposures nobody read), its capture
+    /// time since the epoch, and the image; `None` when the source has ended.
+    fn next(&mut self) -> Result<Option<(u64, Duration, Mat)>, FrameError>;
 }
 
 /// A source of frames.
@@ -125,6 +149,9 @@ impl FrameSource {
                         }
                         (VideoCapture::from_file(p.as_os_str(), videoio::CAP_ANY)?, false)
                     }
+                    CameraSource::Virtual(_) => {
+                        return Err(open_err("a virtual camera is opened by the virtual rig".into()))
+                    }
                     CameraSource::Images(_) => unreachable!(),
                 };
                 if !cap.is_opened()? {
@@ -161,6 +188,26 @@ impl FrameSource {
         Ok(src)
     }
 
+    /// A live source over a [`Producer`], on the producer's clock.
+    pub fn from_producer(desc: String, producer: Box<dyn Producer>) -> Self {
+        Self {
+            desc,
+            fps: producer.fps(),
+            size: Some(producer.size()),
+            started: producer.epoch(),
+            backend: Backend::Producer(producer),
+            index: 0,
+            skipped: 0,
+            skipped_indices: Vec::new(),
+        }
+    }
+
+    /// When the source's clock started: live frames are stamped with the
+    /// time since then.
+    pub fn epoch(&self) -> Instant {
+        self.started
+    }
+
     /// Open a video file by path.
     pub fn open_video(path: &Path) -> Result<Self, FrameError> {
         Self::open(&CameraSource::Video(path.to_path_buf()), None)
@@ -193,7 +240,7 @@ impl FrameSource {
 
     /// Whether the source is live (camera, stream) rather than recorded.
     pub fn is_live(&self) -> bool {
-        matches!(self.backend, Backend::Capture { live: true, .. })
+        matches!(self.backend, Backend::Capture { live: true, .. } | Backend::Producer(_))
     }
 
     fn time_of(&self, index: u64) -> Duration {
@@ -217,6 +264,14 @@ impl FrameSource {
             let index = self.index;
             let mut image = Mat::default();
             let ok = match &mut self.backend {
+                Backend::Producer(p) => {
+                    let Some((index, t, image)) = p.next()? else {
+                        return Ok(None);
+                    };
+                    self.index = index + 1;
+                    let gray = to_gray(&image)?;
+                    return Ok(Some(Frame { index, t, image, gray }));
+                }
                 Backend::Images { files, next } => {
                     let Some(path) = files.get(*next).cloned() else {
                         return Ok(None);

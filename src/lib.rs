@@ -11,7 +11,8 @@
 //! only at the edges ([`frames`] reads pixels, [`link`] writes to robots) and
 //! [`runtime`] is the async glue that moves values between the stages.
 //! [`config`] turns one TOML file plus command-line overrides into a validated
-//! [`config::Settings`]; [`fixture`] renders synthetic footage for tests.
+//! [`config::Settings`]; [`fixture`] renders synthetic footage for tests, and [`rig`] closes the
+//! loop without hardware: simulated robots filmed by a rendering camera.
 
 pub mod camera;
 pub mod cli;
@@ -22,6 +23,7 @@ pub mod fixture;
 pub mod frames;
 pub mod geometry;
 pub mod link;
+pub mod rig;
 pub mod runtime;
 pub mod sim;
 pub mod vision;

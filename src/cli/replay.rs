@@ -83,5 +83,5 @@ pub fn run(args: Args) -> Result<()> {
         speed: args.speed,
         ..Default::default()
     };
-    session::run_blocking(settings, opts, args.format)
+    session::run_blocking(settings, opts, args.format, None)
 }

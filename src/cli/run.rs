@@ -1,5 +1,5 @@
 //! `swarmrig run --config FILE [--dry-run]`: a live lab session from the
-//! configured camera.
+//! configured camera, or on the virtual rig (`configs/virtual-rig.toml`).
 
 use std::path::PathBuf;
 
@@ -27,6 +27,10 @@ pub struct Args {
     /// they pass, and the session is refused after 5 s.
     #[arg(long)]
     pub force: bool,
+    /// Virtual rig only: write the simulated robots' true poses, one row per
+    /// robot and frame (`t,robot,x,y,theta_deg`), to this CSV file.
+    #[arg(long, value_name = "FILE")]
+    pub truth: Option<PathBuf>,
     /// Summary format.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
@@ -49,5 +53,5 @@ pub fn run(args: Args) -> Result<()> {
         }),
         ..Default::default()
     };
-    session::run_blocking(settings, opts, args.format)
+    session::run_blocking(settings, opts, args.format, args.truth.as_deref())
 }

@@ -60,6 +60,8 @@ pub struct Settings {
     pub links: LinkSettings,
     /// Safety limits.
     pub safety: SafetySettings,
+    /// The simulated robots behind `sim` links.
+    pub sim: crate::link::sim::SimParams,
 }
 
 /// The arena: `[0, width] × [0, height]` metres in the floor frame.
@@ -93,6 +95,9 @@ pub enum CameraSource {
     Video(PathBuf),
     /// A folder of images, read in name order.
     Images(PathBuf),
+    /// The closed-loop virtual rig: frames rendered from the simulated
+    /// robots' true poses through this scenario's camera (`virtual:FILE`).
+    Virtual(PathBuf),
 }
 
 impl std::fmt::Display for CameraSource {
@@ -103,6 +108,7 @@ impl std::fmt::Display for CameraSource {
             CameraSource::Url(u) => write!(f, "stream {u}"),
             CameraSource::Video(p) => write!(f, "video file {}", p.display()),
             CameraSource::Images(p) => write!(f, "image folder {}", p.display()),
+            CameraSource::Virtual(p) => write!(f, "virtual camera of {}", p.display()),
         }
     }
 }
@@ -143,6 +149,9 @@ pub struct DetectorSettings {
     pub roi_tracking: bool,
     /// Full-frame sweep every this many frames (every 3 while a robot is missing).
     pub full_sweep_every: u32,
+    /// Run the sweeps on their own thread, off the frames' critical path
+    /// (a sweep's tags join the next frame's windows).
+    pub sweep_in_background: bool,
 }
 
 impl Default for DetectorSettings {
@@ -158,6 +167,7 @@ impl Default for DetectorSettings {
             min_decision_margin: 20.0,
             roi_tracking: true,
             full_sweep_every: 15,
+            sweep_in_background: true,
         }
     }
 }

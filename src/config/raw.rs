@@ -29,6 +29,8 @@ pub struct RawConfig {
     pub links: RawLinks,
     #[serde(default)]
     pub safety: RawSafety,
+    #[serde(default)]
+    pub sim: RawSim,
 }
 
 /// `[lab]`: naming only.
@@ -100,6 +102,8 @@ pub struct RawDetector {
     pub roi_tracking: bool,
     #[serde(default = "default_sweep")]
     pub full_sweep_every: u32,
+    #[serde(default = "yes")]
+    pub sweep_in_background: bool,
 }
 
 impl Default for RawDetector {
@@ -115,6 +119,7 @@ impl Default for RawDetector {
             min_decision_margin: default_min_margin(),
             roi_tracking: true,
             full_sweep_every: default_sweep(),
+            sweep_in_background: true,
         }
     }
 }
@@ -399,4 +404,36 @@ fn default_stall_ms() -> u64 {
 }
 fn default_min_sep() -> f64 {
     0.075
+}
+
+/// `[sim]`: the simulated robots behind `sim` links.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSim {
+    #[serde(default = "default_sim_latency_ms")]
+    pub latency_ms: u64,
+    #[serde(default = "default_sim_noise")]
+    pub noise: f64,
+    #[serde(default = "default_sim_seed")]
+    pub seed: u64,
+}
+
+impl Default for RawSim {
+    fn default() -> Self {
+        Self {
+            latency_ms: default_sim_latency_ms(),
+            noise: default_sim_noise(),
+            seed: default_sim_seed(),
+        }
+    }
+}
+
+fn default_sim_latency_ms() -> u64 {
+    30
+}
+fn default_sim_noise() -> f64 {
+    0.02
+}
+fn default_sim_seed() -> u64 {
+    1
 }

@@ -211,6 +211,15 @@ pub(super) fn validate(
         min_separation: s.min_separation,
     };
 
+    let sim = crate::link::sim::SimParams {
+        latency: std::time::Duration::from_millis(raw.sim.latency_ms),
+        noise: raw.sim.noise,
+        seed: raw.sim.seed,
+    };
+    if !(0.0..=0.5).contains(&sim.noise) {
+        r.add("sim.noise", format!("must be in [0, 0.5], got {}", sim.noise));
+    }
+
     if !r.problems.is_empty() {
         return Err(r.problems);
     }
@@ -226,6 +235,7 @@ pub(super) fn validate(
         drive,
         links,
         safety,
+        sim,
     })
 }
 
@@ -239,13 +249,16 @@ fn resolve(base: &Path, p: &str) -> PathBuf {
 }
 
 /// Interpret `camera.source`: an integer is a device index; a string is a
-/// URL (`scheme://`), a V4L2 path (`/dev/…`), a folder of images, or a video.
+/// URL (`scheme://`), a V4L2 path (`/dev/…`), the virtual rig
+/// (`virtual:SCENARIO`), a folder of images, or a video.
 pub fn classify_source(value: &toml::Value, base: &Path) -> Result<CameraSource, String> {
     match value {
         toml::Value::Integer(i) if *i >= 0 && *i <= i32::MAX as i64 => Ok(CameraSource::Device(*i as i32)),
         toml::Value::Integer(i) => Err(format!("device index must be 0 or more, got {i}")),
         toml::Value::String(s) if s.trim().is_empty() => Err("must not be empty".into()),
-        toml::Value::String(s) => Ok(if s.contains("://") {
+        toml::Value::String(s) => Ok(if let Some(scenario) = s.strip_prefix("virtual:") {
+            CameraSource::Virtual(resolve(base, scenario))
+        } else if s.contains("://") {
             CameraSource::Url(s.clone())
         } else if s.starts_with("/dev/") {
             CameraSource::V4l2(PathBuf::from(s))
@@ -345,6 +358,7 @@ fn validate_detector(raw: &RawConfig, r: &mut Report<'_, '_>) -> DetectorSetting
         min_decision_margin: d.min_decision_margin as f32,
         roi_tracking: d.roi_tracking,
         full_sweep_every: d.full_sweep_every.max(1),
+        sweep_in_background: d.sweep_in_background,
     }
 }
 

@@ -10,6 +10,7 @@
 //! (virtual neighbour sensing).
 
 pub mod apf;
+pub mod formation;
 pub mod geom;
 pub mod grid;
 mod group;
@@ -32,6 +33,17 @@ pub struct RobotState {
     pub team: usize,
     /// Whether the robot takes part in this tick.
     pub active: bool,
+    /// Where this robot is going: its place in its team's formation,
+    /// shifted to the team goal (the goal itself when the formation is not known).
+    pub target: Vec2,
+}
+
+/// How close to its target a robot has arrived, metres (at most the team goal's radius).
+pub const ARRIVAL_TOLERANCE: f64 = 0.03;
+
+/// Whether robot `r` has arrived at its target, for its team's `goal`.
+pub fn arrived(r: &RobotState, goal: &Goal) -> bool {
+    (r.target - r.pose.position()).norm() <= goal.radius.min(ARRIVAL_TOLERANCE)
 }
 
 /// A team goal.
@@ -98,7 +110,7 @@ impl Controller for SwarmAdapter {
                 .map(|r| if r.active { r.velocity } else { Vec2::zeros() })
                 .collect(),
             team: world.robots.iter().map(|r| r.team).collect(),
-            goal: world.robots.iter().map(|r| world.goals[r.team].position).collect(),
+            goal: world.robots.iter().map(|r| r.target).collect(),
             radius: self.radii.clone(),
         };
         let v = self.inner.velocities(&state, dt, self.step);
@@ -108,8 +120,7 @@ impl Controller for SwarmAdapter {
             .iter()
             .zip(v)
             .map(|(r, v)| {
-                let goal = world.goals[r.team];
-                if !r.active || (goal.position - r.pose.position()).norm() <= goal.radius {
+                if !r.active || arrived(r, &world.goals[r.team]) {
                     Vec2::zeros()
                 } else {
                     v
@@ -119,8 +130,8 @@ impl Controller for SwarmAdapter {
     }
 }
 
-/// Straight to the team goal: proportional, speed- and acceleration-limited,
-/// zero inside the goal radius.
+/// Straight to the robot's target: proportional, speed- and
+/// acceleration-limited, zero once arrived.
 #[derive(Debug, Clone)]
 pub struct GoToGoal {
     gain: f64,
@@ -165,9 +176,8 @@ impl Controller for GoToGoal {
                 if !r.active {
                     return Vec2::zeros();
                 }
-                let goal = world.goals[r.team];
-                let to_goal = goal.position - r.pose.position();
-                let wanted = if to_goal.norm() <= goal.radius {
+                let to_goal = r.target - r.pose.position();
+                let wanted = if arrived(r, &world.goals[r.team]) {
                     Vec2::zeros()
                 } else {
                     clamp_norm(to_goal * self.gain, self.max_speed)
@@ -205,12 +215,14 @@ mod tests {
                 velocity: Vec2::zeros(),
                 team: 0,
                 active: true,
+                target: Vec2::new(1.0, 1.0),
             },
             RobotState {
                 pose: Pose2::new(1.0, 0.99, 0.0),
                 velocity: Vec2::zeros(),
                 team: 0,
                 active: true,
+                target: Vec2::new(1.0, 1.0),
             },
         ];
         let goals = [Goal {

@@ -20,6 +20,16 @@ pub struct TickOutput {
     pub commands: Vec<Command>,
 }
 
+/// How much further apart than `safety.min_separation` the controller
+/// plans to keep robots, per robot (metres).
+pub const SEPARATION_MARGIN: f64 = 0.01;
+
+/// Largest speed towards a wall per metre left to the arena's margin (1/s).
+pub const WALL_GAIN: f64 = 2.0;
+
+/// Distance inside the margin at which the wall barrier already stops outward motion, metres.
+pub const WALL_BUFFER: f64 = 0.01;
+
 /// Controller, drive and safety, stepped once per tick.
 pub struct ControlLoop {
     controller: Box<dyn Controller>,
@@ -33,13 +43,21 @@ pub struct ControlLoop {
     /// Time of the previous tick.
     last_tick: Option<Duration>,
     held: Option<StopReason>,
+    /// Each robot's place in its team's formation at the goal.
+    formations: control::formation::Formations,
+    radii: Vec<f64>,
 }
 
 impl ControlLoop {
     /// Build from settings.
     pub fn new(s: &Settings) -> Self {
         let models: Vec<_> = s.robots.iter().map(|r| r.model.geometry()).collect();
-        let radii: Vec<f64> = models.iter().map(|m| m.body_radius).collect();
+        // The controller keeps bodies further apart than the safety
+        // separation (plus a margin), so the separation stop stays a backstop.
+        let radii: Vec<f64> = models
+            .iter()
+            .map(|m| m.body_radius.max(0.5 * s.safety.min_separation + SEPARATION_MARGIN))
+            .collect();
         Self {
             controller: control::build(&s.controller, &radii, 1),
             drive: Drive::new(s.drive, models),
@@ -58,6 +76,11 @@ impl ControlLoop {
             dt: 1.0 / s.controller.rate_hz,
             last_tick: None,
             held: None,
+            formations: control::formation::Formations::new(
+                &s.robots.iter().map(|r| r.team).collect::<Vec<_>>(),
+                s.teams.len(),
+            ),
+            radii,
         }
     }
 
@@ -66,11 +89,31 @@ impl ControlLoop {
         self.controller.name()
     }
 
-    /// Change a team's goal.
+    /// Change a team's goal; the team keeps its current formation.
     pub fn set_goal(&mut self, team: usize, position: Vec2) {
         if let Some(g) = self.goals.get_mut(team) {
             g.position = position;
+            self.formations.reset(team);
         }
+    }
+
+    /// The arena as a barrier on the desired velocity: the speed towards a
+    /// wall is at most [`WALL_GAIN`] × the distance left to the margin, so
+    /// robots slow down and slide along the walls instead of leaving.
+    fn keep_inside(&self, p: Vec2, v: Vec2) -> Vec2 {
+        let a = &self.arena;
+        let room = |d: f64| WALL_GAIN * (d - WALL_BUFFER).max(0.0);
+        Vec2::new(
+            v.x.clamp(-room(p.x - a.margin), room(a.width - a.margin - p.x)),
+            v.y.clamp(-room(p.y - a.margin), room(a.height - a.margin - p.y)),
+        )
+    }
+
+    /// Whether `v` takes a robot at `p` (outside the margin) back in.
+    fn inward(&self, p: Vec2, v: Vec2) -> bool {
+        let a = &self.arena;
+        let centre = Vec2::new(0.5 * a.width, 0.5 * a.height);
+        v.norm() > 0.0 && v.dot(&(centre - p)) > 0.0
     }
 
     /// Hold every robot stopped (e-stop) until [`ControlLoop::release`].
@@ -107,24 +150,32 @@ impl ControlLoop {
             } else if tr.lost || tr.pose.is_none() {
                 Some(StopReason::Lost)
             } else {
-                let p = tr.pose.expect("checked");
-                (!self.arena.contains_with_margin(p.x, p.y)).then_some(StopReason::OutOfArena)
+                None
             };
         }
-        // Separation: stop both robots of any pair that is too close.
+        // Separation: pairs closer than the minimum (lost robots count where
+        // last seen). Such a robot is stopped unless the controller moves it
+        // away from every robot it is too close to, so pairs can part.
+        let mut close: Vec<Vec<Vec2>> = vec![Vec::new(); n];
         for i in 0..n {
             for j in i + 1..n {
                 if let (Some(a), Some(b)) = (tracks[i].pose, tracks[j].pose) {
-                    if tracks[i].lost || tracks[j].lost {
-                        continue;
-                    }
-                    if (a.position() - b.position()).norm() < self.min_separation {
-                        stop[i] = stop[i].or(Some(StopReason::Separation));
-                        stop[j] = stop[j].or(Some(StopReason::Separation));
+                    let d = a.position() - b.position();
+                    if d.norm() < self.min_separation {
+                        close[i].push(d);
+                        close[j].push(-d);
                     }
                 }
             }
         }
+        let positions: Vec<Option<Vec2>> = tracks.iter().map(|t| t.pose.map(|p| p.position())).collect();
+        let place = Place {
+            goals: &self.goals,
+            teams: &self.teams,
+            arena: &self.arena,
+            radii: &self.radii,
+        };
+        self.formations.update(&positions, |i, o| place.at(i, o));
         let states: Vec<RobotState> = tracks
             .iter()
             .enumerate()
@@ -133,13 +184,29 @@ impl ControlLoop {
                 velocity: tr.velocity,
                 team: self.teams[i],
                 active: stop[i].is_none(),
+                target: place.at(i, self.formations.offset(i)),
             })
             .collect();
         let world = World {
             robots: &states,
             goals: &self.goals,
         };
-        let velocities = self.controller.step(&world, dt);
+        let mut velocities = self.controller.step(&world, dt);
+        for i in 0..n {
+            if stop[i].is_some() {
+                continue;
+            }
+            let p = states[i].pose.position();
+            velocities[i] = self.keep_inside(p, velocities[i]);
+            // Outside the arena (less its margin): stopped unless heading back in.
+            if !self.arena.contains_with_margin(p.x, p.y) && !self.inward(p, velocities[i]) {
+                stop[i] = Some(StopReason::OutOfArena);
+            }
+            let parting = close[i].iter().all(|away| velocities[i].dot(away) >= 0.0);
+            if !parting {
+                stop[i] = Some(StopReason::Separation);
+            }
+        }
         let commands = (0..n)
             .map(|i| {
                 if let Some(reason) = stop[i] {
@@ -147,8 +214,7 @@ impl ControlLoop {
                     return Command::Stop(reason);
                 }
                 let s = &states[i];
-                let goal = self.goals[s.team];
-                if (goal.position - s.pose.position()).norm() <= goal.radius && velocities[i].norm() < 1e-9 {
+                if control::arrived(s, &self.goals[s.team]) && velocities[i].norm() < 1e-9 {
                     self.drive.reset(i);
                     return Command::Stop(StopReason::AtGoal);
                 }
@@ -163,5 +229,24 @@ impl ControlLoop {
             })
             .collect();
         TickOutput { t, commands }
+    }
+}
+
+/// Where a robot goes for an offset from its team goal, kept inside the arena.
+struct Place<'a> {
+    goals: &'a [Goal],
+    teams: &'a [usize],
+    arena: &'a crate::config::Arena,
+    radii: &'a [f64],
+}
+
+impl Place<'_> {
+    fn at(&self, i: usize, offset: Vec2) -> Vec2 {
+        let t = self.goals[self.teams[i]].position + offset;
+        let m = self.arena.margin + self.radii[i];
+        Vec2::new(
+            t.x.clamp(m, (self.arena.width - m).max(m)),
+            t.y.clamp(m, (self.arena.height - m).max(m)),
+        )
     }
 }

@@ -71,6 +71,9 @@ pub enum RuntimeError {
         /// What failed.
         problems: Vec<String>,
     },
+    /// The virtual rig could not be set up.
+    #[error(transparent)]
+    Rig(#[from] crate::rig::RigError),
     /// A thread could not be started.
     #[error("cannot start a thread")]
     Thread(#[source] std::io::Error),
@@ -93,6 +96,7 @@ impl RuntimeError {
             RuntimeError::MissingDevice { .. } | RuntimeError::BadCharacteristic { .. } => true,
             RuntimeError::StartupRefused { .. } => true,
             RuntimeError::Camera(_) => true,
+            RuntimeError::Rig(e) => !matches!(e, crate::rig::RigError::Render(_) | crate::rig::RigError::Truth { .. }),
             RuntimeError::Frames(crate::frames::FrameError::Open { .. }) => true,
             RuntimeError::Aborted { source, .. } => source.is_bad_input(),
             _ => false,
@@ -116,15 +120,19 @@ pub fn link_timing(settings: &Settings) -> crate::link::manager::Timing {
 /// links are managed ([`crate::link::manager`]); they connect in the
 /// background, and this waits up to the connect timeout for them to come up,
 /// then logs a start-up report of what connected and what did not.
-pub async fn open_links(settings: &Settings, sink: &dry_run::Sink) -> Result<Vec<Box<dyn Link>>, RuntimeError> {
+///
+/// `sim` links drive `world` when given (the virtual rig's); otherwise one
+/// world is made for them, its robots at the arena's origin facing +x.
+pub async fn open_links(
+    settings: &Settings,
+    sink: &dry_run::Sink,
+    mut world: Option<crate::link::sim::SharedWorld>,
+) -> Result<Vec<Box<dyn Link>>, RuntimeError> {
     use crate::link::manager::{Connector, ManagedLink};
     use std::sync::Arc;
     let timing = link_timing(settings);
     let mut links: Vec<Box<dyn Link>> = Vec::with_capacity(settings.robots.len());
     let mut managed = Vec::new();
-    // Simulated robots share one world; they start at the arena's origin
-    // facing +x (the virtual rig places them from its scenario).
-    let mut world: Option<crate::link::sim::SharedWorld> = None;
     for (i, robot) in settings.robots.iter().enumerate() {
         // Hardware links: a connector for the link manager, and the protocol.
         let (connector, protocol): (Arc<dyn Connector>, _) = match settings.effective_link(i) {
@@ -136,7 +144,7 @@ pub async fn open_links(settings: &Settings, sink: &dry_run::Sink) -> Result<Vec
                 let w = world.get_or_insert_with(|| {
                     let models: Vec<_> = settings.robots.iter().map(|r| r.model.geometry()).collect();
                     let poses = vec![crate::geometry::Pose2::default(); models.len()];
-                    crate::link::sim::SimWorld::new(&models, &poses, Default::default()).shared()
+                    crate::link::sim::SimWorld::new(&models, &poses, settings.sim).shared()
                 });
                 links.push(Box::new(crate::link::sim::SimLink::new(&robot.name, i, w.clone())));
                 continue;

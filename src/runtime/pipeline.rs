@@ -52,6 +52,9 @@ pub struct SessionOptions {
     pub estop: Option<tokio::sync::watch::Receiver<bool>>,
     /// Start-up checks before any robot moves (`run`), if wanted.
     pub startup: Option<StartupChecks>,
+    /// The virtual rig whose camera is the frame source, when the config's
+    /// camera is `virtual:…`.
+    pub rig: Option<Arc<crate::rig::VirtualRig>>,
 }
 
 /// Start-up checks: every configured robot visible and every hardware link
@@ -103,6 +106,7 @@ impl Default for SessionOptions {
             flush_timeout: Duration::from_secs(1),
             estop: None,
             startup: None,
+            rig: None,
         }
     }
 }
@@ -115,22 +119,36 @@ enum VisionMsg {
 
 struct Started {
     source: String,
+    /// Time zero of the session: the source's clock.
+    epoch: tokio::time::Instant,
 }
 
-/// Open the camera and calibration, check they agree, and start the vision thread.
 /// Real-time pacing the vision thread keeps up with: `(wall clock at time
 /// zero, speed)`. A frame whose due time has passed by more than a frame
 /// period is dropped before localisation, and counted.
 type Pacing = Option<(tokio::time::Instant, f64)>;
 
+/// Open the camera (or the virtual rig's camera) and calibration, check
+/// they agree, and start the vision thread.
 fn start_vision(
     settings: &Settings,
-    pacing: Pacing,
+    speed: Speed,
+    rig: Option<&crate::rig::VirtualRig>,
     dropped: Arc<AtomicU64>,
 ) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
     let calib_path: PathBuf = settings.camera.calibration.clone().ok_or(RuntimeError::NoCalibration)?;
     let calib = Calibration::load(&calib_path)?;
-    let source = FrameSource::open(&settings.camera.source, settings.camera.fps)?;
+    let source = match rig {
+        Some(rig) => {
+            let k = match speed {
+                Speed::Realtime(k) => k,
+                Speed::Max => 1.0,
+            };
+            let camera = rig.camera(k)?;
+            FrameSource::from_producer(settings.camera.source.to_string(), Box::new(camera))
+        }
+        None => FrameSource::open(&settings.camera.source, settings.camera.fps)?,
+    };
     if let Some((w, h)) = source.size() {
         if (w, h) != (calib.image_width, calib.image_height) {
             return Err(RuntimeError::ResolutionMismatch {
@@ -142,13 +160,18 @@ fn start_vision(
         }
     }
     let desc = source.describe().to_string();
+    let epoch = tokio::time::Instant::from_std(source.epoch());
+    let pacing = match speed {
+        Speed::Realtime(k) => Some((epoch, k)),
+        Speed::Max => None,
+    };
     let (tx, rx) = mpsc::channel(2);
     let settings = settings.clone();
     std::thread::Builder::new()
         .name("vision".into())
         .spawn(move || vision_thread(settings, calib, calib_path, source, tx, pacing, dropped))
         .map_err(RuntimeError::Thread)?;
-    Ok((Started { source: desc }, rx))
+    Ok((Started { source: desc, epoch }, rx))
 }
 
 fn vision_thread(
@@ -169,6 +192,7 @@ fn vision_thread(
             return;
         }
     };
+    let mut next_index = 0;
     loop {
         let frame = match source.next_frame() {
             Ok(Some(f)) => f,
@@ -178,6 +202,11 @@ fn vision_thread(
                 return;
             }
         };
+        // A live source skips the frames it exposed while we were busy.
+        if source.is_live() && frame.index > next_index {
+            dropped.fetch_add(frame.index - next_index, Ordering::Relaxed);
+        }
+        next_index = frame.index + 1;
         // Behind real time by more than a frame: drop it rather than fall further behind.
         if let Some((start, k)) = pacing {
             let due = start + frame.t.div_f64(k);
@@ -363,13 +392,9 @@ pub async fn run_session(
     opts: &SessionOptions,
     mut shutdown: Shutdown,
 ) -> Result<Summary, RuntimeError> {
-    let wall_start = tokio::time::Instant::now();
     let dropped = Arc::new(AtomicU64::new(0));
-    let pacing = match opts.speed {
-        Speed::Realtime(k) => Some((wall_start, k)),
-        Speed::Max => None,
-    };
-    let (started, mut rx) = start_vision(settings, pacing, dropped.clone())?;
+    let (started, mut rx) = start_vision(settings, opts.speed, opts.rig.as_deref(), dropped.clone())?;
+    let wall_start = started.epoch;
     let mut control = ControlLoop::new(settings);
     let mut books = Books::new(settings, started.source, control.controller_name());
     let period = settings.controller.period();

@@ -79,6 +79,9 @@ pub struct Summary {
     pub latency: Latency,
     /// How the session ended (`end-of-input`, `shutdown`, `fatal`).
     pub ended_by: String,
+    /// The virtual rig's verdict from the ground truth, on the virtual rig.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rig: Option<crate::rig::RigReport>,
 }
 
 impl fmt::Display for Summary {
@@ -129,6 +132,9 @@ impl fmt::Display for Summary {
                     l.battery.map_or(String::new(), |b| format!(", battery {b}")),
                 )?;
             }
+        }
+        if let Some(rig) = &self.rig {
+            write!(f, "{rig}")?;
         }
         Ok(())
     }

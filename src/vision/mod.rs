@@ -9,6 +9,7 @@ pub mod floor_calib;
 pub mod localize;
 pub mod mosaic;
 pub mod roi;
+pub mod sweep;
 pub mod track;
 
 use std::collections::HashMap;
@@ -32,6 +33,9 @@ pub enum VisionError {
     /// The camera model failed.
     #[error(transparent)]
     Camera(#[from] CameraError),
+    /// The sweep thread could not be started.
+    #[error("cannot start the sweep thread")]
+    Thread(#[source] std::io::Error),
 }
 
 /// What vision produced for one frame.
@@ -66,6 +70,8 @@ pub struct Vision {
     /// one thread), while `detector` does the coarse sweeps. Two detectors,
     /// so that neither changes its settings between calls.
     window_detector: Option<TagDetector>,
+    /// With ROI tracking and background sweeps: the sweep thread.
+    sweeper: Option<sweep::Sweeper>,
 }
 
 /// The full-frame detector: as configured, or coarse (decimate ≥ 2) when it
@@ -82,7 +88,14 @@ fn window_detector(d: &crate::config::DetectorSettings) -> Result<Option<TagDete
     if !d.roi_tracking {
         return Ok(None);
     }
-    TagDetector::new(d).map(Some)
+    // With sweeps in the background, windows are detected on one thread:
+    // they are small, and a worker pool sharing cores with the sweep thread
+    // makes the latency's tail.
+    let mut s = d.clone();
+    if d.sweep_in_background {
+        s.threads = 1;
+    }
+    TagDetector::new(&s).map(Some)
 }
 
 /// The localiser, warning once when it has only a homography.
@@ -98,6 +111,18 @@ fn located(calib: Calibration, path: &std::path::Path) -> Result<Localizer, Visi
     Ok(l)
 }
 
+/// The background sweep thread, with the sweep detector's settings.
+fn sweeper(d: &crate::config::DetectorSettings) -> Result<Option<sweep::Sweeper>, VisionError> {
+    if !(d.roi_tracking && d.sweep_in_background) {
+        return Ok(None);
+    }
+    let mut s = d.clone();
+    s.quad_decimate = d.quad_decimate.max(2.0);
+    // One thread: the other cores stay with the frames' critical path.
+    s.threads = 1;
+    sweep::Sweeper::start(&s).map(Some).map_err(VisionError::Thread)
+}
+
 fn planner(d: &crate::config::DetectorSettings) -> Option<roi::RoiPlanner> {
     d.roi_tracking.then(|| roi::RoiPlanner::new(d.full_sweep_every as u64))
 }
@@ -110,11 +135,32 @@ impl Vision {
             return Ok(self.detector.detect(gray)?);
         };
         let size = gray.size().map_err(detect::DetectError::from)?;
-        let windows = match planner.plan(size.width, size.height, self.missing) {
-            // A sweep finds the tags coarsely (the sweep detector: decimate 2,
-            // all threads) and measures them in windows like tracked frames.
-            roi::Plan::Full => roi::windows_around(&self.detector.detect(gray)?, size.width, size.height),
-            roi::Plan::Windows(w) => w,
+        let windows = match self.sweeper.as_mut() {
+            Some(sweeper) => {
+                // The previous frame's sweep joins this frame's windows.
+                let (mut windows, due) = planner.plan_background(size.width, size.height, self.missing);
+                if let Some(mut swept) = sweeper.collect()? {
+                    // Reference markers lie still on the floor: no windows for them.
+                    swept.retain(|d| !self.references.contains(&d.id));
+                    windows.extend(roi::windows_around(&swept, size.width, size.height));
+                    windows = roi::merge(windows);
+                }
+                if windows.is_empty() {
+                    // Nothing to track (first frame, or every robot gone): sweep in line.
+                    roi::windows_around(&self.detector.detect(gray)?, size.width, size.height)
+                } else {
+                    if due {
+                        sweeper.submit(gray)?;
+                    }
+                    windows
+                }
+            }
+            None => match planner.plan(size.width, size.height, self.missing) {
+                // A sweep finds the tags coarsely (the sweep detector: decimate 2,
+                // all threads) and measures them in windows like tracked frames.
+                roi::Plan::Full => roi::windows_around(&self.detector.detect(gray)?, size.width, size.height),
+                roi::Plan::Windows(w) => w,
+            },
         };
         // Windows are disjoint after merging, so a tag is found at most once;
         // the same id twice is two physical markers (flagged by the tracker).
@@ -145,6 +191,7 @@ impl Vision {
             planner: planner(&settings.detector),
             missing: true,
             window_detector: window_detector(&settings.detector)?,
+            sweeper: sweeper(&settings.detector)?,
         })
     }
 
@@ -169,6 +216,7 @@ impl Vision {
             planner: planner(detector),
             missing: true,
             window_detector: window_detector(detector)?,
+            sweeper: sweeper(detector)?,
         })
     }
 

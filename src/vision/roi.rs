@@ -103,43 +103,57 @@ impl RoiPlanner {
     /// The plan for the next frame of a `width × height` image; `missing`
     /// says that an expected robot was not seen in the previous frame.
     pub fn plan(&mut self, width: i32, height: i32, missing: bool) -> Plan {
-        let frame = self.frame;
         let full = self.sweeps(missing);
-        let mut windows: Vec<Rect> = Vec::new();
-        if !full {
-            for t in self.tracks.values() {
-                // Tags unseen for a while keep a window where they were last
-                // seen (a hand lifted off a robot frees it there), grown to
-                // at most twice the tag's size.
-                let k = (frame - t.frame) as f64;
-                // Extrapolate a few frames at most.
-                let (dx, dy) = (t.velocity[0] * k.min(3.0), t.velocity[1] * k.min(3.0));
-                let speed = t.velocity[0].hypot(t.velocity[1]);
-                // A ring of white border (AprilTag needs a few pixels of it
-                // around the black square), prediction error (speed, and a
-                // rotation of up to ~0.2 rad per frame), growth while unseen.
-                let d = t.diagonal();
-                let margin =
-                    (0.05 * d + 2.0 + 0.1 * d * k.max(1.0) + 0.5 * speed * k.max(1.0) + 2.0 * (k - 1.0).max(0.0))
-                        .min(d + 4.0);
-                let xs = t.corners.iter().map(|p| p[0] + dx);
-                let ys = t.corners.iter().map(|p| p[1] + dy);
-                let (x0, x1) = xs.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
-                let (y0, y1) = ys.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
-                let x0 = ((x0 - margin).floor() as i32).clamp(0, width);
-                let y0 = ((y0 - margin).floor() as i32).clamp(0, height);
-                let x1 = ((x1 + margin).ceil() as i32).clamp(0, width);
-                let y1 = ((y1 + margin).ceil() as i32).clamp(0, height);
-                if x1 - x0 >= 8 && y1 - y0 >= 8 {
-                    windows.push(Rect::new(x0, y0, x1 - x0, y1 - y0));
-                }
-            }
-        }
+        let windows = if full { Vec::new() } else { self.windows(width, height) };
         if full || windows.is_empty() {
-            self.last_full = Some(frame);
+            self.last_full = Some(self.frame);
             return Plan::Full;
         }
-        Plan::Windows(merge(windows))
+        Plan::Windows(windows)
+    }
+
+    /// Like [`RoiPlanner::plan`] for a sweep that runs in the background:
+    /// the windows around the predicted tags (merged), and whether this frame
+    /// is due for a sweep. With no windows at all the caller sweeps in line.
+    pub fn plan_background(&mut self, width: i32, height: i32, missing: bool) -> (Vec<Rect>, bool) {
+        let full = self.sweeps(missing);
+        if full {
+            self.last_full = Some(self.frame);
+        }
+        (self.windows(width, height), full)
+    }
+
+    /// Windows around every tracked tag's predicted corners, merged.
+    fn windows(&self, width: i32, height: i32) -> Vec<Rect> {
+        let frame = self.frame;
+        let mut windows: Vec<Rect> = Vec::new();
+        for t in self.tracks.values() {
+            // Tags unseen for a while keep a window where they were last
+            // seen (a hand lifted off a robot frees it there), grown to
+            // at most twice the tag's size.
+            let k = (frame - t.frame) as f64;
+            // Extrapolate a few frames at most.
+            let (dx, dy) = (t.velocity[0] * k.min(3.0), t.velocity[1] * k.min(3.0));
+            let speed = t.velocity[0].hypot(t.velocity[1]);
+            // A ring of white border (AprilTag needs a few pixels of it
+            // around the black square), prediction error (speed, and a
+            // rotation of up to ~0.2 rad per frame), growth while unseen.
+            let d = t.diagonal();
+            let margin = (0.05 * d + 2.0 + 0.1 * d * k.max(1.0) + 0.5 * speed * k.max(1.0) + 2.0 * (k - 1.0).max(0.0))
+                .min(d + 4.0);
+            let xs = t.corners.iter().map(|p| p[0] + dx);
+            let ys = t.corners.iter().map(|p| p[1] + dy);
+            let (x0, x1) = xs.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
+            let (y0, y1) = ys.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
+            let x0 = ((x0 - margin).floor() as i32).clamp(0, width);
+            let y0 = ((y0 - margin).floor() as i32).clamp(0, height);
+            let x1 = ((x1 + margin).ceil() as i32).clamp(0, width);
+            let y1 = ((y1 + margin).ceil() as i32).clamp(0, height);
+            if x1 - x0 >= 8 && y1 - y0 >= 8 {
+                windows.push(Rect::new(x0, y0, x1 - x0, y1 - y0));
+            }
+        }
+        merge(windows)
     }
 
     /// Record this frame's detections (of the tags to track) and advance to

@@ -1,0 +1,82 @@
+//! The virtual rig's loop with ideal sensing: the controller, drive and
+//! safety path of a session (`ControlLoop`) driving the `sim` link's robots,
+//! with tracks taken straight from the simulator's true poses on virtual
+//! time. The rendered, localised version is `tests/virtual_rig.rs`; this one
+//! isolates control from vision (a failure here is not the camera's) and is
+//! fast enough to cover several actuation-noise seeds.
+
+use std::time::Duration;
+
+use swarmrig::config::{self, CameraSource, Overrides, Settings};
+use swarmrig::fixture::Scenario;
+use swarmrig::geometry::Vec2;
+use swarmrig::link::sim::SimLink;
+use swarmrig::link::{Link, Outgoing};
+use swarmrig::rig::{Judge, RigReport, VirtualRig};
+use swarmrig::runtime::control_loop::ControlLoop;
+use swarmrig::vision::Track;
+
+mod common;
+
+/// Run `settings`' virtual rig for `seconds` of virtual time with ideal sensing.
+fn run_ideal(settings: &Settings, seconds: f64) -> RigReport {
+    let CameraSource::Virtual(scenario) = &settings.camera.source else {
+        panic!("not a virtual rig");
+    };
+    let rig = VirtualRig::new(settings, Scenario::load(scenario).expect("scenario"), scenario).expect("rig");
+    let world = rig.world();
+    let mut links: Vec<SimLink> = (settings.robots.iter().enumerate())
+        .map(|(i, r)| SimLink::new(&r.name, i, world.clone()))
+        .collect();
+    let mut control = ControlLoop::new(settings);
+    let period = settings.controller.period();
+    let rt = tokio::runtime::Builder::new_current_thread().build().expect("runtime");
+    let mut judge = Judge::new(settings);
+    let mut prev: Option<Vec<Vec2>> = None;
+    let mut t = Duration::ZERO;
+    while t.as_secs_f64() < seconds {
+        let poses: Vec<_> = {
+            let mut w = world.lock().expect("world");
+            w.advance_to(t);
+            w.robots().iter().map(|r| r.pose).collect()
+        };
+        judge.observe(t, &poses);
+        let tracks: Vec<Track> = (poses.iter().enumerate())
+            .map(|(i, p)| Track {
+                robot: i,
+                pose: Some(*p),
+                seen: true,
+                age: Some(Duration::ZERO),
+                lost: false,
+                velocity: prev
+                    .as_ref()
+                    .map_or(Vec2::zeros(), |q| (p.position() - q[i]) / period.as_secs_f64()),
+            })
+            .collect();
+        prev = Some(poses.iter().map(|p| p.position()).collect());
+        let tick = control.tick(t, &tracks, Some(t));
+        rt.block_on(async {
+            for (l, c) in links.iter_mut().zip(&tick.commands) {
+                l.send(Outgoing { t, command: *c }).await.expect("sim send");
+            }
+        });
+        t += period;
+    }
+    judge.report()
+}
+
+#[test]
+fn two_teams_swap_sides_under_vgvo_with_ideal_sensing_for_several_noise_seeds() {
+    let base = config::load(&common::path("configs/virtual-rig.toml"), &Overrides::default()).expect("config");
+    for seed in 1..=4 {
+        let mut settings = base.clone();
+        settings.sim.seed = seed;
+        let r = run_ideal(&settings, 60.0);
+        eprintln!("seed {seed}: {r}");
+        assert_eq!(r.reached_goal, 12, "seed {seed}: {r}");
+        assert_eq!(r.at_goal_at_end, 12, "seed {seed}: {r}");
+        assert_eq!(r.eq_4_16_held, Some(true), "seed {seed}: {r}");
+        assert_eq!(r.collisions, 0, "seed {seed}: {r}");
+        assert_eq!(r.boundary_violations, 0, "seed {seed}: {r}");
+    }
+}
