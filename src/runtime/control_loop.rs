@@ -250,3 +250,113 @@ impl Place<'_> {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Pose2;
+
+    /// Two robots of one team on a 2 m × 1 m floor (margin 0.05), go-to-goal.
+    fn settings(goal: [f64; 2]) -> Settings {
+        let text = format!(
+            r#"
+[arena]
+width = 2.0
+height = 1.0
+margin = 0.05
+[camera]
+source = "x.avi"
+[[teams]]
+name = "A"
+goal = [{}, {}]
+goal_radius = 0.05
+[[robots]]
+name = "a"
+tag = 0
+team = "A"
+[[robots]]
+name = "b"
+tag = 1
+team = "A"
+"#,
+            goal[0], goal[1]
+        );
+        crate::config::parse(&text, std::path::Path::new("t.toml"), &Default::default()).expect("valid")
+    }
+
+    fn tracks(poses: &[(f64, f64)]) -> Vec<Track> {
+        poses
+            .iter()
+            .enumerate()
+            .map(|(i, &(x, y))| Track {
+                robot: i,
+                pose: Some(Pose2::new(x, y, 0.0)),
+                seen: true,
+                age: Some(Duration::ZERO),
+                lost: false,
+                velocity: Vec2::zeros(),
+            })
+            .collect()
+    }
+
+    fn tick(c: &mut ControlLoop, k: u64, tr: &[Track]) -> Vec<Command> {
+        let t = Duration::from_millis(50 * k);
+        c.tick(t, tr, Some(t)).commands
+    }
+
+    #[test]
+    fn a_close_pair_is_stopped_unless_a_robot_moves_away() {
+        // The goal is to the right of both: `b` (right) moves away from `a`, `a` towards `b`.
+        let mut c = ControlLoop::new(&settings([1.8, 0.5]));
+        let tr = tracks(&[(1.0, 0.5), (1.06, 0.5)]);
+        let mut last = Vec::new();
+        for k in 0..3 {
+            last = tick(&mut c, k, &tr);
+        }
+        assert_eq!(last[0], Command::Stop(StopReason::Separation));
+        assert!(matches!(last[1], Command::Drive(_)), "{:?}", last[1]);
+    }
+
+    #[test]
+    fn lost_robots_and_a_stalled_camera_are_stopped() {
+        let mut c = ControlLoop::new(&settings([1.8, 0.5]));
+        let mut tr = tracks(&[(0.5, 0.3), (0.5, 0.7)]);
+        tr[1].lost = true;
+        let out = tick(&mut c, 0, &tr);
+        assert!(matches!(out[0], Command::Drive(_)));
+        assert_eq!(out[1], Command::Stop(StopReason::Lost));
+        let t = Duration::from_secs(2);
+        let out = c.tick(t, &tr, Some(Duration::from_secs(1))).commands;
+        assert_eq!(out, vec![Command::Stop(StopReason::CameraStall); 2]);
+    }
+
+    #[test]
+    fn outside_the_arena_a_robot_may_only_head_back_in() {
+        let mut c = ControlLoop::new(&settings([1.0, 0.5]));
+        // In the margin band at the left wall; its goal is inside, so it drives.
+        let out = tick(&mut c, 0, &tracks(&[(0.03, 0.5), (1.0, 0.8)]));
+        assert!(matches!(out[0], Command::Drive(_)), "{:?}", out[0]);
+        // The barrier: no speed towards a wall at the margin, less than full speed near it.
+        let m = c.arena.margin;
+        assert_eq!(c.keep_inside(Vec2::new(m, 0.5), Vec2::new(-0.1, 0.0)).x, 0.0);
+        let near = c.keep_inside(Vec2::new(m + 0.03, 0.5), Vec2::new(-0.1, 0.0));
+        assert!((near.x + WALL_GAIN * (0.03 - WALL_BUFFER)).abs() < 1e-12, "{near:?}");
+        let along = c.keep_inside(Vec2::new(m, 0.5), Vec2::new(0.0, 0.1));
+        assert_eq!(along, Vec2::new(0.0, 0.1), "sliding along a wall is free");
+        assert!(!c.inward(Vec2::new(0.03, 0.5), Vec2::new(-0.05, 0.0)));
+        assert!(c.inward(Vec2::new(0.03, 0.5), Vec2::new(0.05, 0.0)));
+    }
+
+    #[test]
+    fn robots_head_for_their_places_in_the_shifted_formation() {
+        let mut c = ControlLoop::new(&settings([1.5, 0.5]));
+        let tr = tracks(&[(0.5, 0.4), (0.5, 0.6)]);
+        tick(&mut c, 0, &tr);
+        let place = |c: &ControlLoop, i| c.formations.offset(i) + c.goals[0].position;
+        assert!((place(&c, 0) - Vec2::new(1.5, 0.4)).norm() < 1e-12);
+        assert!((place(&c, 1) - Vec2::new(1.5, 0.6)).norm() < 1e-12);
+        // At their places: stopped as arrived.
+        let out = tick(&mut c, 1, &tracks(&[(1.5, 0.4), (1.5, 0.6)]));
+        assert_eq!(out, vec![Command::Stop(StopReason::AtGoal); 2]);
+    }
+}
