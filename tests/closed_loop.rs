@@ -7,9 +7,11 @@
 
 use std::time::Duration;
 
+use rand::SeedableRng;
+use rand_distr::Distribution;
 use swarmrig::config::{self, CameraSource, Overrides, Settings};
 use swarmrig::fixture::Scenario;
-use swarmrig::geometry::Vec2;
+use swarmrig::geometry::{Pose2, Vec2};
 use swarmrig::link::sim::SimLink;
 use swarmrig::link::{Link, Outgoing};
 use swarmrig::rig::{Judge, RigReport, VirtualRig};
@@ -18,29 +20,42 @@ use swarmrig::vision::Track;
 
 mod common;
 
-/// Run `settings`' virtual rig for `seconds` of virtual time with ideal sensing.
-fn run_ideal(settings: &Settings, seconds: f64) -> RigReport {
+/// Run `settings`' virtual rig for `seconds` of virtual time, sensing the
+/// true poses at the scenario's frame rate with `noise` metres of seeded
+/// Gaussian position noise (and noise / 0.05 radians of heading noise).
+fn run_ideal(settings: &Settings, seconds: f64, noise: f64) -> RigReport {
     let CameraSource::Virtual(scenario) = &settings.camera.source else {
         panic!("not a virtual rig");
     };
-    let rig = VirtualRig::new(settings, Scenario::load(scenario).expect("scenario"), scenario).expect("rig");
+    let scenario_file = Scenario::load(scenario).expect("scenario");
+    let frame = Duration::from_secs_f64(1.0 / scenario_file.fps);
+    let rig = VirtualRig::new(settings, scenario_file, scenario).expect("rig");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(settings.sim.seed + 100);
+    let gauss = rand_distr::Normal::new(0.0, noise.max(1e-12)).expect("sigma");
     let world = rig.world();
     let mut links: Vec<SimLink> = (settings.robots.iter().enumerate())
         .map(|(i, r)| SimLink::new(&r.name, i, world.clone()))
         .collect();
     let mut control = ControlLoop::new(settings);
-    let period = settings.controller.period();
+    let period = frame;
     let rt = tokio::runtime::Builder::new_current_thread().build().expect("runtime");
     let mut judge = Judge::new(settings);
     let mut prev: Option<Vec<Vec2>> = None;
     let mut t = Duration::ZERO;
     while t.as_secs_f64() < seconds {
-        let poses: Vec<_> = {
+        let truth: Vec<_> = {
             let mut w = world.lock().expect("world");
             w.advance_to(t);
             w.robots().iter().map(|r| r.pose).collect()
         };
-        judge.observe(t, &poses);
+        judge.observe(t, &truth);
+        let poses: Vec<Pose2> = truth
+            .iter()
+            .map(|p| {
+                let mut n = || if noise > 0.0 { gauss.sample(&mut rng) } else { 0.0 };
+                Pose2::new(p.x + n(), p.y + n(), p.theta + n() / 0.05)
+            })
+            .collect();
         let tracks: Vec<Track> = (poses.iter().enumerate())
             .map(|(i, p)| Track {
                 robot: i,
@@ -71,7 +86,7 @@ fn two_teams_swap_sides_under_vgvo_with_ideal_sensing_for_several_noise_seeds() 
     for seed in 1..=4 {
         let mut settings = base.clone();
         settings.sim.seed = seed;
-        let r = run_ideal(&settings, 60.0);
+        let r = run_ideal(&settings, 60.0, 0.001);
         eprintln!("seed {seed}: {r}");
         assert_eq!(r.reached_goal, 12, "seed {seed}: {r}");
         assert_eq!(r.at_goal_at_end, 12, "seed {seed}: {r}");

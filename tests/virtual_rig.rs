@@ -81,10 +81,14 @@ fn two_teams_of_six_swap_sides_under_vgvo_on_the_rendered_closed_loop() {
         assert!(r["commands"].as_u64().expect("commands") > 100, "{name}: {r}");
     }
     let rig = &summary["rig"];
-    assert_eq!(rig["reached_goal"], 12, "{rig}");
-    assert_eq!(rig["eq_4_16_held"], true, "{rig}");
-    assert_eq!(rig["collisions"], 0, "{rig}");
-    assert_eq!(rig["boundary_violations"], 0, "{rig}");
+    let context = format!(
+        "{rig}; frames {frames}, dropped {dropped}, safety stops {}, latency {}",
+        summary["safety_stops"], summary["latency"]
+    );
+    assert_eq!(rig["reached_goal"], 12, "{context}");
+    assert_eq!(rig["eq_4_16_held"], true, "{context}");
+    assert_eq!(rig["collisions"], 0, "{context}");
+    assert_eq!(rig["boundary_violations"], 0, "{context}");
 
     // The same verdict, from the ground-truth file.
     let truth = read_truth(&truth_path);
@@ -126,7 +130,7 @@ fn two_teams_of_six_swap_sides_under_vgvo_on_the_rendered_closed_loop() {
     assert!(min_sep > 2.0 * body, "bodies touched: {min_sep:.4} m");
     let missing: Vec<_> = reached.iter().filter(|(_, &r)| !r).map(|(n, _)| n.clone()).collect();
     assert!(missing.is_empty(), "never reached the goal region: {missing:?}");
-    eprintln!("frames {frames}, dropped {dropped}; {rig}");
+    eprintln!("{context}");
 }
 
 #[test]
