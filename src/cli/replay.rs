@@ -1,5 +1,5 @@
-//! `swarmrig replay VIDEO --config FILE [--calibration FILE] [--speed 1|max] [--dry-run]`:
-//! recorded footage through the same pipeline as a live session.
+//! `swarmrig replay VIDEO --config FILE [--calibration FILE] [--speed 1|max] [--dry-run]
+//! [--record FILE.mcap]`: recorded footage through the same pipeline as a live session.
 
 use std::path::PathBuf;
 
@@ -34,6 +34,9 @@ pub struct Args {
     /// Controller, overriding `controller.kind` (go-to-goal, vgvo, rvo, apf, hierarchical).
     #[arg(long)]
     pub controller: Option<String>,
+    /// Record the session to this MCAP file (opens in Foxglove).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
     /// Summary format (text on stderr, or JSON as the last stdout line).
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
@@ -83,5 +86,9 @@ pub fn run(args: Args) -> Result<()> {
         speed: args.speed,
         ..Default::default()
     };
-    session::run_blocking(settings, opts, args.format, None)
+    let outputs = session::Outputs {
+        truth: None,
+        record: args.record.clone(),
+    };
+    session::run_blocking(settings, opts, args.format, &outputs)
 }

@@ -31,6 +31,9 @@ pub struct Args {
     /// robot and frame (`t,robot,x,y,theta_deg`), to this CSV file.
     #[arg(long, value_name = "FILE")]
     pub truth: Option<PathBuf>,
+    /// Record the session to this MCAP file (opens in Foxglove).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
     /// Summary format.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
@@ -53,5 +56,9 @@ pub fn run(args: Args) -> Result<()> {
         }),
         ..Default::default()
     };
-    session::run_blocking(settings, opts, args.format, args.truth.as_deref())
+    let outputs = session::Outputs {
+        truth: args.truth.clone(),
+        record: args.record.clone(),
+    };
+    session::run_blocking(settings, opts, args.format, &outputs)
 }

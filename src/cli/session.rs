@@ -1,7 +1,7 @@
 //! Glue shared by `run` and `replay`: start the runtime, open links, run a
 //! session, print its summary.
 
-use std::path::Path;
+use std::path::PathBuf;
 use std::sync::Arc;
 
 use anyhow::Result;
@@ -9,6 +9,7 @@ use anyhow::Result;
 use super::Format;
 use crate::config::Settings;
 use crate::link::dry_run;
+use crate::record::Recording;
 use crate::rig::VirtualRig;
 use crate::runtime::{self, shutdown, RuntimeError, SessionOptions, ShutdownController, Summary};
 
@@ -20,19 +21,56 @@ fn print_summary(summary: &Summary, format: Format) -> Result<()> {
     Ok(())
 }
 
+/// Files a session writes besides its summary.
+#[derive(Debug, Default)]
+pub struct Outputs {
+    /// The virtual rig's ground truth (CSV).
+    pub truth: Option<PathBuf>,
+    /// The session recording (MCAP).
+    pub record: Option<PathBuf>,
+}
+
 /// Run one session to its end and print the summary. A virtual camera in
 /// the config brings up the virtual rig (its ground truth written to
-/// `truth` when given, and judged in the summary).
-pub fn run_blocking(settings: Settings, mut opts: SessionOptions, format: Format, truth: Option<&Path>) -> Result<()> {
+/// `outputs.truth` when given, and judged in the summary); the session is
+/// recorded to `outputs.record` when given, and the recording finished on
+/// every exit path.
+pub fn run_blocking(settings: Settings, mut opts: SessionOptions, format: Format, outputs: &Outputs) -> Result<()> {
     let rig = VirtualRig::from_settings(&settings)
         .map_err(RuntimeError::from)?
         .map(Arc::new);
-    if let (Some(rig), Some(path)) = (&rig, truth) {
-        rig.record_truth(path).map_err(RuntimeError::from)?;
-    } else if truth.is_some() {
-        anyhow::bail!("--truth needs a virtual camera (camera.source = \"virtual:SCENARIO\")");
+    match (&rig, &outputs.truth) {
+        (Some(rig), Some(path)) => rig.record_truth(path).map_err(RuntimeError::from)?,
+        (None, Some(_)) => anyhow::bail!("--truth needs a virtual camera (camera.source = \"virtual:SCENARIO\")"),
+        _ => {}
     }
     opts.rig = rig.clone();
+    let names: Vec<String> = settings.robots.iter().map(|r| r.name.clone()).collect();
+    let recording = match &outputs.record {
+        Some(path) => Some(Recording::create(path, &names)?),
+        None => None,
+    };
+    opts.recorder = recording.as_ref().map(Recording::recorder);
+    let result = run_recorded(settings, opts, format, rig);
+    if let (Some(recording), Some(path)) = (recording, &outputs.record) {
+        match recording.finish() {
+            Ok((written, 0)) => eprintln!("recorded {written} messages to {}", path.display()),
+            Ok((written, dropped)) => eprintln!(
+                "recorded {written} messages to {} ({dropped} dropped: the disk did not keep up)",
+                path.display()
+            ),
+            Err(e) => eprintln!("error: {:#}", anyhow::Error::new(e)),
+        }
+    }
+    result
+}
+
+fn run_recorded(
+    settings: Settings,
+    mut opts: SessionOptions,
+    format: Format,
+    rig: Option<Arc<VirtualRig>>,
+) -> Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

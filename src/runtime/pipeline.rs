@@ -55,6 +55,8 @@ pub struct SessionOptions {
     /// The virtual rig whose camera is the frame source, when the config's
     /// camera is `virtual:…`.
     pub rig: Option<Arc<crate::rig::VirtualRig>>,
+    /// Where detections, tracks, commands, safety and link events are recorded.
+    pub recorder: Option<crate::record::Recorder>,
 }
 
 /// Start-up checks: every configured robot visible and every hardware link
@@ -107,6 +109,7 @@ impl Default for SessionOptions {
             estop: None,
             startup: None,
             rig: None,
+            recorder: None,
         }
     }
 }
@@ -262,10 +265,13 @@ struct Books {
     stopped: Vec<Option<StopReason>>,
     lost_since: Vec<Option<Duration>>,
     latencies: Vec<f64>,
+    recorder: Option<crate::record::Recorder>,
+    /// Each link's status as last recorded.
+    link_seen: Vec<Option<crate::link::manager::LinkStatus>>,
 }
 
 impl Books {
-    fn new(settings: &Settings, source: String, controller: &str) -> Self {
+    fn new(settings: &Settings, source: String, controller: &str, recorder: Option<crate::record::Recorder>) -> Self {
         let names: Vec<String> = settings.robots.iter().map(|r| r.name.clone()).collect();
         let summary = Summary {
             source,
@@ -280,15 +286,17 @@ impl Books {
             stopped: vec![None; n],
             lost_since: vec![None; n],
             latencies: Vec::new(),
+            recorder,
+            link_seen: vec![None; n],
         }
     }
 
-    fn record(&mut self, i: usize, command: &Command) {
+    fn record(&mut self, i: usize, t: Duration, command: &Command) {
         let r = self.summary.robots.get_mut(&self.names[i]).expect("robot");
-        match command {
+        let state = match command {
             Command::Drive(_) => {
                 r.commands += 1;
-                self.stopped[i] = None;
+                None
             }
             Command::Stop(reason) => {
                 r.stops += 1;
@@ -299,7 +307,42 @@ impl Books {
                         .entry(reason.as_str().to_string())
                         .or_default() += 1;
                 }
-                self.stopped[i] = Some(*reason);
+                Some(*reason)
+            }
+        };
+        if state != self.stopped[i] {
+            if let Some(rec) = &self.recorder {
+                rec.safety(t, i, state);
+            }
+        }
+        self.stopped[i] = state;
+    }
+
+    /// Record the links whose status changed since last time.
+    fn record_links(&mut self, t: Duration, links: &[Box<dyn Link>]) {
+        let Some(rec) = &self.recorder else { return };
+        for (i, link) in links.iter().enumerate() {
+            let Some(now) = link.status() else { continue };
+            let changed = self.link_seen[i].as_ref().is_none_or(|s| {
+                (
+                    s.connected,
+                    s.connects,
+                    s.connect_failures,
+                    s.timeouts,
+                    s.io_errors,
+                    s.malformed,
+                ) != (
+                    now.connected,
+                    now.connects,
+                    now.connect_failures,
+                    now.timeouts,
+                    now.io_errors,
+                    now.malformed,
+                ) || (s.stale_replaced, s.battery) != (now.stale_replaced, now.battery)
+            });
+            if changed {
+                rec.link(t, &now);
+                self.link_seen[i] = Some(now);
             }
         }
     }
@@ -366,6 +409,7 @@ async fn tick_and_send(
 ) {
     let tick = control.tick(t, tracks, last_frame);
     send_all(links, books, tick.t, &tick.commands).await;
+    books.record_links(tick.t, links);
     books.summary.ticks += 1;
 }
 
@@ -377,8 +421,11 @@ fn refuse_startup(problems: Vec<String>) -> RuntimeError {
 
 /// Send one command to every robot's link; a failing link is logged, never fatal.
 async fn send_all(links: &mut [Box<dyn Link>], books: &mut Books, t: Duration, commands: &[Command]) {
+    if let Some(rec) = &books.recorder {
+        rec.commands(t, commands);
+    }
     for (i, (link, command)) in links.iter_mut().zip(commands).enumerate() {
-        books.record(i, command);
+        books.record(i, t, command);
         if let Err(e) = link.send(Outgoing { t, command: *command }).await {
             tracing::error!(robot = link.robot(), error = %e, "link send failed");
         }
@@ -396,7 +443,15 @@ pub async fn run_session(
     let (started, mut rx) = start_vision(settings, opts.speed, opts.rig.as_deref(), dropped.clone())?;
     let wall_start = started.epoch;
     let mut control = ControlLoop::new(settings);
-    let mut books = Books::new(settings, started.source, control.controller_name());
+    let mut books = Books::new(
+        settings,
+        started.source,
+        control.controller_name(),
+        opts.recorder.clone(),
+    );
+    if let Some(rec) = &opts.recorder {
+        rec.config(&settings.path);
+    }
     let period = settings.controller.period();
     let mut next_tick = Duration::ZERO;
     let mut tracks: Vec<Track> = (0..settings.robots.len())
@@ -471,6 +526,9 @@ pub async fn run_session(
                     next_tick += period;
                 }
                 books.observe(&out);
+                if let Some(rec) = &books.recorder {
+                    rec.frame(out.t, &out.detections, &out.tracks);
+                }
                 books.summary.frames += 1;
                 tracks = out.tracks;
                 last_frame = Some(out.t);

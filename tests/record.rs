@@ -1,0 +1,134 @@
+//! Session recording: `replay --record FILE.mcap` writes an MCAP file with
+//! JSON-schema'd channels that reads back with the `mcap` crate, and a
+//! session killed mid-run (SIGKILL: no chance to finish the file) still
+//! leaves every message up to its last flush readable.
+
+use std::collections::BTreeMap;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+mod common;
+
+/// Messages per topic, each parsed as JSON; `complete` says whether the
+/// file read to its end without error.
+fn read(bytes: &[u8], ignore_end: bool) -> (BTreeMap<String, Vec<serde_json::Value>>, bool) {
+    let stream = if ignore_end {
+        mcap::MessageStream::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into())
+    } else {
+        mcap::MessageStream::new(bytes)
+    }
+    .expect("an MCAP file");
+    let mut topics: BTreeMap<String, Vec<serde_json::Value>> = BTreeMap::new();
+    let mut complete = true;
+    for m in stream {
+        match m {
+            Ok(m) => {
+                assert_eq!(m.channel.message_encoding, "json");
+                let schema = m.channel.schema.as_ref().expect("every channel has a schema");
+                assert_eq!(schema.encoding, "jsonschema");
+                let v: serde_json::Value = serde_json::from_slice(&m.data).expect("JSON message");
+                topics.entry(m.channel.topic.clone()).or_default().push(v);
+            }
+            Err(_) => {
+                complete = false;
+                break;
+            }
+        }
+    }
+    (topics, complete)
+}
+
+#[test]
+fn a_replay_records_every_kind_of_event() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = dir.path().join("session.mcap");
+    let out = common::swarmrig(&[
+        "replay",
+        "fixtures/default",
+        "--config",
+        "configs/demo.toml",
+        "--dry-run",
+        "--speed",
+        "max",
+        "--format",
+        "json",
+        "--record",
+        file.to_str().expect("utf-8"),
+    ]);
+    assert!(out.status.success(), "{}", common::stderr(&out));
+    let stdout = common::stdout(&out);
+    let summary: serde_json::Value = serde_json::from_str(stdout.lines().last().expect("summary")).expect("json");
+    let bytes = std::fs::read(&file).expect("recording");
+    let (topics, complete) = read(&bytes, false);
+    assert!(complete, "a finished recording reads to its end");
+    let count = |t: &str| topics.get(t).map_or(0, Vec::len);
+    assert_eq!(count("/config"), 1);
+    let config = std::fs::read_to_string(common::path("configs/demo.toml")).expect("config");
+    assert_eq!(topics["/config"][0]["toml"], config.as_str());
+    assert_eq!(count("/detections") as u64, summary["frames"].as_u64().expect("frames"));
+    assert_eq!(count("/tracks") as u64, summary["frames"].as_u64().expect("frames"));
+    // Every tick, plus the final stop.
+    assert_eq!(count("/commands") as u64, summary["ticks"].as_u64().expect("ticks") + 1);
+    let tracks = &topics["/tracks"][10]["tracks"];
+    assert_eq!(tracks.as_array().expect("tracks").len(), 12);
+    assert!(tracks[0]["x"].is_number() && tracks[0]["seen"].is_boolean());
+    let detections = &topics["/detections"][10]["detections"];
+    assert!(detections.as_array().expect("detections").len() >= 11, "{detections}");
+    let last = topics["/commands"].last().expect("commands");
+    for c in last["commands"].as_array().expect("commands") {
+        assert_eq!(
+            (c["kind"].as_str(), c["reason"].as_str()),
+            (Some("stop"), Some("end-of-input"))
+        );
+    }
+    // Safety events: every robot's end-of-input stop, and the spinner driving.
+    let safety = &topics["/safety"];
+    let ends = safety.iter().filter(|s| s["state"] == "end-of-input").count();
+    assert_eq!(ends, 12, "{safety:?}");
+    assert!(safety.iter().any(|s| s["state"] == "driving"));
+    // Dry-run links have no status to record.
+    assert_eq!(count("/links"), 0);
+}
+
+#[test]
+fn a_killed_session_leaves_a_readable_recording() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = dir.path().join("killed.mcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_swarmrig"))
+        .args([
+            "replay",
+            "fixtures/default",
+            "--config",
+            "configs/demo.toml",
+            "--dry-run",
+            "--speed",
+            "1",
+        ])
+        .arg("--record")
+        .arg(&file)
+        .current_dir(common::root())
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start replay");
+    // The 3 s fixture at real time: wait until about half of it is recorded.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let len = std::fs::metadata(&file).map(|m| m.len()).unwrap_or(0);
+        if len > 100_000 || Instant::now() > deadline {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // SIGKILL: the process gets no chance to finish the file.
+    child.kill().expect("kill");
+    child.wait().expect("reap");
+    let bytes = std::fs::read(&file).expect("recording");
+    let (topics, complete) = read(&bytes, true);
+    let frames = topics.get("/tracks").map_or(0, Vec::len);
+    assert!(!complete || frames < 36, "the session was killed before its end");
+    assert_eq!(topics.get("/config").map_or(0, Vec::len), 1);
+    assert!(frames >= 5, "only {frames} frames readable");
+    assert!(topics.get("/commands").map_or(0, Vec::len) >= 5);
+}
