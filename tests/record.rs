@@ -132,3 +132,66 @@ fn a_killed_session_leaves_a_readable_recording() {
     assert!(frames >= 5, "only {frames} frames readable");
     assert!(topics.get("/commands").map_or(0, Vec::len) >= 5);
 }
+
+/// Replay the default fixture (or, with `log`, a recording) at full speed, recording to `out`.
+fn record_replay(log: Option<&std::path::Path>, out: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    let mut args: Vec<String> = vec!["replay".into()];
+    match log {
+        Some(l) => args.extend(["--log".into(), l.display().to_string()]),
+        None => args.push("fixtures/default".into()),
+    }
+    args.extend(
+        [
+            "--config",
+            "configs/demo.toml",
+            "--dry-run",
+            "--speed",
+            "max",
+            "--record",
+        ]
+        .map(String::from),
+    );
+    args.push(out.display().to_string());
+    args.extend(extra.iter().map(|s| s.to_string()));
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    common::swarmrig(&refs)
+}
+
+#[test]
+fn replay_log_reruns_the_controller_on_the_recorded_poses() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (a, b, c) = (
+        dir.path().join("a.mcap"),
+        dir.path().join("b.mcap"),
+        dir.path().join("c.mcap"),
+    );
+    let out = record_replay(None, &a, &[]);
+    assert!(out.status.success(), "{}", common::stderr(&out));
+    // The same controller on the recorded poses decides the same commands.
+    let out = record_replay(Some(&a), &b, &[]);
+    assert!(out.status.success(), "{}", common::stderr(&out));
+    let commands = |f: &std::path::Path| read(&std::fs::read(f).expect("file"), false).0["/commands"].clone();
+    let (ca, cb) = (commands(&a), commands(&b));
+    assert_eq!(ca.len(), cb.len());
+    assert_eq!(ca, cb, "same poses, same controller: same commands");
+    // Another controller decides anew.
+    let out = record_replay(Some(&a), &c, &["--controller", "vgvo"]);
+    assert!(out.status.success(), "{}", common::stderr(&out));
+    assert_ne!(commands(&c), ca);
+    // A recording of other robots is refused, naming the robot.
+    let text = std::fs::read_to_string(common::path("configs/demo.toml"))
+        .expect("config")
+        .replace("epuck-12", "epuck-99")
+        .replace("../", &format!("{}/", common::root().display()));
+    let cfg = common::write(dir.path(), "other.toml", &text);
+    let out = common::swarmrig(&[
+        "replay",
+        "--log",
+        a.to_str().expect("utf-8"),
+        "--config",
+        cfg.to_str().expect("utf-8"),
+        "--dry-run",
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", common::stderr(&out));
+    assert!(common::stderr(&out).contains("robot epuck-99 is not in the recording"));
+}

@@ -15,7 +15,12 @@ use crate::runtime::{SessionOptions, Speed};
 pub struct Args {
     /// A video file, an image folder, or a fixture folder (holding `video.avi`
     /// and `camera.toml`). Defaults to the config's camera source.
+    #[arg(conflicts_with = "log")]
     pub video: Option<PathBuf>,
+    /// Re-run the controller on the tracked poses of a recording (`--record`)
+    /// instead of footage: the config's controller, drive and safety decide anew.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub log: Option<PathBuf>,
     /// The lab config.
     #[arg(long)]
     pub config: PathBuf,
@@ -82,10 +87,24 @@ pub fn run(args: Args) -> Result<()> {
         overrides.force_link = Some(LinkKind::Sim);
     }
     let settings = config::load(&args.config, &overrides)?;
-    let opts = SessionOptions {
+    let mut opts = SessionOptions {
         speed: args.speed,
         ..Default::default()
     };
+    if let Some(path) = &args.log {
+        let recorded = crate::record::read::read(path).map_err(|e| BadInput(format!("{:#}", anyhow::Error::new(e))))?;
+        let names: Vec<String> = settings.robots.iter().map(|r| r.name.clone()).collect();
+        let frames = recorded
+            .frames
+            .iter()
+            .map(|(t, tracks)| crate::record::read::tracks_for(tracks, &names).map(|tr| (*t, tr)))
+            .collect::<Result<Vec<_>, String>>()
+            .map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
+        if frames.is_empty() {
+            return Err(BadInput(format!("{}: the recording holds no tracks", path.display())).into());
+        }
+        opts.log = Some((format!("recording {}", path.display()), std::sync::Arc::new(frames)));
+    }
     let outputs = session::Outputs {
         truth: None,
         record: args.record.clone(),

@@ -19,6 +19,7 @@
 //! read back. A session that ends normally finishes the file with its
 //! summary and footer.
 
+pub mod read;
 mod schemas;
 
 use std::collections::BTreeMap;
@@ -47,7 +48,16 @@ pub enum RecordError {
         #[source]
         source: std::io::Error,
     },
-    /// The MCAP writer failed.
+    /// The file could not be read.
+    #[error("cannot read the recording {}", path.display())]
+    Read {
+        /// File.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The MCAP writer (or reader) failed.
     #[error("recording {}: {message}", path.display())]
     Mcap {
         /// File.

@@ -57,6 +57,9 @@ pub struct SessionOptions {
     pub rig: Option<Arc<crate::rig::VirtualRig>>,
     /// Where detections, tracks, commands, safety and link events are recorded.
     pub recorder: Option<crate::record::Recorder>,
+    /// Recorded tracks to run the controller on instead of a camera
+    /// (`replay --log`): a description of the recording and its frames.
+    pub log: Option<(String, Arc<Vec<(Duration, Vec<Track>)>>)>,
 }
 
 /// Start-up checks: every configured robot visible and every hardware link
@@ -110,6 +113,7 @@ impl Default for SessionOptions {
             startup: None,
             rig: None,
             recorder: None,
+            log: None,
         }
     }
 }
@@ -130,6 +134,51 @@ struct Started {
 /// zero, speed)`. A frame whose due time has passed by more than a frame
 /// period is dropped before localisation, and counted.
 type Pacing = Option<(tokio::time::Instant, f64)>;
+
+/// Feed recorded tracks to the control task as if vision had produced them,
+/// paced like footage.
+fn start_log(
+    desc: &str,
+    frames: Arc<Vec<(Duration, Vec<Track>)>>,
+    speed: Speed,
+) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
+    let (tx, rx) = mpsc::channel(2);
+    let epoch = tokio::time::Instant::now();
+    std::thread::Builder::new()
+        .name("log".into())
+        .spawn(move || {
+            for (t, tracks) in frames.iter() {
+                if let Speed::Realtime(k) = speed {
+                    let due = epoch.into_std() + t.div_f64(k);
+                    if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                        std::thread::sleep(wait);
+                    }
+                }
+                let out = VisionOutput {
+                    t: *t,
+                    detections: Vec::new(),
+                    markers: Vec::new(),
+                    tracks: tracks.clone(),
+                    events: Default::default(),
+                };
+                if tx
+                    .blocking_send(VisionMsg::Frame(Box::new(out), Duration::ZERO))
+                    .is_err()
+                {
+                    return;
+                }
+            }
+            let _ = tx.blocking_send(VisionMsg::Done { corrupt: 0 });
+        })
+        .map_err(RuntimeError::Thread)?;
+    Ok((
+        Started {
+            source: desc.to_string(),
+            epoch,
+        },
+        rx,
+    ))
+}
 
 /// Open the camera (or the virtual rig's camera) and calibration, check
 /// they agree, and start the vision thread.
@@ -440,7 +489,10 @@ pub async fn run_session(
     mut shutdown: Shutdown,
 ) -> Result<Summary, RuntimeError> {
     let dropped = Arc::new(AtomicU64::new(0));
-    let (started, mut rx) = start_vision(settings, opts.speed, opts.rig.as_deref(), dropped.clone())?;
+    let (started, mut rx) = match &opts.log {
+        Some((desc, frames)) => start_log(desc, frames.clone(), opts.speed)?,
+        None => start_vision(settings, opts.speed, opts.rig.as_deref(), dropped.clone())?,
+    };
     let wall_start = started.epoch;
     let mut control = ControlLoop::new(settings);
     let mut books = Books::new(
