@@ -195,3 +195,48 @@ fn replay_log_reruns_the_controller_on_the_recorded_poses() {
     assert_eq!(out.status.code(), Some(2), "{}", common::stderr(&out));
     assert!(common::stderr(&out).contains("robot epuck-99 is not in the recording"));
 }
+
+#[test]
+fn report_renders_the_plots_and_a_summary_of_a_recording() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = dir.path().join("s.mcap");
+    let out = record_replay(None, &file, &[]);
+    assert!(out.status.success(), "{}", common::stderr(&out));
+    let report_dir = dir.path().join("report");
+    let out = common::swarmrig(&[
+        "report",
+        file.to_str().expect("utf-8"),
+        "--out",
+        report_dir.to_str().expect("utf-8"),
+        "--format",
+        "json",
+    ]);
+    assert!(out.status.success(), "{}", common::stderr(&out));
+    for f in [
+        "d_avg.svg",
+        "d_avg.png",
+        "M.svg",
+        "M.png",
+        "start.png",
+        "end.png",
+        "summary.json",
+    ] {
+        let len = std::fs::metadata(report_dir.join(f)).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 500, "{f}: {len} bytes");
+    }
+    let r: serde_json::Value = serde_json::from_str(common::stdout(&out).trim()).expect("json");
+    assert_eq!(r["frames"], 36);
+    assert_eq!(r["complete"], true);
+    assert_eq!(r["teams"], serde_json::json!(["A", "B"]));
+    // The fixture's teams drive towards each other but stay apart.
+    assert_eq!(r["eq_4_16_held_frames"], r["eq_4_16_frames"]);
+    // The hand hides epuck-07: lost frames, and stops for it.
+    assert!(r["robots"]["epuck-07"]["frames_lost"].as_u64().expect("lost") > 0);
+    assert!(r["robots"]["epuck-07"]["stops"]["lost"].as_u64().expect("stops") > 0);
+    assert_eq!(r["robots"]["epuck-01"]["frames_lost"], 0);
+    // A file that is not a recording: exit 2, named.
+    let junk = common::write(dir.path(), "junk.mcap", "not an mcap file");
+    let out = common::swarmrig(&["report", junk.to_str().expect("utf-8"), "--out", "/tmp/x"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(common::stderr(&out).contains("junk.mcap"), "{}", common::stderr(&out));
+}

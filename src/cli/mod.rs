@@ -10,6 +10,7 @@ mod detect;
 mod fixture;
 mod localize;
 mod replay;
+mod report;
 mod run;
 mod session;
 mod simulate;
@@ -46,8 +47,10 @@ pub enum Command {
     Fixture(fixture::Command),
     /// Floor poses of every robot in every frame of a video.
     Localize(localize::Args),
-    /// Replay recorded footage through the pipeline.
+    /// Replay recorded footage (or a recording's poses) through the pipeline.
     Replay(replay::Args),
+    /// Plots and a summary of a recorded session.
+    Report(report::Args),
     /// Run a live lab session.
     Run(run::Args),
     /// Simulate the dissertation's experiments.
@@ -96,6 +99,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Fixture(c) => fixture::run(c),
         Command::Localize(a) => localize::run(a),
         Command::Replay(a) => replay::run(a),
+        Command::Report(a) => report::run(a),
         Command::Run(a) => run::run(a),
         Command::Simulate(c) => simulate::run(c),
     }

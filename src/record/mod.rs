@@ -20,6 +20,7 @@
 //! summary and footer.
 
 pub mod read;
+pub mod report;
 mod schemas;
 
 use std::collections::BTreeMap;
