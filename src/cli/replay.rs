@@ -103,7 +103,10 @@ pub fn run(args: Args) -> Result<()> {
         if frames.is_empty() {
             return Err(BadInput(format!("{}: the recording holds no tracks", path.display())).into());
         }
-        opts.log = Some((format!("recording {}", path.display()), std::sync::Arc::new(frames)));
+        opts.log = Some(crate::runtime::TrackLog {
+            desc: format!("recording {}", path.display()),
+            frames: std::sync::Arc::new(frames),
+        });
     }
     let outputs = session::Outputs {
         truth: None,

@@ -12,7 +12,7 @@ pub mod summary;
 
 use std::path::PathBuf;
 
-pub use pipeline::{run_session, SessionOptions, Speed, StartupChecks};
+pub use pipeline::{run_session, SessionOptions, Speed, StartupChecks, TrackLog};
 pub use shutdown::{Shutdown, ShutdownController, ShutdownKind};
 pub use summary::Summary;
 

@@ -57,9 +57,18 @@ pub struct SessionOptions {
     pub rig: Option<Arc<crate::rig::VirtualRig>>,
     /// Where detections, tracks, commands, safety and link events are recorded.
     pub recorder: Option<crate::record::Recorder>,
-    /// Recorded tracks to run the controller on instead of a camera
-    /// (`replay --log`): a description of the recording and its frames.
-    pub log: Option<(String, Arc<Vec<(Duration, Vec<Track>)>>)>,
+    /// Recorded tracks to run the controller on instead of a camera (`replay --log`).
+    pub log: Option<TrackLog>,
+}
+
+/// Recorded tracks: a description of the recording, and its frames (capture
+/// time, one track per configured robot).
+#[derive(Debug, Clone)]
+pub struct TrackLog {
+    /// Where they come from, for the summary.
+    pub desc: String,
+    /// The frames.
+    pub frames: Arc<Vec<(Duration, Vec<Track>)>>,
 }
 
 /// Start-up checks: every configured robot visible and every hardware link
@@ -490,7 +499,7 @@ pub async fn run_session(
 ) -> Result<Summary, RuntimeError> {
     let dropped = Arc::new(AtomicU64::new(0));
     let (started, mut rx) = match &opts.log {
-        Some((desc, frames)) => start_log(desc, frames.clone(), opts.speed)?,
+        Some(log) => start_log(&log.desc, log.frames.clone(), opts.speed)?,
         None => start_vision(settings, opts.speed, opts.rig.as_deref(), dropped.clone())?,
     };
     let wall_start = started.epoch;
