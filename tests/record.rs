@@ -42,19 +42,7 @@ fn read(bytes: &[u8], ignore_end: bool) -> (BTreeMap<String, Vec<serde_json::Val
 fn a_replay_records_every_kind_of_event() {
     let dir = tempfile::tempdir().expect("tempdir");
     let file = dir.path().join("session.mcap");
-    let out = common::swarmrig(&[
-        "replay",
-        "fixtures/default",
-        "--config",
-        "configs/demo.toml",
-        "--dry-run",
-        "--speed",
-        "max",
-        "--format",
-        "json",
-        "--record",
-        file.to_str().expect("utf-8"),
-    ]);
+    let out = record_replay(None, &file, &["--format", "json"]);
     assert!(out.status.success(), "{}", common::stderr(&out));
     let stdout = common::stdout(&out);
     let summary: serde_json::Value = serde_json::from_str(stdout.lines().last().expect("summary")).expect("json");

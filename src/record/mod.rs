@@ -31,7 +31,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::Duration;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::link::manager::LinkStatus;
 use crate::link::{Command, StopReason};
@@ -113,7 +113,7 @@ impl Topic {
 }
 
 /// `/config`.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, Deserialize)]
 pub struct ConfigMsg {
     /// The lab file.
     pub path: String,
@@ -142,7 +142,7 @@ pub struct DetectionMsg {
 }
 
 /// `/tracks`.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, Deserialize)]
 pub struct TracksMsg {
     /// Capture time, seconds.
     pub t: f64,
@@ -151,7 +151,7 @@ pub struct TracksMsg {
 }
 
 /// One robot's track.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TrackMsg {
     /// Robot name.
     pub robot: String,

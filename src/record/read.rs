@@ -1,48 +1,15 @@
-//! Reading a recording back: the recorded config and every frame's tracks,
-//! commands and safety events, from a finished file or from one a killed
-//! session left (read up to its last complete message).
+//! Reading a recording back: the recorded config, every frame's tracks and
+//! every tick's commands, from a finished file or from one a killed session
+//! left (read up to its last complete message).
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use serde::Deserialize;
 
-use super::RecordError;
+use super::{ConfigMsg, RecordError, TrackMsg, TracksMsg};
 use crate::geometry::{Pose2, Vec2};
 use crate::vision::Track;
-
-/// One robot's recorded track.
-#[derive(Debug, Clone, Deserialize)]
-pub struct RecordedTrack {
-    /// Robot name.
-    pub robot: String,
-    /// Position, metres.
-    pub x: Option<f64>,
-    /// Position, metres.
-    pub y: Option<f64>,
-    /// Heading, radians.
-    pub theta: Option<f64>,
-    /// Seen in this frame.
-    pub seen: bool,
-    /// Lost.
-    pub lost: bool,
-    /// Velocity, m/s.
-    pub vx: f64,
-    /// Velocity, m/s.
-    pub vy: f64,
-}
-
-#[derive(Deserialize)]
-struct TracksIn {
-    t: f64,
-    tracks: Vec<RecordedTrack>,
-}
-
-#[derive(Deserialize)]
-struct ConfigIn {
-    path: String,
-    toml: String,
-}
 
 /// One recorded command.
 #[derive(Debug, Clone, Deserialize)]
@@ -67,7 +34,7 @@ pub struct Recorded {
     /// The lab file's path and text, as recorded.
     pub config: Option<(PathBuf, String)>,
     /// Every frame: capture time and tracks.
-    pub frames: Vec<(Duration, Vec<RecordedTrack>)>,
+    pub frames: Vec<(Duration, Vec<TrackMsg>)>,
     /// Every tick's commands.
     pub commands: Vec<(Duration, Vec<RecordedCommand>)>,
     /// Whether the file read to its end (false: a session that was killed).
@@ -102,11 +69,11 @@ pub fn read(path: &Path) -> Result<Recorded, RecordError> {
         let json = |e: serde_json::Error| bad(format!("message {n} on {}: {e}", m.channel.topic));
         match m.channel.topic.as_str() {
             "/config" => {
-                let c: ConfigIn = serde_json::from_slice(&m.data).map_err(json)?;
+                let c: ConfigMsg = serde_json::from_slice(&m.data).map_err(json)?;
                 out.config = Some((PathBuf::from(c.path), c.toml));
             }
             "/tracks" => {
-                let f: TracksIn = serde_json::from_slice(&m.data).map_err(json)?;
+                let f: TracksMsg = serde_json::from_slice(&m.data).map_err(json)?;
                 out.frames.push((Duration::from_secs_f64(f.t.max(0.0)), f.tracks));
             }
             "/commands" => {
@@ -121,7 +88,7 @@ pub fn read(path: &Path) -> Result<Recorded, RecordError> {
 
 /// Recorded tracks as the tracker's, in the order of `robots` (names); an
 /// error names a configured robot the recording does not have.
-pub fn tracks_for(recorded: &[RecordedTrack], robots: &[String]) -> Result<Vec<Track>, String> {
+pub fn tracks_for(recorded: &[TrackMsg], robots: &[String]) -> Result<Vec<Track>, String> {
     robots
         .iter()
         .enumerate()

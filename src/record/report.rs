@@ -230,11 +230,12 @@ impl std::fmt::Display for Report {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::record::read::{RecordedCommand, RecordedTrack};
+    use crate::record::read::RecordedCommand;
+    use crate::record::TrackMsg;
     use std::time::Duration;
 
-    fn track(robot: &str, x: f64, y: f64) -> RecordedTrack {
-        RecordedTrack {
+    fn track(robot: &str, x: f64, y: f64) -> TrackMsg {
+        TrackMsg {
             robot: robot.into(),
             x: Some(x),
             y: Some(y),
