@@ -228,3 +228,12 @@ fn report_renders_the_plots_and_a_summary_of_a_recording() {
     assert_eq!(out.status.code(), Some(2));
     assert!(common::stderr(&out).contains("junk.mcap"), "{}", common::stderr(&out));
 }
+
+#[test]
+fn a_recording_that_cannot_be_created_is_refused_before_any_robot_moves() {
+    let out = record_replay(None, std::path::Path::new("/no/such/folder/s.mcap"), &[]);
+    let err = common::stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("/no/such/folder/s.mcap"), "{err}");
+    assert!(common::stdout(&out).is_empty(), "no command was printed");
+}

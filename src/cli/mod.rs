@@ -112,6 +112,10 @@ pub fn exit_code(err: &anyhow::Error) -> u8 {
             || cause.is::<crate::config::ConfigError>()
             || cause.is::<crate::fixture::ScenarioError>()
             || matches!(
+                cause.downcast_ref::<crate::record::RecordError>(),
+                Some(crate::record::RecordError::Create { .. } | crate::record::RecordError::Read { .. })
+            )
+            || matches!(
                 cause.downcast_ref::<crate::camera::CameraError>(),
                 Some(
                     crate::camera::CameraError::Read { .. }

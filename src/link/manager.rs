@@ -345,7 +345,7 @@ impl Worker {
             } else {
                 cmd
             };
-            if !self.exchange(&mut *t, &wire_of(&cmd), first.seq).await {
+            if !self.exchange(&mut *t, &wire_of(&cmd), first.seq).await || !self.battery(&mut *t).await {
                 return Ended::Failed;
             }
         }
@@ -355,19 +355,23 @@ impl Worker {
             }
             let slot = *self.rx.borrow_and_update();
             let Some(cmd) = slot.command else { continue };
-            if !self.exchange(&mut *t, &wire_of(&cmd), slot.seq).await {
+            if !self.exchange(&mut *t, &wire_of(&cmd), slot.seq).await || !self.battery(&mut *t).await {
                 return Ended::Failed;
             }
-            let due = self
-                .last_battery
-                .is_none_or(|b| b.elapsed() >= self.timing.battery_every);
-            if due && self.codec.expects_reply(&Wire::Battery) {
-                self.last_battery = Some(Instant::now());
-                if !self.exchange(&mut *t, &Wire::Battery, 0).await {
-                    return Ended::Failed;
-                }
-            }
         }
+    }
+
+    /// After a command: ask for the battery when it is due (and the protocol
+    /// can); false when the connection must be re-established.
+    async fn battery(&mut self, t: &mut dyn Transport) -> bool {
+        let due = self
+            .last_battery
+            .is_none_or(|b| b.elapsed() >= self.timing.battery_every);
+        if !(due && self.codec.expects_reply(&Wire::Battery)) {
+            return true;
+        }
+        self.last_battery = Some(Instant::now());
+        self.exchange(t, &Wire::Battery, 0).await
     }
 
     /// Write one command and wait for its acknowledgement; false when the
