@@ -39,6 +39,24 @@ pub trait Transport: Send {
     async fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize>;
 }
 
+/// A transport over any async byte stream (a tty, an RFCOMM socket):
+/// writes are flushed at once, so a command leaves when it is written.
+pub struct StreamTransport<S>(pub S);
+
+#[async_trait::async_trait]
+impl<S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send> Transport for StreamTransport<S> {
+    async fn write_all(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        use tokio::io::AsyncWriteExt;
+        self.0.write_all(bytes).await?;
+        self.0.flush().await
+    }
+
+    async fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        use tokio::io::AsyncReadExt;
+        self.0.read(buf).await
+    }
+}
+
 /// Opens transports to one robot (again after a drop).
 #[async_trait::async_trait]
 pub trait Connector: Send + Sync {

@@ -3,9 +3,7 @@
 //! a named local adapter (one adapter keeps at most 7 classic links). It
 //! shares the protocols and the link manager with the `serial` link.
 
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
-
-use super::manager::{to_io_error as err, Connector, Transport};
+use super::manager::{to_io_error as err, Connector, StreamTransport, Transport};
 use super::MacAddress;
 
 /// Opens an RFCOMM stream to one robot.
@@ -17,20 +15,6 @@ pub struct RfcommConnector {
     pub channel: u8,
     /// Local adapter, e.g. `hci0`.
     pub adapter: String,
-}
-
-struct RfcommTransport(bluer::rfcomm::Stream);
-
-#[async_trait::async_trait]
-impl Transport for RfcommTransport {
-    async fn write_all(&mut self, bytes: &[u8]) -> std::io::Result<()> {
-        self.0.write_all(bytes).await?;
-        self.0.flush().await
-    }
-
-    async fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-        self.0.read(buf).await
-    }
 }
 
 #[async_trait::async_trait]
@@ -49,7 +33,7 @@ impl Connector for RfcommConnector {
         socket.bind(bluer::rfcomm::SocketAddr::new(local, 0))?;
         let remote = bluer::rfcomm::SocketAddr::new(bluer::Address::new(self.address.0), self.channel);
         let stream = socket.connect(remote).await?;
-        Ok(Box::new(RfcommTransport(stream)))
+        Ok(Box::new(StreamTransport(stream)))
     }
 
     fn describe(&self) -> String {

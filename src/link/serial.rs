@@ -3,10 +3,9 @@
 
 use std::path::PathBuf;
 
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_serial::SerialPortBuilderExt;
 
-use super::manager::{Connector, Transport};
+use super::manager::{Connector, StreamTransport, Transport};
 
 /// Opens a serial device.
 #[derive(Debug, Clone)]
@@ -15,20 +14,6 @@ pub struct SerialConnector {
     pub path: PathBuf,
     /// Baud rate.
     pub baud: u32,
-}
-
-struct SerialTransport(tokio_serial::SerialStream);
-
-#[async_trait::async_trait]
-impl Transport for SerialTransport {
-    async fn write_all(&mut self, bytes: &[u8]) -> std::io::Result<()> {
-        self.0.write_all(bytes).await?;
-        self.0.flush().await
-    }
-
-    async fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
-        self.0.read(buf).await
-    }
 }
 
 #[async_trait::async_trait]
@@ -41,7 +26,7 @@ impl Connector for SerialConnector {
             .flow_control(tokio_serial::FlowControl::None)
             .open_native_async()
             .map_err(|e| std::io::Error::other(format!("{}: {e}", self.path.display())))?;
-        Ok(Box::new(SerialTransport(port)))
+        Ok(Box::new(StreamTransport(port)))
     }
 
     fn describe(&self) -> String {
