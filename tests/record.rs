@@ -4,7 +4,7 @@
 //! leaves every message up to its last flush readable.
 
 use std::collections::BTreeMap;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 mod common;
@@ -82,20 +82,9 @@ fn a_replay_records_every_kind_of_event() {
 fn a_killed_session_leaves_a_readable_recording() {
     let dir = tempfile::tempdir().expect("tempdir");
     let file = dir.path().join("killed.mcap");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_swarmrig"))
-        .args([
-            "replay",
-            "fixtures/default",
-            "--config",
-            "configs/demo.toml",
-            "--dry-run",
-            "--speed",
-            "1",
-        ])
+    let mut child = common::demo_replay("fixtures/default", "1")
         .arg("--record")
         .arg(&file)
-        .current_dir(common::root())
-        .env("RUST_LOG", "warn")
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()

@@ -14,17 +14,10 @@ fn demo(extra: &[&str]) -> std::process::Output {
 
 /// The demo replay (dry-run) at `speed`.
 fn demo_at(speed: &str, extra: &[&str]) -> std::process::Output {
-    let mut args = vec![
-        "replay",
-        "fixtures/default",
-        "--config",
-        "configs/demo.toml",
-        "--dry-run",
-        "--speed",
-        speed,
-    ];
-    args.extend_from_slice(extra);
-    swarmrig(&args)
+    common::demo_replay("fixtures/default", speed)
+        .args(extra)
+        .output()
+        .expect("run swarmrig")
 }
 
 /// Parse `key=value` fields of a dry-run line.

@@ -7,7 +7,7 @@ mod common;
 
 use std::collections::BTreeMap;
 use std::io::Read;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::Duration;
 
 /// Start a real-time dry-run replay of `source`.
@@ -17,19 +17,8 @@ fn start(source: &str, extra: &[&str]) -> std::process::Child {
 
 /// Start a dry-run replay of `source` at `speed`.
 fn start_at(source: &str, speed: &str, extra: &[&str]) -> std::process::Child {
-    Command::new(env!("CARGO_BIN_EXE_swarmrig"))
-        .args([
-            "replay",
-            source,
-            "--config",
-            "configs/demo.toml",
-            "--dry-run",
-            "--speed",
-            speed,
-        ])
+    common::demo_replay(source, speed)
         .args(extra)
-        .current_dir(common::root())
-        .env("RUST_LOG", "warn")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -145,18 +134,7 @@ fn the_camera_disappearing_stops_everyone_and_exits_non_zero() {
 #[test]
 fn an_e_stop_typed_in_the_terminal_holds_every_robot_until_released() {
     use std::io::Write;
-    let mut child = Command::new(env!("CARGO_BIN_EXE_swarmrig"))
-        .args([
-            "replay",
-            "fixtures/default",
-            "--config",
-            "configs/demo.toml",
-            "--dry-run",
-            "--speed",
-            "1",
-        ])
-        .current_dir(common::root())
-        .env("RUST_LOG", "warn")
+    let mut child = common::demo_replay("fixtures/default", "1")
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())

@@ -19,6 +19,24 @@ pub fn swarmrig(args: &[&str]) -> Output {
         .expect("run swarmrig")
 }
 
+/// A dry-run replay of `source` with the demo config at `speed` (`max`,
+/// `1`, …), from the crate root, not yet started.
+pub fn demo_replay(source: &str, speed: &str) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_swarmrig"));
+    c.args([
+        "replay",
+        source,
+        "--config",
+        "configs/demo.toml",
+        "--dry-run",
+        "--speed",
+        speed,
+    ])
+    .current_dir(root())
+    .env("RUST_LOG", "warn");
+    c
+}
+
 /// Stdout as text.
 pub fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
