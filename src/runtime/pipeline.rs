@@ -137,6 +137,8 @@ struct Started {
     source: String,
     /// Time zero of the session: the source's clock.
     epoch: tokio::time::Instant,
+    /// The thread feeding the session, waited for at the end.
+    thread: std::thread::JoinHandle<()>,
 }
 
 /// Real-time pacing the vision thread keeps up with: `(wall clock at time
@@ -153,7 +155,7 @@ fn start_log(
 ) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
     let (tx, rx) = mpsc::channel(2);
     let epoch = tokio::time::Instant::now();
-    std::thread::Builder::new()
+    let thread = std::thread::Builder::new()
         .name("log".into())
         .spawn(move || {
             for (t, tracks) in frames.iter() {
@@ -184,6 +186,7 @@ fn start_log(
         Started {
             source: desc.to_string(),
             epoch,
+            thread,
         },
         rx,
     ))
@@ -228,11 +231,18 @@ fn start_vision(
     };
     let (tx, rx) = mpsc::channel(2);
     let settings = settings.clone();
-    std::thread::Builder::new()
+    let thread = std::thread::Builder::new()
         .name("vision".into())
         .spawn(move || vision_thread(settings, calib, calib_path, source, tx, pacing, dropped))
         .map_err(RuntimeError::Thread)?;
-    Ok((Started { source: desc, epoch }, rx))
+    Ok((
+        Started {
+            source: desc,
+            epoch,
+            thread,
+        },
+        rx,
+    ))
 }
 
 fn vision_thread(
@@ -490,6 +500,25 @@ async fn send_all(links: &mut [Box<dyn Link>], books: &mut Books, t: Duration, c
     }
 }
 
+/// How long the end of a session waits for the vision thread to finish its frame.
+const THREAD_GRACE: Duration = Duration::from_secs(3);
+
+/// Wait (on the wall clock, without blocking the runtime) for `thread` to end,
+/// at most `grace`.
+async fn wait_for_thread(thread: std::thread::JoinHandle<()>, grace: Duration) {
+    let deadline = Instant::now() + grace;
+    while !thread.is_finished() {
+        if Instant::now() >= deadline {
+            tracing::warn!(grace_s = grace.as_secs_f64(), "vision thread still busy at exit");
+            return;
+        }
+        // A real sleep: under paused tokio time a tokio sleep would not wait.
+        tokio::task::yield_now().await;
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let _ = thread.join();
+}
+
 /// Run a session over the configured source until its end, a shutdown, or a fatal error.
 pub async fn run_session(
     settings: &Settings,
@@ -506,7 +535,7 @@ pub async fn run_session(
     let mut control = ControlLoop::new(settings);
     let mut books = Books::new(
         settings,
-        started.source,
+        started.source.clone(),
         control.controller_name(),
         opts.recorder.clone(),
     );
@@ -653,6 +682,10 @@ pub async fn run_session(
             _ = shutdown.recv() => { tracing::warn!("flush skipped by second signal"); }
         }
     }
+    // The feeding thread sees the closed channel at its next frame and ends;
+    // the process must not exit while it is inside the decoder.
+    drop(rx);
+    wait_for_thread(started.thread, THREAD_GRACE).await;
     let mut summary = books.finish(next_tick, ended_by.as_str());
     summary.frames_dropped = dropped.load(Ordering::Relaxed);
     for (i, link) in links.iter().enumerate() {

@@ -25,6 +25,7 @@ pub struct Sweeper {
     jobs: Option<mpsc::SyncSender<Mat>>,
     results: mpsc::Receiver<Result<Vec<Detection>, DetectError>>,
     pending: bool,
+    thread: Option<std::thread::JoinHandle<()>>,
 }
 
 impl Sweeper {
@@ -34,7 +35,7 @@ impl Sweeper {
         let (job_tx, job_rx) = mpsc::sync_channel::<Mat>(1);
         let (res_tx, res_rx) = mpsc::sync_channel(1);
         let settings = settings.clone();
-        std::thread::Builder::new().name("sweep".into()).spawn(move || {
+        let thread = std::thread::Builder::new().name("sweep".into()).spawn(move || {
             lower_priority();
             let mut detector = match TagDetector::new(&settings) {
                 Ok(d) => d,
@@ -54,6 +55,7 @@ impl Sweeper {
             jobs: Some(job_tx),
             results: res_rx,
             pending: false,
+            thread: Some(thread),
         })
     }
 
@@ -105,7 +107,12 @@ fn lower_priority() {
 
 impl Drop for Sweeper {
     fn drop(&mut self) {
-        // Closing the job channel ends the thread after its current sweep.
+        // Closing the job channel ends the thread after its current sweep;
+        // waiting for it means no detector outlives the vision stage (the
+        // process must not exit while a thread is inside native code).
         self.jobs.take();
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
     }
 }
