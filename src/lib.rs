@@ -27,4 +27,5 @@ pub mod record;
 pub mod rig;
 pub mod runtime;
 pub mod sim;
+pub mod view;
 pub mod vision;

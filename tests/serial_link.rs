@@ -309,6 +309,7 @@ fn a_replay_drives_a_serial_robot_and_leaves_it_stopped() {
         .args(["--speed", "1", "--format", "json"])
         .current_dir(&root)
         .env("RUST_LOG", "warn")
+        .env("SWARMRIG_VIEW_PORT", "0")
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);

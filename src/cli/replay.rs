@@ -42,6 +42,9 @@ pub struct Args {
     /// Record the session to this MCAP file (opens in Foxglove).
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// The live view.
+    #[command(flatten)]
+    pub view: session::ViewArgs,
     /// Summary format (text on stderr, or JSON as the last stdout line).
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
@@ -86,6 +89,7 @@ pub fn run(args: Args) -> Result<()> {
     } else if args.sim {
         overrides.force_link = Some(LinkKind::Sim);
     }
+    args.view.apply(&mut overrides);
     let settings = config::load(&args.config, &overrides)?;
     let mut opts = SessionOptions {
         speed: args.speed,

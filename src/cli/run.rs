@@ -34,6 +34,9 @@ pub struct Args {
     /// Record the session to this MCAP file (opens in Foxglove).
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// The live view.
+    #[command(flatten)]
+    pub view: session::ViewArgs,
     /// Summary format.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
@@ -41,11 +44,12 @@ pub struct Args {
 
 /// Run.
 pub fn run(args: Args) -> Result<()> {
-    let overrides = Overrides {
+    let mut overrides = Overrides {
         force_link: args.dry_run.then_some(LinkKind::DryRun),
         controller: args.controller.clone(),
         ..Default::default()
     };
+    args.view.apply(&mut overrides);
     let settings = config::load(&args.config, &overrides)?;
     let opts = SessionOptions {
         // Live sources pace themselves; recorded ones configured as the camera play in real time.

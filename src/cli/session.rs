@@ -6,12 +6,17 @@ use std::sync::Arc;
 
 use anyhow::Result;
 
-use super::Format;
-use crate::config::Settings;
+use tokio::sync::watch;
+
+use super::{BadInput, Format};
+use crate::config::{Settings, ViewSettings};
 use crate::link::dry_run;
 use crate::record::Recording;
 use crate::rig::VirtualRig;
+use crate::runtime::control_loop::ControlLoop;
+use crate::runtime::operator::Controls;
 use crate::runtime::{self, shutdown, RuntimeError, SessionOptions, ShutdownController, Summary};
+use crate::view::{self, Scene, Snapshot, ViewServer};
 
 fn print_summary(summary: &Summary, format: Format) -> Result<()> {
     match format {
@@ -19,6 +24,25 @@ fn print_summary(summary: &Summary, format: Format) -> Result<()> {
         Format::Json => println!("{}", serde_json::to_string(summary)?),
     }
     Ok(())
+}
+
+/// The live view's command-line options, shared by `run` and `replay`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ViewArgs {
+    /// Serve the live view on this port instead of `view.port` (0: any free port).
+    #[arg(long, value_name = "PORT", env = "SWARMRIG_VIEW_PORT")]
+    pub view_port: Option<u16>,
+    /// Do not serve the live view.
+    #[arg(long)]
+    pub no_view: bool,
+}
+
+impl ViewArgs {
+    /// Put these into the config overrides.
+    pub fn apply(&self, overrides: &mut crate::config::Overrides) {
+        overrides.view_port = self.view_port;
+        overrides.no_view = self.no_view;
+    }
 }
 
 /// Files a session writes besides its summary.
@@ -65,6 +89,27 @@ pub fn run_blocking(settings: Settings, mut opts: SessionOptions, format: Format
     result
 }
 
+/// Bind and serve the live view; its snapshots come from the session.
+async fn start_view(
+    settings: &Settings,
+    v: ViewSettings,
+    controls: &Controls,
+    opts: &mut SessionOptions,
+) -> Result<ViewServer> {
+    let (tx, rx) = watch::channel(Arc::new(Snapshot::default()));
+    let controller = ControlLoop::new(settings).controller_name();
+    let scene = Scene::new(settings, controller, &settings.camera.source.to_string(), v.rate_hz);
+    let server = view::serve(v.addr, scene, rx, controls.clone()).await.map_err(|e| {
+        BadInput(format!(
+            "{e} (view.port in {}): pick another port (0 for any free one), or pass --view-port or --no-view",
+            settings.path.display()
+        ))
+    })?;
+    eprintln!("live view at {}", server.url());
+    opts.view = Some(tx);
+    Ok(server)
+}
+
 fn run_recorded(
     settings: Settings,
     mut opts: SessionOptions,
@@ -76,18 +121,30 @@ fn run_recorded(
         .enable_all()
         .build()?;
     let result = rt.block_on(async move {
+        let controls = Controls::new(&settings);
+        // The live view listens before any link opens: a port in use is
+        // refused before a robot is touched.
+        let view = match settings.view {
+            Some(v) => Some(start_view(&settings, v, &controls, &mut opts).await?),
+            None => None,
+        };
         let sink = dry_run::stdout_sink();
         let mut links = runtime::open_links(&settings, &sink, rig.as_ref().map(|r| r.world())).await?;
         if std::io::IsTerminal::is_terminal(&std::io::stdin()) {
-            eprintln!("type `e` + Enter to e-stop every robot, `r` + Enter to release");
+            eprintln!("type `e` + Enter to e-stop every robot, `r` to release, `p` to pause, `c` to continue");
         }
-        opts.estop = Some(runtime::operator::spawn_stdin());
+        runtime::operator::spawn_stdin(controls.clone());
+        opts.operator = Some(controls.inputs());
         let ctl = ShutdownController::new();
         shutdown::spawn_signal_listener(ctl.trigger());
         let (sd, done) = ctl.subscribe();
         let mut result = runtime::run_session(&settings, &mut links, &opts, sd).await;
         drop(done);
         ctl.wait().await;
+        drop(opts);
+        if let Some(view) = view {
+            view.stop().await;
+        }
         if let Some(rig) = &rig {
             match &mut result {
                 Ok(summary) => summary.rig = Some(rig.report()),

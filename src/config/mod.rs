@@ -10,6 +10,7 @@ mod controller_params;
 mod error;
 mod raw;
 mod validate;
+mod validate_robots;
 
 pub use controller_params::apply_table;
 pub use error::{ConfigError, FieldPath, Location, Problem, Seg, SpanIndex};
@@ -33,6 +34,10 @@ pub struct Overrides {
     pub force_link: Option<LinkKind>,
     /// Replaces `controller.kind`.
     pub controller: Option<String>,
+    /// Replaces `view.port` (`--view-port`; 0 picks any free port).
+    pub view_port: Option<u16>,
+    /// Turns the live view off (`--no-view`).
+    pub no_view: bool,
 }
 
 /// A validated lab configuration.
@@ -62,6 +67,17 @@ pub struct Settings {
     pub safety: SafetySettings,
     /// The simulated robots behind `sim` links.
     pub sim: crate::link::sim::SimParams,
+    /// The live view; `None` when turned off.
+    pub view: Option<ViewSettings>,
+}
+
+/// `[view]`, validated: where the live view is served.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ViewSettings {
+    /// Address and port to listen on (port 0: any free port).
+    pub addr: std::net::SocketAddr,
+    /// State updates per second on the WebSocket.
+    pub rate_hz: f64,
 }
 
 /// The arena: `[0, width] × [0, height]` metres in the floor frame.

@@ -31,6 +31,8 @@ pub struct RawConfig {
     pub safety: RawSafety,
     #[serde(default)]
     pub sim: RawSim,
+    #[serde(default)]
+    pub view: RawView,
 }
 
 /// `[lab]`: naming only.
@@ -436,4 +438,42 @@ fn default_sim_noise() -> f64 {
 }
 fn default_sim_seed() -> u64 {
     1
+}
+
+/// `[view]`: the live view served during `run` and `replay`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawView {
+    #[serde(default = "default_true")]
+    pub enabled: bool,
+    #[serde(default = "default_view_bind")]
+    pub bind: String,
+    #[serde(default = "default_view_port")]
+    pub port: u16,
+    #[serde(default = "default_view_rate")]
+    pub rate_hz: f64,
+}
+
+impl Default for RawView {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            bind: default_view_bind(),
+            port: default_view_port(),
+            rate_hz: default_view_rate(),
+        }
+    }
+}
+
+fn default_view_bind() -> String {
+    "127.0.0.1".into()
+}
+fn default_view_port() -> u16 {
+    8765
+}
+fn default_view_rate() -> f64 {
+    25.0
+}
+fn default_true() -> bool {
+    true
 }

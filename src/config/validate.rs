@@ -5,10 +5,10 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use super::error::{FieldPath, Location, Problem, Seg, SpanIndex};
-use super::raw::{RawConfig, RawLink};
+use super::raw::RawConfig;
+use super::validate_robots::validate_robots;
 use super::*;
-use crate::drive::ModelKind;
-use crate::link::{LinkKind, LinkSpec, MacAddress, Protocol};
+use crate::link::LinkKind;
 
 /// Most active classic-Bluetooth links one adapter holds (one piconet).
 pub const MAX_LINKS_PER_ADAPTER: usize = 7;
@@ -66,19 +66,19 @@ impl Report<'_, '_> {
         });
     }
 
-    fn positive(&mut self, field: &str, value: f64) {
+    pub(super) fn positive(&mut self, field: &str, value: f64) {
         if !(value.is_finite() && value > 0.0) {
             self.add(field, format!("must be a positive number, got {value}"));
         }
     }
 
-    fn non_negative(&mut self, field: &str, value: f64) {
+    pub(super) fn non_negative(&mut self, field: &str, value: f64) {
         if !(value.is_finite() && value >= 0.0) {
             self.add(field, format!("must be zero or positive, got {value}"));
         }
     }
 
-    fn positive_ms(&mut self, field: &str, value: u64) -> Duration {
+    pub(super) fn positive_ms(&mut self, field: &str, value: u64) -> Duration {
         if value == 0 {
             self.add(field, "must be a positive number of milliseconds");
         }
@@ -220,6 +220,8 @@ pub(super) fn validate(
         r.add("sim.noise", format!("must be in [0, 0.5], got {}", sim.noise));
     }
 
+    let view = validate_view(&raw.view, overrides, &mut r);
+
     if !r.problems.is_empty() {
         return Err(r.problems);
     }
@@ -236,6 +238,31 @@ pub(super) fn validate(
         links,
         safety,
         sim,
+        view,
+    })
+}
+
+/// `[view]`: an IP address to bind, and a rate of at least 20 Hz (the
+/// page's plots and trails are drawn from the stream).
+fn validate_view(v: &super::raw::RawView, overrides: &Overrides, r: &mut Report<'_, '_>) -> Option<ViewSettings> {
+    let ip: Option<std::net::IpAddr> = match v.bind.parse() {
+        Ok(ip) => Some(ip),
+        Err(_) => {
+            r.add(
+                "view.bind",
+                format!("expected an IP address such as 127.0.0.1, got `{}`", v.bind),
+            );
+            None
+        }
+    };
+    if !(20.0..=60.0).contains(&v.rate_hz) {
+        r.add("view.rate_hz", format!("must be in [20, 60], got {}", v.rate_hz));
+    }
+    let port = overrides.view_port.unwrap_or(v.port);
+    (v.enabled && !overrides.no_view).then_some(())?;
+    Some(ViewSettings {
+        addr: std::net::SocketAddr::new(ip?, port),
+        rate_hz: v.rate_hz,
     })
 }
 
@@ -413,192 +440,4 @@ pub fn parse_colour(s: &str) -> Option<[u8; 3]> {
     }
     let byte = |i: usize| u8::from_str_radix(&hex[i..i + 2], 16).ok();
     Some([byte(0)?, byte(2)?, byte(4)?])
-}
-
-fn validate_robots(raw: &RawConfig, teams: &[Team], r: &mut Report<'_, '_>) -> Vec<Robot> {
-    let family_size = crate::vision::detect::family_size(&raw.detector.family).unwrap_or(u32::MAX);
-    let mut names: HashMap<&str, usize> = HashMap::new();
-    let mut tags: HashMap<i64, usize> = HashMap::new();
-    let mut adapters: HashMap<String, Vec<usize>> = HashMap::new();
-    let mut robots = Vec::new();
-    for (i, rb) in raw.robots.iter().enumerate() {
-        let at = |f: &str| format!("robots[{i}].{f}");
-        if rb.name.trim().is_empty() {
-            r.add(&at("name"), "must not be empty");
-        } else if let Some(j) = names.insert(rb.name.as_str(), i) {
-            r.add(
-                &at("name"),
-                format!("duplicate robot name `{}` (also robots[{j}])", rb.name),
-            );
-        }
-        if rb.tag < 0 || rb.tag >= family_size as i64 {
-            r.add(
-                &at("tag"),
-                format!(
-                    "robot `{}`: tag id {} is not in {} (0..{})",
-                    rb.name, rb.tag, raw.detector.family, family_size
-                ),
-            );
-        } else if let Some(j) = tags.insert(rb.tag, i) {
-            r.add(
-                &at("tag"),
-                format!(
-                    "robot `{}`: duplicate tag id {} (also robots[{j}] `{}`)",
-                    rb.name, rb.tag, raw.robots[j].name
-                ),
-            );
-        }
-        let team = match &rb.team {
-            None => {
-                r.add(&at("team"), format!("robot `{}` has no team", rb.name));
-                0
-            }
-            Some(t) => match teams.iter().position(|x| &x.name == t) {
-                Some(k) => k,
-                None => {
-                    let known: Vec<_> = teams.iter().map(|t| t.name.as_str()).collect();
-                    r.add(
-                        &at("team"),
-                        format!(
-                            "robot `{}`: unknown team `{t}` (teams: {})",
-                            rb.name,
-                            if known.is_empty() {
-                                "none defined".to_string()
-                            } else {
-                                known.join(", ")
-                            }
-                        ),
-                    );
-                    0
-                }
-            },
-        };
-        r.non_negative(&at("marker_height"), rb.marker_height);
-        if rb.marker_height > 1.0 {
-            r.add(&at("marker_height"), "above 1 m is not a robot marker");
-        }
-        let model = rb.model.parse::<ModelKind>().unwrap_or_else(|e| {
-            r.add(&at("model"), format!("robot `{}`: {e}", rb.name));
-            ModelKind::Epuck1
-        });
-        let link = validate_link(&rb.link, rb.adapter.as_deref(), &rb.name, i, r);
-        // Classic-Bluetooth links occupy a slot on their adapter's piconet:
-        // RFCOMM sockets always, serial ttys when bound through a named adapter.
-        match (&link, &rb.adapter) {
-            (LinkSpec::Rfcomm { adapter, .. }, _) | (LinkSpec::Serial { .. }, Some(adapter)) => {
-                adapters.entry(adapter.clone()).or_default().push(i);
-            }
-            _ => {}
-        }
-        robots.push(Robot {
-            name: rb.name.clone(),
-            tag: rb.tag.clamp(0, u32::MAX as i64) as u32,
-            team,
-            marker_height: rb.marker_height,
-            heading_offset: rb.heading_offset_deg.to_radians(),
-            model,
-            link,
-        });
-    }
-    let mut over: Vec<_> = adapters
-        .into_iter()
-        .filter(|(_, v)| v.len() > MAX_LINKS_PER_ADAPTER)
-        .collect();
-    over.sort();
-    for (adapter, users) in over {
-        let names: Vec<_> = users.iter().map(|&i| raw.robots[i].name.as_str()).collect();
-        r.add(
-            &format!("robots[{}].adapter", users[MAX_LINKS_PER_ADAPTER]),
-            format!(
-                "adapter `{adapter}` has {} classic-Bluetooth robots ({}); one adapter keeps at most {MAX_LINKS_PER_ADAPTER}: assign some to another adapter",
-                users.len(),
-                names.join(", ")
-            ),
-        );
-    }
-    robots
-}
-
-fn validate_link(l: &RawLink, adapter: Option<&str>, robot: &str, i: usize, r: &mut Report<'_, '_>) -> LinkSpec {
-    let at = |f: &str| format!("robots[{i}].link.{f}");
-    let kind = match l.kind.parse::<LinkKind>() {
-        Ok(k) => k,
-        Err(e) => {
-            r.add(&at("kind"), format!("robot `{robot}`: {e}"));
-            return LinkSpec::DryRun;
-        }
-    };
-    let protocol = match &l.protocol {
-        None => Protocol::default_for(kind),
-        Some(p) => p.parse::<Protocol>().unwrap_or_else(|e| {
-            r.add(&at("protocol"), format!("robot `{robot}`: {e}"));
-            Protocol::default_for(kind)
-        }),
-    };
-    let mut mac = |field: &str, value: &str| -> Option<MacAddress> {
-        match value.parse::<MacAddress>() {
-            Ok(m) => Some(m),
-            Err(e) => {
-                r.add(&at(field), format!("robot `{robot}`: {e}"));
-                None
-            }
-        }
-    };
-    match kind {
-        LinkKind::DryRun => LinkSpec::DryRun,
-        LinkKind::Sim => LinkSpec::Sim,
-        LinkKind::Serial => match &l.path {
-            Some(path) if !path.trim().is_empty() => LinkSpec::Serial {
-                path: PathBuf::from(path),
-                baud: l.baud.unwrap_or(115_200),
-                protocol,
-            },
-            _ => {
-                r.add(
-                    &at("path"),
-                    format!("robot `{robot}`: a serial link needs `path`, e.g. /dev/rfcomm0"),
-                );
-                LinkSpec::DryRun
-            }
-        },
-        LinkKind::Rfcomm => {
-            let address = match &l.address {
-                Some(a) => mac("address", a),
-                None => {
-                    r.add(
-                        &at("address"),
-                        format!("robot `{robot}`: an rfcomm link needs `address`"),
-                    );
-                    None
-                }
-            };
-            match address {
-                Some(address) => LinkSpec::Rfcomm {
-                    address,
-                    channel: l.channel.unwrap_or(1),
-                    adapter: adapter.unwrap_or("hci0").to_string(),
-                    protocol,
-                },
-                None => LinkSpec::DryRun,
-            }
-        }
-        LinkKind::Ble => {
-            let address = l.address.as_deref().and_then(|a| mac("address", a));
-            if l.name.is_none() && address.is_none() && l.address.is_none() {
-                r.add(
-                    &at("name"),
-                    format!("robot `{robot}`: a ble link needs `name` or `address`"),
-                );
-            }
-            LinkSpec::Ble {
-                name: l.name.clone(),
-                address,
-                characteristic: l
-                    .characteristic
-                    .clone()
-                    .unwrap_or_else(|| crate::link::NUS_RX_CHARACTERISTIC.to_string()),
-                protocol,
-            }
-        }
-    }
 }

@@ -54,6 +54,8 @@ pub enum StopReason {
     Stale,
     /// Held until the start-up checks pass.
     Startup,
+    /// Paused by the operator.
+    Paused,
 }
 
 impl StopReason {
@@ -71,6 +73,7 @@ impl StopReason {
             StopReason::EStop => "e-stop",
             StopReason::Stale => "stale-command",
             StopReason::Startup => "start-up",
+            StopReason::Paused => "paused",
         }
     }
 }

@@ -89,6 +89,11 @@ impl ControlLoop {
         self.controller.name()
     }
 
+    /// Each team's current goal.
+    pub fn goals(&self) -> Vec<Vec2> {
+        self.goals.iter().map(|g| g.position).collect()
+    }
+
     /// Change a team's goal; the team keeps its current formation.
     pub fn set_goal(&mut self, team: usize, position: Vec2) {
         if let Some(g) = self.goals.get_mut(team) {

@@ -4,7 +4,9 @@
 //! and the links; [`shutdown`] carries signals to it; [`control_loop`] is the
 //! pure per-tick core with the safety checks.
 
+mod books;
 pub mod control_loop;
+mod feed;
 pub mod operator;
 pub mod pipeline;
 pub mod shutdown;

@@ -13,24 +13,25 @@
 //! `--speed max` the commands are a pure function of the input. Every exit path — end of
 //! input, shutdown signal, fatal error — sends stop to every robot first.
 
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use opencv::prelude::*;
-use tokio::sync::mpsc;
-
-use crate::camera::Calibration;
 use crate::config::Settings;
-use crate::frames::FrameSource;
 use crate::link::{Command, Link, Outgoing, StopReason};
-use crate::vision::{Track, Vision, VisionOutput};
+use crate::vision::Track;
 
+use tokio::sync::watch;
+
+use super::books::Books;
 use super::control_loop::ControlLoop;
+use super::feed::{start_log, start_vision, wait_for_thread, VisionMsg, THREAD_GRACE};
+use super::operator::OperatorInputs;
 use super::shutdown::{Shutdown, ShutdownKind};
-use super::summary::{Latency, RobotSummary, Summary};
+use super::summary::Summary;
 use super::RuntimeError;
+use crate::geometry::Vec2;
+use crate::view::state::{Snapshot, SnapshotInput};
 
 /// How fast recorded input is replayed.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -48,8 +49,10 @@ pub struct SessionOptions {
     pub speed: Speed,
     /// Bound on waiting for links to flush at shutdown.
     pub flush_timeout: Duration,
-    /// The operator's e-stop (`true` = stop everything and hold).
-    pub estop: Option<tokio::sync::watch::Receiver<bool>>,
+    /// The operator's controls (terminal, live view): e-stop, pause, goals.
+    pub operator: Option<OperatorInputs>,
+    /// Where the live view's snapshots go.
+    pub view: Option<watch::Sender<Arc<Snapshot>>>,
     /// Start-up checks before any robot moves (`run`), if wanted.
     pub startup: Option<StartupChecks>,
     /// The virtual rig whose camera is the frame source, when the config's
@@ -118,335 +121,13 @@ impl Default for SessionOptions {
         Self {
             speed: Speed::Max,
             flush_timeout: Duration::from_secs(1),
-            estop: None,
+            operator: None,
+            view: None,
             startup: None,
             rig: None,
             recorder: None,
             log: None,
         }
-    }
-}
-
-enum VisionMsg {
-    Frame(Box<VisionOutput>, Duration),
-    Failed(RuntimeError),
-    Done { corrupt: u64 },
-}
-
-struct Started {
-    source: String,
-    /// Time zero of the session: the source's clock.
-    epoch: tokio::time::Instant,
-    /// The thread feeding the session, waited for at the end.
-    thread: std::thread::JoinHandle<()>,
-}
-
-/// Real-time pacing the vision thread keeps up with: `(wall clock at time
-/// zero, speed)`. A frame whose due time has passed by more than a frame
-/// period is dropped before localisation, and counted.
-type Pacing = Option<(tokio::time::Instant, f64)>;
-
-/// Feed recorded tracks to the control task as if vision had produced them,
-/// paced like footage.
-fn start_log(
-    desc: &str,
-    frames: Arc<Vec<(Duration, Vec<Track>)>>,
-    speed: Speed,
-) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
-    let (tx, rx) = mpsc::channel(2);
-    let epoch = tokio::time::Instant::now();
-    let thread = std::thread::Builder::new()
-        .name("log".into())
-        .spawn(move || {
-            for (t, tracks) in frames.iter() {
-                if let Speed::Realtime(k) = speed {
-                    let due = epoch.into_std() + t.div_f64(k);
-                    if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                        std::thread::sleep(wait);
-                    }
-                }
-                let out = VisionOutput {
-                    t: *t,
-                    detections: Vec::new(),
-                    markers: Vec::new(),
-                    tracks: tracks.clone(),
-                    events: Default::default(),
-                };
-                if tx
-                    .blocking_send(VisionMsg::Frame(Box::new(out), Duration::ZERO))
-                    .is_err()
-                {
-                    return;
-                }
-            }
-            let _ = tx.blocking_send(VisionMsg::Done { corrupt: 0 });
-        })
-        .map_err(RuntimeError::Thread)?;
-    Ok((
-        Started {
-            source: desc.to_string(),
-            epoch,
-            thread,
-        },
-        rx,
-    ))
-}
-
-/// Open the camera (or the virtual rig's camera) and calibration, check
-/// they agree, and start the vision thread.
-fn start_vision(
-    settings: &Settings,
-    speed: Speed,
-    rig: Option<&crate::rig::VirtualRig>,
-    dropped: Arc<AtomicU64>,
-) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
-    let calib_path: PathBuf = settings.camera.calibration.clone().ok_or(RuntimeError::NoCalibration)?;
-    let calib = Calibration::load(&calib_path)?;
-    let source = match rig {
-        Some(rig) => {
-            let k = match speed {
-                Speed::Realtime(k) => k,
-                Speed::Max => 1.0,
-            };
-            let camera = rig.camera(k)?;
-            FrameSource::from_producer(settings.camera.source.to_string(), Box::new(camera))
-        }
-        None => FrameSource::open(&settings.camera.source, settings.camera.fps)?,
-    };
-    if let Some((w, h)) = source.size() {
-        if (w, h) != (calib.image_width, calib.image_height) {
-            return Err(RuntimeError::ResolutionMismatch {
-                calibration: calib_path,
-                calib_size: (calib.image_width, calib.image_height),
-                source_desc: source.describe().to_string(),
-                source_size: (w, h),
-            });
-        }
-    }
-    let desc = source.describe().to_string();
-    let epoch = tokio::time::Instant::from_std(source.epoch());
-    let pacing = match speed {
-        Speed::Realtime(k) => Some((epoch, k)),
-        Speed::Max => None,
-    };
-    let (tx, rx) = mpsc::channel(2);
-    let settings = settings.clone();
-    let thread = std::thread::Builder::new()
-        .name("vision".into())
-        .spawn(move || vision_thread(settings, calib, calib_path, source, tx, pacing, dropped))
-        .map_err(RuntimeError::Thread)?;
-    Ok((
-        Started {
-            source: desc,
-            epoch,
-            thread,
-        },
-        rx,
-    ))
-}
-
-fn vision_thread(
-    settings: Settings,
-    calib: Calibration,
-    calib_path: PathBuf,
-    mut source: FrameSource,
-    tx: mpsc::Sender<VisionMsg>,
-    pacing: Pacing,
-    dropped: Arc<AtomicU64>,
-) {
-    let frame_period = Duration::from_secs_f64(1.0 / source.fps().max(1e-3));
-    let (cw, ch) = (calib.image_width, calib.image_height);
-    let mut vision = match Vision::new(&settings, calib, &calib_path) {
-        Ok(v) => v,
-        Err(e) => {
-            let _ = tx.blocking_send(VisionMsg::Failed(e.into()));
-            return;
-        }
-    };
-    let mut next_index = 0;
-    loop {
-        let frame = match source.next_frame() {
-            Ok(Some(f)) => f,
-            Ok(None) => break,
-            Err(e) => {
-                let _ = tx.blocking_send(VisionMsg::Failed(e.into()));
-                return;
-            }
-        };
-        // A live source skips the frames it exposed while we were busy.
-        if source.is_live() && frame.index > next_index {
-            dropped.fetch_add(frame.index - next_index, Ordering::Relaxed);
-        }
-        next_index = frame.index + 1;
-        // Behind real time by more than a frame: drop it rather than fall further behind.
-        if let Some((start, k)) = pacing {
-            let due = start + frame.t.div_f64(k);
-            if tokio::time::Instant::now() > due + frame_period.div_f64(k) {
-                dropped.fetch_add(1, Ordering::Relaxed);
-                tracing::debug!(frame = frame.index, "behind real time; frame dropped");
-                continue;
-            }
-        }
-        let read_at = Instant::now();
-        let size = frame
-            .gray
-            .size()
-            .map(|s| (s.width as u32, s.height as u32))
-            .unwrap_or((0, 0));
-        if size != (cw, ch) {
-            let _ = tx.blocking_send(VisionMsg::Failed(RuntimeError::ResolutionMismatch {
-                calibration: calib_path.clone(),
-                calib_size: (cw, ch),
-                source_desc: source.describe().to_string(),
-                source_size: size,
-            }));
-            return;
-        }
-        let msg = match vision.step(&frame.gray, frame.t) {
-            Ok(out) => VisionMsg::Frame(Box::new(out), read_at.elapsed()),
-            Err(e) => VisionMsg::Failed(e.into()),
-        };
-        let failed = matches!(msg, VisionMsg::Failed(_));
-        if source.is_live() && !failed {
-            // A live camera does not wait: when control has not taken the
-            // previous frames, this one is dropped.
-            match tx.try_send(msg) {
-                Ok(()) => {}
-                Err(mpsc::error::TrySendError::Full(_)) => {
-                    dropped.fetch_add(1, Ordering::Relaxed);
-                }
-                Err(mpsc::error::TrySendError::Closed(_)) => return,
-            }
-        } else if tx.blocking_send(msg).is_err() || failed {
-            return;
-        }
-    }
-    let _ = tx.blocking_send(VisionMsg::Done {
-        corrupt: source.skipped(),
-    });
-}
-
-/// Bookkeeping of the control task.
-struct Books {
-    names: Vec<String>,
-    summary: Summary,
-    stopped: Vec<Option<StopReason>>,
-    lost_since: Vec<Option<Duration>>,
-    latencies: Vec<f64>,
-    recorder: Option<crate::record::Recorder>,
-    /// Each link's status as last recorded.
-    link_seen: Vec<Option<crate::link::manager::LinkStatus>>,
-}
-
-impl Books {
-    fn new(settings: &Settings, source: String, controller: &str, recorder: Option<crate::record::Recorder>) -> Self {
-        let names: Vec<String> = settings.robots.iter().map(|r| r.name.clone()).collect();
-        let summary = Summary {
-            source,
-            controller: controller.to_string(),
-            robots: names.iter().map(|n| (n.clone(), RobotSummary::default())).collect(),
-            ..Default::default()
-        };
-        let n = names.len();
-        Self {
-            names,
-            summary,
-            stopped: vec![None; n],
-            lost_since: vec![None; n],
-            latencies: Vec::new(),
-            recorder,
-            link_seen: vec![None; n],
-        }
-    }
-
-    fn record(&mut self, i: usize, t: Duration, command: &Command) {
-        let r = self.summary.robots.get_mut(&self.names[i]).expect("robot");
-        let state = match command {
-            Command::Drive(_) => {
-                r.commands += 1;
-                None
-            }
-            Command::Stop(reason) => {
-                r.stops += 1;
-                if self.stopped[i] != Some(*reason) {
-                    *self
-                        .summary
-                        .safety_stops
-                        .entry(reason.as_str().to_string())
-                        .or_default() += 1;
-                }
-                Some(*reason)
-            }
-        };
-        if state != self.stopped[i] {
-            if let Some(rec) = &self.recorder {
-                rec.safety(t, i, state);
-            }
-        }
-        self.stopped[i] = state;
-    }
-
-    /// Record the links whose status changed since last time.
-    fn record_links(&mut self, t: Duration, links: &[Box<dyn Link>]) {
-        let Some(rec) = &self.recorder else { return };
-        for (i, link) in links.iter().enumerate() {
-            let Some(now) = link.status() else { continue };
-            let changed = self.link_seen[i].as_ref().is_none_or(|s| {
-                (
-                    s.connected,
-                    s.connects,
-                    s.connect_failures,
-                    s.timeouts,
-                    s.io_errors,
-                    s.malformed,
-                ) != (
-                    now.connected,
-                    now.connects,
-                    now.connect_failures,
-                    now.timeouts,
-                    now.io_errors,
-                    now.malformed,
-                ) || (s.stale_replaced, s.battery) != (now.stale_replaced, now.battery)
-            });
-            if changed {
-                rec.link(t, &now);
-                self.link_seen[i] = Some(now);
-            }
-        }
-    }
-
-    fn observe(&mut self, out: &VisionOutput) {
-        for tr in &out.tracks {
-            let name = &self.names[tr.robot];
-            let r = self.summary.robots.get_mut(name).expect("robot");
-            if tr.seen {
-                r.frames_seen += 1;
-            }
-            match (tr.lost, self.lost_since[tr.robot]) {
-                (true, None) => {
-                    r.lost_events += 1;
-                    self.lost_since[tr.robot] = Some(out.t);
-                }
-                (false, Some(since)) => {
-                    r.lost_seconds += (out.t - since).as_secs_f64();
-                    self.lost_since[tr.robot] = None;
-                }
-                _ => {}
-            }
-        }
-    }
-
-    fn finish(mut self, end: Duration, ended_by: &str) -> Summary {
-        for (i, since) in self.lost_since.iter().enumerate() {
-            if let Some(since) = since {
-                let r = self.summary.robots.get_mut(&self.names[i]).expect("robot");
-                r.lost_seconds += end.saturating_sub(*since).as_secs_f64();
-            }
-        }
-        self.summary.latency = Latency::from_samples(self.latencies);
-        self.summary.duration_s = end.as_secs_f64();
-        self.summary.ended_by = ended_by.to_string();
-        self.summary
     }
 }
 
@@ -500,25 +181,6 @@ async fn send_all(links: &mut [Box<dyn Link>], books: &mut Books, t: Duration, c
     }
 }
 
-/// How long the end of a session waits for the vision thread to finish its frame.
-const THREAD_GRACE: Duration = Duration::from_secs(3);
-
-/// Wait (on the wall clock, without blocking the runtime) for `thread` to end,
-/// at most `grace`.
-async fn wait_for_thread(thread: std::thread::JoinHandle<()>, grace: Duration) {
-    let deadline = Instant::now() + grace;
-    while !thread.is_finished() {
-        if Instant::now() >= deadline {
-            tracing::warn!(grace_s = grace.as_secs_f64(), "vision thread still busy at exit");
-            return;
-        }
-        // A real sleep: under paused tokio time a tokio sleep would not wait.
-        tokio::task::yield_now().await;
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    let _ = thread.join();
-}
-
 /// Run a session over the configured source until its end, a shutdown, or a fatal error.
 pub async fn run_session(
     settings: &Settings,
@@ -562,13 +224,22 @@ pub async fn run_session(
     // used at once (so the latency is localisation plus one tick), and at
     // most one tick runs per frame. When no frame comes for a whole period,
     // ticks run anyway on the last tracks, so the camera-stall check fires.
-    let mut estop = opts.estop.clone();
+    let mut inputs = opts.operator.clone();
     // Start-up: held until the checks pass (or the window ends).
     let mut startup = opts.startup;
     let mut startup_from: Option<Duration> = None;
-    if startup.is_some() {
-        control.hold(StopReason::Startup);
-    }
+    let mut holds = Holds {
+        estop: inputs.as_ref().is_some_and(|i| *i.estop.borrow()),
+        paused: inputs.as_ref().is_some_and(|i| *i.paused.borrow()),
+        startup: startup.is_some(),
+    };
+    holds.apply(&mut control);
+    let view = View {
+        tx: opts.view.as_ref(),
+        teams: settings.robots.iter().map(|r| r.team).collect(),
+        team_count: settings.teams.len(),
+    };
+    view.publish(&control, &books, Duration::ZERO, &tracks, links, holds);
     loop {
         let overdue = match opts.speed {
             Speed::Realtime(k) => wall_start + (next_tick + period).div_f64(k),
@@ -578,25 +249,32 @@ pub async fn run_session(
             m = rx.recv() => m,
             _ = tokio::time::sleep_until(overdue) => {
                 tick_and_send(&mut control, links, &mut books, next_tick, &tracks, last_frame).await;
+                view.publish(&control, &books, next_tick, &tracks, links, holds);
                 next_tick += period;
                 continue;
             }
-            // The e-stop acts at once, not at the next tick.
-            Some(held) = async {
-                match estop.as_mut() {
-                    Some(rx) => rx.changed().await.ok().map(|_| *rx.borrow_and_update()),
-                    None => std::future::pending().await,
+            Some(change) = operator_change(inputs.as_mut()) => {
+                let before = holds.reason();
+                match change {
+                    Change::Holds { estop, paused } => {
+                        holds.estop = estop;
+                        holds.paused = paused;
+                        holds.apply(&mut control);
+                    }
+                    Change::Goals(goals) => {
+                        for (team, (want, now)) in goals.iter().zip(control.goals()).enumerate() {
+                            if Vec2::new(want[0], want[1]) != now {
+                                control.set_goal(team, Vec2::new(want[0], want[1]));
+                            }
+                        }
+                    }
                 }
-            } => {
-                if held {
-                    control.hold(StopReason::EStop);
-                    let stops = vec![Command::Stop(StopReason::EStop); links.len()];
+                // A new hold acts at once, not at the next tick.
+                if let Some(reason) = holds.reason().filter(|r| before != Some(*r)) {
+                    let stops = vec![Command::Stop(reason); links.len()];
                     send_all(links, &mut books, last_frame.unwrap_or_default(), &stops).await;
-                } else if startup.is_none() {
-                    control.release();
-                } else {
-                    control.hold(StopReason::Startup);
                 }
+                view.publish(&control, &books, last_frame.unwrap_or_default(), &tracks, links, holds);
                 continue;
             }
             _ = shutdown.recv() => { ended_by = StopReason::Shutdown; break; }
@@ -629,10 +307,8 @@ pub async fn run_session(
                     if problems.is_empty() || checks.force {
                         report_startup(&problems, checks.force);
                         startup = None;
-                        let held = estop.as_ref().is_some_and(|e| *e.borrow());
-                        if !held {
-                            control.release();
-                        }
+                        holds.startup = false;
+                        holds.apply(&mut control);
                     } else if timed_out {
                         ended_by = StopReason::Startup;
                         fatal = Some(refuse_startup(problems));
@@ -648,6 +324,7 @@ pub async fn run_session(
                         .push((vision_time + started.elapsed()).as_secs_f64() * 1e3);
                     next_tick += period;
                 }
+                view.publish(&control, &books, out.t, &tracks, links, holds);
             }
             Some(VisionMsg::Done { corrupt }) => {
                 books.summary.frames_corrupt = corrupt;
@@ -686,6 +363,8 @@ pub async fn run_session(
     // the process must not exit while it is inside the decoder.
     drop(rx);
     wait_for_thread(started.thread, THREAD_GRACE).await;
+    view.publish(&control, &books, next_tick, &tracks, links, holds);
+    view.end(ended_by);
     let mut summary = books.finish(next_tick, ended_by.as_str());
     summary.frames_dropped = dropped.load(Ordering::Relaxed);
     for (i, link) in links.iter().enumerate() {
@@ -701,5 +380,105 @@ pub async fn run_session(
             source: Box::new(e),
         }),
         None => Ok(summary),
+    }
+}
+
+/// The operator's holds as the control task sees them.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Holds {
+    estop: bool,
+    paused: bool,
+    startup: bool,
+}
+
+impl Holds {
+    /// The strongest hold in force: e-stop, then start-up, then pause.
+    fn reason(self) -> Option<StopReason> {
+        if self.estop {
+            Some(StopReason::EStop)
+        } else if self.startup {
+            Some(StopReason::Startup)
+        } else if self.paused {
+            Some(StopReason::Paused)
+        } else {
+            None
+        }
+    }
+
+    fn apply(self, control: &mut ControlLoop) {
+        match self.reason() {
+            Some(reason) => control.hold(reason),
+            None => control.release(),
+        }
+    }
+}
+
+/// A change the operator made.
+enum Change {
+    Holds { estop: bool, paused: bool },
+    Goals(Vec<[f64; 2]>),
+}
+
+/// The next change of the operator's controls; never, without them (or
+/// once they are gone).
+async fn operator_change(inputs: Option<&mut OperatorInputs>) -> Option<Change> {
+    let Some(i) = inputs else {
+        return std::future::pending().await;
+    };
+    let goals = tokio::select! {
+        r = i.estop.changed() => { r.ok()?; false }
+        r = i.paused.changed() => { r.ok()?; false }
+        r = i.goals.changed() => { r.ok()?; true }
+    };
+    Some(if goals {
+        Change::Goals(i.goals.borrow_and_update().clone())
+    } else {
+        Change::Holds {
+            estop: *i.estop.borrow_and_update(),
+            paused: *i.paused.borrow_and_update(),
+        }
+    })
+}
+
+/// The live view's feed, when there is one.
+struct View<'a> {
+    tx: Option<&'a watch::Sender<Arc<Snapshot>>>,
+    teams: Vec<usize>,
+    team_count: usize,
+}
+
+impl View<'_> {
+    /// Publish the state at `t`.
+    fn publish(
+        &self,
+        control: &ControlLoop,
+        books: &Books,
+        t: Duration,
+        tracks: &[Track],
+        links: &[Box<dyn Link>],
+        holds: Holds,
+    ) {
+        let Some(tx) = self.tx else { return };
+        let snapshot = Snapshot::build(SnapshotInput {
+            t,
+            frames: books.summary.frames,
+            tracks,
+            teams: &self.teams,
+            team_count: self.team_count,
+            goals: control.goals(),
+            stopped: &books.stopped,
+            links: links.iter().map(|l| l.status()).collect(),
+            paused: holds.paused,
+            estop: holds.estop,
+            startup: holds.startup,
+        });
+        tx.send_replace(Arc::new(snapshot));
+    }
+
+    /// Mark the last snapshot as the session's end.
+    fn end(&self, reason: StopReason) {
+        if let Some(tx) = self.tx {
+            tx.send_modify(|s| Arc::make_mut(s).ended = Some(reason.as_str().to_string()));
+        }
     }
 }

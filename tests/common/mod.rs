@@ -15,6 +15,8 @@ pub fn swarmrig(args: &[&str]) -> Output {
         .args(args)
         .current_dir(root())
         .env("RUST_LOG", "warn")
+        // Tests run side by side: each live view on a port of its own.
+        .env("SWARMRIG_VIEW_PORT", "0")
         .output()
         .expect("run swarmrig")
 }
@@ -33,7 +35,8 @@ pub fn demo_replay(source: &str, speed: &str) -> Command {
         speed,
     ])
     .current_dir(root())
-    .env("RUST_LOG", "warn");
+    .env("RUST_LOG", "warn")
+    .env("SWARMRIG_VIEW_PORT", "0");
     c
 }
 

@@ -1,0 +1,237 @@
+//! The session's feed: the thread that turns a frame source (camera,
+//! footage, the virtual rig's camera) or a recording's tracks into
+//! [`VisionMsg`]s for the control task, paced like the source.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use opencv::prelude::*;
+use tokio::sync::mpsc;
+
+use super::pipeline::Speed;
+use super::RuntimeError;
+use crate::camera::Calibration;
+use crate::config::Settings;
+use crate::frames::FrameSource;
+use crate::vision::{Track, Vision, VisionOutput};
+
+/// What the feed hands to the control task.
+pub(super) enum VisionMsg {
+    Frame(Box<VisionOutput>, Duration),
+    Failed(RuntimeError),
+    Done { corrupt: u64 },
+}
+
+pub(super) struct Started {
+    pub source: String,
+    /// Time zero of the session: the source's clock.
+    pub epoch: tokio::time::Instant,
+    /// The thread feeding the session, waited for at the end.
+    pub thread: std::thread::JoinHandle<()>,
+}
+
+/// Real-time pacing the vision thread keeps up with: `(wall clock at time
+/// zero, speed)`. A frame whose due time has passed by more than a frame
+/// period is dropped before localisation, and counted.
+type Pacing = Option<(tokio::time::Instant, f64)>;
+
+/// Feed recorded tracks to the control task as if vision had produced them,
+/// paced like footage.
+pub(super) fn start_log(
+    desc: &str,
+    frames: Arc<Vec<(Duration, Vec<Track>)>>,
+    speed: Speed,
+) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
+    let (tx, rx) = mpsc::channel(2);
+    let epoch = tokio::time::Instant::now();
+    let thread = std::thread::Builder::new()
+        .name("log".into())
+        .spawn(move || {
+            for (t, tracks) in frames.iter() {
+                if let Speed::Realtime(k) = speed {
+                    let due = epoch.into_std() + t.div_f64(k);
+                    if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                        std::thread::sleep(wait);
+                    }
+                }
+                let out = VisionOutput {
+                    t: *t,
+                    detections: Vec::new(),
+                    markers: Vec::new(),
+                    tracks: tracks.clone(),
+                    events: Default::default(),
+                };
+                if tx
+                    .blocking_send(VisionMsg::Frame(Box::new(out), Duration::ZERO))
+                    .is_err()
+                {
+                    return;
+                }
+            }
+            let _ = tx.blocking_send(VisionMsg::Done { corrupt: 0 });
+        })
+        .map_err(RuntimeError::Thread)?;
+    Ok((
+        Started {
+            source: desc.to_string(),
+            epoch,
+            thread,
+        },
+        rx,
+    ))
+}
+
+/// Open the camera (or the virtual rig's camera) and calibration, check
+/// they agree, and start the vision thread.
+pub(super) fn start_vision(
+    settings: &Settings,
+    speed: Speed,
+    rig: Option<&crate::rig::VirtualRig>,
+    dropped: Arc<AtomicU64>,
+) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
+    let calib_path: PathBuf = settings.camera.calibration.clone().ok_or(RuntimeError::NoCalibration)?;
+    let calib = Calibration::load(&calib_path)?;
+    let source = match rig {
+        Some(rig) => {
+            let k = match speed {
+                Speed::Realtime(k) => k,
+                Speed::Max => 1.0,
+            };
+            let camera = rig.camera(k)?;
+            FrameSource::from_producer(settings.camera.source.to_string(), Box::new(camera))
+        }
+        None => FrameSource::open(&settings.camera.source, settings.camera.fps)?,
+    };
+    if let Some((w, h)) = source.size() {
+        if (w, h) != (calib.image_width, calib.image_height) {
+            return Err(RuntimeError::ResolutionMismatch {
+                calibration: calib_path,
+                calib_size: (calib.image_width, calib.image_height),
+                source_desc: source.describe().to_string(),
+                source_size: (w, h),
+            });
+        }
+    }
+    let desc = source.describe().to_string();
+    let epoch = tokio::time::Instant::from_std(source.epoch());
+    let pacing = match speed {
+        Speed::Realtime(k) => Some((epoch, k)),
+        Speed::Max => None,
+    };
+    let (tx, rx) = mpsc::channel(2);
+    let settings = settings.clone();
+    let thread = std::thread::Builder::new()
+        .name("vision".into())
+        .spawn(move || vision_thread(settings, calib, calib_path, source, tx, pacing, dropped))
+        .map_err(RuntimeError::Thread)?;
+    Ok((
+        Started {
+            source: desc,
+            epoch,
+            thread,
+        },
+        rx,
+    ))
+}
+
+fn vision_thread(
+    settings: Settings,
+    calib: Calibration,
+    calib_path: PathBuf,
+    mut source: FrameSource,
+    tx: mpsc::Sender<VisionMsg>,
+    pacing: Pacing,
+    dropped: Arc<AtomicU64>,
+) {
+    let frame_period = Duration::from_secs_f64(1.0 / source.fps().max(1e-3));
+    let (cw, ch) = (calib.image_width, calib.image_height);
+    let mut vision = match Vision::new(&settings, calib, &calib_path) {
+        Ok(v) => v,
+        Err(e) => {
+            let _ = tx.blocking_send(VisionMsg::Failed(e.into()));
+            return;
+        }
+    };
+    let mut next_index = 0;
+    loop {
+        let frame = match source.next_frame() {
+            Ok(Some(f)) => f,
+            Ok(None) => break,
+            Err(e) => {
+                let _ = tx.blocking_send(VisionMsg::Failed(e.into()));
+                return;
+            }
+        };
+        // A live source skips the frames it exposed while we were busy.
+        if source.is_live() && frame.index > next_index {
+            dropped.fetch_add(frame.index - next_index, Ordering::Relaxed);
+        }
+        next_index = frame.index + 1;
+        // Behind real time by more than a frame: drop it rather than fall further behind.
+        if let Some((start, k)) = pacing {
+            let due = start + frame.t.div_f64(k);
+            if tokio::time::Instant::now() > due + frame_period.div_f64(k) {
+                dropped.fetch_add(1, Ordering::Relaxed);
+                tracing::debug!(frame = frame.index, "behind real time; frame dropped");
+                continue;
+            }
+        }
+        let read_at = Instant::now();
+        let size = frame
+            .gray
+            .size()
+            .map(|s| (s.width as u32, s.height as u32))
+            .unwrap_or((0, 0));
+        if size != (cw, ch) {
+            let _ = tx.blocking_send(VisionMsg::Failed(RuntimeError::ResolutionMismatch {
+                calibration: calib_path.clone(),
+                calib_size: (cw, ch),
+                source_desc: source.describe().to_string(),
+                source_size: size,
+            }));
+            return;
+        }
+        let msg = match vision.step(&frame.gray, frame.t) {
+            Ok(out) => VisionMsg::Frame(Box::new(out), read_at.elapsed()),
+            Err(e) => VisionMsg::Failed(e.into()),
+        };
+        let failed = matches!(msg, VisionMsg::Failed(_));
+        if source.is_live() && !failed {
+            // A live camera does not wait: when control has not taken the
+            // previous frames, this one is dropped.
+            match tx.try_send(msg) {
+                Ok(()) => {}
+                Err(mpsc::error::TrySendError::Full(_)) => {
+                    dropped.fetch_add(1, Ordering::Relaxed);
+                }
+                Err(mpsc::error::TrySendError::Closed(_)) => return,
+            }
+        } else if tx.blocking_send(msg).is_err() || failed {
+            return;
+        }
+    }
+    let _ = tx.blocking_send(VisionMsg::Done {
+        corrupt: source.skipped(),
+    });
+}
+
+/// How long the end of a session waits for the vision thread to finish its frame.
+pub(super) const THREAD_GRACE: Duration = Duration::from_secs(3);
+
+/// Wait (on the wall clock, without blocking the runtime) for `thread` to end,
+/// at most `grace`.
+pub(super) async fn wait_for_thread(thread: std::thread::JoinHandle<()>, grace: Duration) {
+    let deadline = Instant::now() + grace;
+    while !thread.is_finished() {
+        if Instant::now() >= deadline {
+            tracing::warn!(grace_s = grace.as_secs_f64(), "vision thread still busy at exit");
+            return;
+        }
+        // A real sleep: under paused tokio time a tokio sleep would not wait.
+        tokio::task::yield_now().await;
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let _ = thread.join();
+}

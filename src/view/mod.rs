@@ -1,0 +1,16 @@
+//! The live view: a page served over HTTP (axum) during `run` and `replay`
+//! that shows the arena to scale with every robot, its team, heading, trail
+//! and link, the team goals and the segregation metrics as they evolve, and
+//! lets the operator pause, e-stop and move a team's goal.
+//!
+//! The pipeline publishes a [`state::Snapshot`] after every frame and tick
+//! into a `watch` channel; each WebSocket connection samples it at the
+//! configured rate. Controls from the page go to the same
+//! [`crate::runtime::operator::Controls`] the terminal uses. The page's
+//! assets are compiled into the binary.
+
+pub mod server;
+pub mod state;
+
+pub use server::{serve, ViewServer};
+pub use state::{Scene, Snapshot};
