@@ -227,7 +227,7 @@ fn the_page_shows_every_robot_moves_goals_and_e_stops_the_robots() {
 
     if let Ok(path) = std::env::var("SWARMRIG_SCREENSHOT") {
         let shot = page.call("Page.captureScreenshot", json!({ "format": "png" }));
-        let png = base64_decode(shot["data"].as_str().unwrap());
+        let png = common::base64_decode(shot["data"].as_str().unwrap());
         std::fs::write(common::path(&path), png).unwrap();
     }
 
@@ -271,26 +271,4 @@ fn the_page_shows_every_robot_moves_goals_and_e_stops_the_robots() {
         !lines[first..].iter().any(|l| l.contains(" v=")),
         "drove after the e-stop"
     );
-}
-
-/// Standard base64 (the screenshot's encoding).
-fn base64_decode(s: &str) -> Vec<u8> {
-    let value = |c: u8| match c {
-        b'A'..=b'Z' => c - b'A',
-        b'a'..=b'z' => c - b'a' + 26,
-        b'0'..=b'9' => c - b'0' + 52,
-        b'+' => 62,
-        b'/' => 63,
-        _ => panic!("not base64: {c}"),
-    };
-    let bytes: Vec<u8> = s.bytes().filter(|&c| c != b'=').collect();
-    let mut out = Vec::with_capacity(bytes.len() * 3 / 4);
-    for chunk in bytes.chunks(4) {
-        let v: Vec<u32> = chunk.iter().map(|&c| value(c) as u32).collect();
-        let n = v.iter().enumerate().fold(0u32, |acc, (i, &x)| acc | x << (18 - 6 * i));
-        for i in 0..chunk.len() - 1 {
-            out.push((n >> (16 - 8 * i)) as u8);
-        }
-    }
-    out
 }

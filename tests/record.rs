@@ -3,40 +3,10 @@
 //! session killed mid-run (SIGKILL: no chance to finish the file) still
 //! leaves every message up to its last flush readable.
 
-use std::collections::BTreeMap;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 mod common;
-
-/// Messages per topic, each parsed as JSON; `complete` says whether the
-/// file read to its end without error.
-fn read(bytes: &[u8], ignore_end: bool) -> (BTreeMap<String, Vec<serde_json::Value>>, bool) {
-    let stream = if ignore_end {
-        mcap::MessageStream::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into())
-    } else {
-        mcap::MessageStream::new(bytes)
-    }
-    .expect("an MCAP file");
-    let mut topics: BTreeMap<String, Vec<serde_json::Value>> = BTreeMap::new();
-    let mut complete = true;
-    for m in stream {
-        match m {
-            Ok(m) => {
-                assert_eq!(m.channel.message_encoding, "json");
-                let schema = m.channel.schema.as_ref().expect("every channel has a schema");
-                assert_eq!(schema.encoding, "jsonschema");
-                let v: serde_json::Value = serde_json::from_slice(&m.data).expect("JSON message");
-                topics.entry(m.channel.topic.clone()).or_default().push(v);
-            }
-            Err(_) => {
-                complete = false;
-                break;
-            }
-        }
-    }
-    (topics, complete)
-}
 
 #[test]
 fn a_replay_records_every_kind_of_event() {
@@ -47,7 +17,7 @@ fn a_replay_records_every_kind_of_event() {
     let stdout = common::stdout(&out);
     let summary: serde_json::Value = serde_json::from_str(stdout.lines().last().expect("summary")).expect("json");
     let bytes = std::fs::read(&file).expect("recording");
-    let (topics, complete) = read(&bytes, false);
+    let (topics, complete) = common::read_mcap(&bytes, false);
     assert!(complete, "a finished recording reads to its end");
     let count = |t: &str| topics.get(t).map_or(0, Vec::len);
     assert_eq!(count("/config"), 1);
@@ -102,7 +72,7 @@ fn a_killed_session_leaves_a_readable_recording() {
     child.kill().expect("kill");
     child.wait().expect("reap");
     let bytes = std::fs::read(&file).expect("recording");
-    let (topics, complete) = read(&bytes, true);
+    let (topics, complete) = common::read_mcap(&bytes, true);
     let frames = topics.get("/tracks").map_or(0, Vec::len);
     assert!(!complete || frames < 36, "the session was killed before its end");
     assert_eq!(topics.get("/config").map_or(0, Vec::len), 1);
@@ -147,7 +117,8 @@ fn replay_log_reruns_the_controller_on_the_recorded_poses() {
     // The same controller on the recorded poses decides the same commands.
     let out = record_replay(Some(&a), &b, &[]);
     assert!(out.status.success(), "{}", common::stderr(&out));
-    let commands = |f: &std::path::Path| read(&std::fs::read(f).expect("file"), false).0["/commands"].clone();
+    let commands =
+        |f: &std::path::Path| common::read_mcap(&std::fs::read(f).expect("file"), false).0["/commands"].clone();
     let (ca, cb) = (commands(&a), commands(&b));
     assert_eq!(ca.len(), cb.len());
     assert_eq!(ca, cb, "same poses, same controller: same commands");
@@ -225,4 +196,62 @@ fn a_recording_that_cannot_be_created_is_refused_before_any_robot_moves() {
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("/no/such/folder/s.mcap"), "{err}");
     assert!(common::stdout(&out).is_empty(), "no command was printed");
+}
+
+#[test]
+fn frames_are_recorded_as_foxglove_compressed_images() {
+    use opencv::prelude::*;
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = dir.path().join("frames.mcap");
+    let out = record_replay(None, &file, &["--record-frames", "--format", "json"]);
+    assert!(out.status.success(), "{}", common::stderr(&out));
+    let summary: serde_json::Value =
+        serde_json::from_str(common::stdout(&out).lines().last().expect("summary")).expect("json");
+    let frames = summary["frames"].as_u64().expect("frames");
+    let bytes = std::fs::read(&file).expect("recording");
+    let (topics, complete) = common::read_mcap(&bytes, false);
+    assert!(complete);
+    let images = &topics["/camera/image"];
+    // The writer keeps at most a few frames waiting; at full speed some may
+    // be dropped, and the end of the session says how many.
+    let err = common::stderr(&out);
+    let dropped: u64 = err
+        .split(" dropped")
+        .next()
+        .and_then(|s| s.rsplit('(').next())
+        .and_then(|n| n.trim().parse().ok())
+        .unwrap_or(0);
+    assert_eq!(images.len() as u64 + dropped, frames, "{err}");
+    assert!(images.len() as u64 >= frames / 2, "{} of {frames}", images.len());
+    let first = &images[0];
+    assert_eq!(first["format"], "jpeg");
+    assert_eq!(first["frame_id"], "camera");
+    assert!(first["timestamp"]["sec"].is_u64() && first["timestamp"]["nsec"].is_u64());
+    let jpeg = common::base64_decode(first["data"].as_str().expect("data"));
+    let img = opencv::imgcodecs::imdecode(
+        &opencv::core::Vector::<u8>::from_slice(&jpeg),
+        opencv::imgcodecs::IMREAD_UNCHANGED,
+    )
+    .expect("a JPEG");
+    let calib = std::fs::read_to_string(common::path("fixtures/default/camera.toml")).expect("calibration");
+    let width: i32 = calib
+        .lines()
+        .find_map(|l| l.strip_prefix("image_width = "))
+        .and_then(|v| v.trim().parse().ok())
+        .expect("image_width");
+    assert_eq!(img.cols(), width);
+    // Foxglove knows the channel by its schema name.
+    let stream = mcap::MessageStream::new(&bytes).expect("MCAP");
+    let schema = stream
+        .filter_map(Result::ok)
+        .find(|m| m.channel.topic == "/camera/image")
+        .and_then(|m| m.channel.schema.clone())
+        .expect("schema");
+    assert_eq!(schema.name, "foxglove.CompressedImage");
+    // Without the flag, no frames.
+    let plain = dir.path().join("plain.mcap");
+    let out = record_replay(None, &plain, &[]);
+    assert!(out.status.success());
+    let (topics, _) = common::read_mcap(&std::fs::read(&plain).expect("recording"), false);
+    assert!(!topics.contains_key("/camera/image"));
 }

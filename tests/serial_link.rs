@@ -303,10 +303,12 @@ fn a_replay_drives_a_serial_robot_and_leaves_it_stopped() {
         );
     let cfg = dir.path().join("lab.toml");
     std::fs::write(&cfg, config).unwrap();
+    let recording = dir.path().join("session.mcap");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_swarmrig"))
         .args(["replay", "fixtures/default", "--config"])
         .arg(&cfg)
-        .args(["--speed", "1", "--format", "json"])
+        .args(["--speed", "1", "--format", "json", "--record"])
+        .arg(&recording)
         .current_dir(&root)
         .env("RUST_LOG", "warn")
         .env("SWARMRIG_VIEW_PORT", "0")
@@ -324,6 +326,17 @@ fn a_replay_drives_a_serial_robot_and_leaves_it_stopped() {
     let link = &summary["robots"]["epuck-01"]["link"];
     assert!(link["acked"].as_u64().unwrap() >= drives as u64, "{link}");
     assert_eq!(link["malformed"], 0, "{link}");
+    // The recording's /links channel follows the serial link: connected,
+    // then its counts as they change; the dry-run robots have none.
+    let (topics, complete) = common::read_mcap(&std::fs::read(&recording).unwrap(), false);
+    assert!(complete);
+    let links = &topics["/links"];
+    assert!(links.iter().all(|l| l["robot"] == "epuck-01"), "{links:?}");
+    assert!(links.iter().any(|l| l["connected"] == true), "{links:?}");
+    let connects: Vec<u64> = links.iter().map(|l| l["connects"].as_u64().unwrap()).collect();
+    assert!(connects.windows(2).all(|w| w[0] <= w[1]), "{connects:?}");
+    assert_eq!(links.last().unwrap()["malformed"], 0);
+    assert!(links.iter().all(|l| l["t"].is_number() && l["target"].is_string()));
     robot.hang_up();
 }
 

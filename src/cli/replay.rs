@@ -39,9 +39,9 @@ pub struct Args {
     /// Controller, overriding `controller.kind` (go-to-goal, vgvo, rvo, apf, hierarchical).
     #[arg(long)]
     pub controller: Option<String>,
-    /// Record the session to this MCAP file (opens in Foxglove).
-    #[arg(long, value_name = "FILE.mcap")]
-    pub record: Option<PathBuf>,
+    /// Recording.
+    #[command(flatten)]
+    pub record: session::RecordArgs,
     /// The live view.
     #[command(flatten)]
     pub view: session::ViewArgs,

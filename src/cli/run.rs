@@ -31,9 +31,9 @@ pub struct Args {
     /// robot and frame (`t,robot,x,y,theta_deg`), to this CSV file.
     #[arg(long, value_name = "FILE")]
     pub truth: Option<PathBuf>,
-    /// Record the session to this MCAP file (opens in Foxglove).
-    #[arg(long, value_name = "FILE.mcap")]
-    pub record: Option<PathBuf>,
+    /// Recording.
+    #[command(flatten)]
+    pub record: session::RecordArgs,
     /// The live view.
     #[command(flatten)]
     pub view: session::ViewArgs,

@@ -45,13 +45,24 @@ impl ViewArgs {
     }
 }
 
+/// The recording's command-line options, shared by `run` and `replay`.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct RecordArgs {
+    /// Record the session to this MCAP file (opens in Foxglove).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
+    /// Also record the camera's frames (JPEG) in the recording.
+    #[arg(long, requires = "record")]
+    pub record_frames: bool,
+}
+
 /// Files a session writes besides its summary.
 #[derive(Debug, Default)]
 pub struct Outputs {
     /// The virtual rig's ground truth (CSV).
     pub truth: Option<PathBuf>,
     /// The session recording (MCAP).
-    pub record: Option<PathBuf>,
+    pub record: RecordArgs,
 }
 
 /// Run one session to its end and print the summary. A virtual camera in
@@ -70,13 +81,13 @@ pub fn run_blocking(settings: Settings, mut opts: SessionOptions, format: Format
     }
     opts.rig = rig.clone();
     let names: Vec<String> = settings.robots.iter().map(|r| r.name.clone()).collect();
-    let recording = match &outputs.record {
-        Some(path) => Some(Recording::create(path, &names)?),
+    let recording = match &outputs.record.record {
+        Some(path) => Some(Recording::create(path, &names, outputs.record.record_frames)?),
         None => None,
     };
     opts.recorder = recording.as_ref().map(Recording::recorder);
     let result = run_recorded(settings, opts, format, rig);
-    if let (Some(recording), Some(path)) = (recording, &outputs.record) {
+    if let (Some(recording), Some(path)) = (recording, &outputs.record.record) {
         match recording.finish() {
             Ok((written, 0)) => eprintln!("recorded {written} messages to {}", path.display()),
             Ok((written, dropped)) => eprintln!(

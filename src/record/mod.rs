@@ -9,6 +9,7 @@
 //! | `/commands` | every tick's command per robot |
 //! | `/safety` | a robot entering a stop state (reason) or driving again |
 //! | `/links` | a hardware link's status, when it changes |
+//! | `/camera/image` | with `--record-frames`: every frame, JPEG (`foxglove.CompressedImage`) |
 //!
 //! Log times are the session's time (capture time of frames, tick times) in
 //! nanoseconds. The session hands entries to a writer thread over a bounded
@@ -19,6 +20,7 @@
 //! read back. A session that ends normally finishes the file with its
 //! summary and footer.
 
+mod image;
 pub mod read;
 pub mod report;
 mod schemas;
@@ -86,6 +88,8 @@ pub enum Topic {
     Safety,
     /// `/links`.
     Links,
+    /// `/camera/image` (only when frames are recorded).
+    Frames,
 }
 
 impl Topic {
@@ -108,6 +112,7 @@ impl Topic {
             Topic::Commands => "/commands",
             Topic::Safety => "/safety",
             Topic::Links => "/links",
+            Topic::Frames => image::TOPIC,
         }
     }
 }
@@ -223,7 +228,13 @@ pub struct LinkMsg {
 struct Entry {
     topic: Topic,
     t: Duration,
-    json: Vec<u8>,
+    payload: Payload,
+}
+
+/// What an entry carries: a message ready to write, or a frame to compress first.
+enum Payload {
+    Json(Vec<u8>),
+    Image(opencv::core::Mat),
 }
 
 /// A handle the session records through (cheap to clone).
@@ -232,6 +243,8 @@ pub struct Recorder {
     tx: mpsc::SyncSender<Entry>,
     dropped: Arc<AtomicU64>,
     names: Arc<Vec<String>>,
+    /// Frames waiting for the writer, when frames are recorded.
+    frames: Option<image::InFlight>,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -251,8 +264,9 @@ pub struct Recording {
 const QUEUE: usize = 4096;
 
 impl Recording {
-    /// Create `path` and start writing; `robots` names the robots in order.
-    pub fn create(path: &Path, robots: &[String]) -> Result<Self, RecordError> {
+    /// Create `path` and start writing; `robots` names the robots in order,
+    /// and `frames` adds the camera's frames (JPEG) to the recording.
+    pub fn create(path: &Path, robots: &[String], frames: bool) -> Result<Self, RecordError> {
         let file = File::create(path).map_err(|source| RecordError::Create {
             path: path.to_path_buf(),
             source,
@@ -267,7 +281,8 @@ impl Recording {
             .create(BufWriter::new(file))
             .map_err(mcap_err)?;
         let mut ids = BTreeMap::new();
-        for topic in Topic::ALL {
+        let extra = frames.then_some(Topic::Frames);
+        for topic in Topic::ALL.into_iter().chain(extra) {
             let (name, schema) = schemas::schema(topic);
             let schema_id = writer
                 .add_schema(name, "jsonschema", schema.as_bytes())
@@ -280,6 +295,8 @@ impl Recording {
         writer.flush().map_err(mcap_err)?;
         let (tx, rx) = mpsc::sync_channel::<Entry>(QUEUE);
         let file_path = path.to_path_buf();
+        let in_flight = frames.then(image::InFlight::default);
+        let writer_in_flight = in_flight.clone();
         let thread = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
@@ -294,6 +311,22 @@ impl Recording {
                     // Write everything queued, then flush: the file is
                     // readable up to here if the process dies.
                     while let Some(e) = next {
+                        next = rx.try_recv().ok();
+                        let json = match e.payload {
+                            Payload::Json(json) => json,
+                            Payload::Image(mat) => {
+                                if let Some(f) = &writer_in_flight {
+                                    f.give();
+                                }
+                                match image::message(e.t, &mat) {
+                                    Ok(json) => json,
+                                    Err(error) => {
+                                        tracing::warn!(%error, "frame not recorded");
+                                        continue;
+                                    }
+                                }
+                            }
+                        };
                         sequence = sequence.wrapping_add(1);
                         let ns = e.t.as_nanos() as u64;
                         let header = mcap::records::MessageHeader {
@@ -302,9 +335,8 @@ impl Recording {
                             log_time: ns,
                             publish_time: ns,
                         };
-                        writer.write_to_known_channel(&header, &e.json).map_err(err)?;
+                        writer.write_to_known_channel(&header, &json).map_err(err)?;
                         written += 1;
-                        next = rx.try_recv().ok();
                     }
                     writer.flush().map_err(err)?;
                 }
@@ -317,6 +349,7 @@ impl Recording {
                 tx,
                 dropped: Arc::new(AtomicU64::new(0)),
                 names: Arc::new(robots.to_vec()),
+                frames: in_flight,
             },
             thread,
             path: path.to_path_buf(),
@@ -350,7 +383,42 @@ fn secs(t: Duration) -> f64 {
 impl Recorder {
     fn send<T: Serialize>(&self, topic: Topic, t: Duration, msg: &T) {
         let Ok(json) = serde_json::to_vec(msg) else { return };
-        if self.tx.try_send(Entry { topic, t, json }).is_err() {
+        let payload = Payload::Json(json);
+        if self.tx.try_send(Entry { topic, t, payload }).is_err() {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Whether frames are recorded.
+    pub fn wants_frames(&self) -> bool {
+        self.frames.is_some()
+    }
+
+    /// The camera's frame at `t` (copied; compressed on the writer thread).
+    /// Dropped and counted when the writer has too many frames waiting.
+    pub fn frame_image(&self, t: Duration, image: &opencv::core::Mat) {
+        let Some(in_flight) = &self.frames else { return };
+        if !image::recordable(image) {
+            return;
+        }
+        if !in_flight.take() {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+            return;
+        }
+        let copy = match opencv::prelude::MatTraitConst::try_clone(image) {
+            Ok(m) => m,
+            Err(_) => {
+                in_flight.give();
+                return;
+            }
+        };
+        let entry = Entry {
+            topic: Topic::Frames,
+            t,
+            payload: Payload::Image(copy),
+        };
+        if self.tx.try_send(entry).is_err() {
+            in_flight.give();
             self.dropped.fetch_add(1, Ordering::Relaxed);
         }
     }

@@ -6,6 +6,7 @@ use super::Topic;
 /// `(schema name, JSON schema)` of a topic's messages.
 pub fn schema(topic: Topic) -> (&'static str, &'static str) {
     match topic {
+        Topic::Frames => (super::image::SCHEMA_NAME, super::image::SCHEMA),
         Topic::Config => (
             "swarmrig.Config",
             r#"{"type":"object","properties":{"path":{"type":"string"},"toml":{"type":"string"}},"required":["path","toml"]}"#,

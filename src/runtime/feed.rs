@@ -90,6 +90,7 @@ pub(super) fn start_vision(
     speed: Speed,
     rig: Option<&crate::rig::VirtualRig>,
     dropped: Arc<AtomicU64>,
+    recorder: Option<crate::record::Recorder>,
 ) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
     let calib_path: PathBuf = settings.camera.calibration.clone().ok_or(RuntimeError::NoCalibration)?;
     let calib = Calibration::load(&calib_path)?;
@@ -122,9 +123,18 @@ pub(super) fn start_vision(
     };
     let (tx, rx) = mpsc::channel(2);
     let settings = settings.clone();
+    let frames = recorder.filter(|r| r.wants_frames());
     let thread = std::thread::Builder::new()
         .name("vision".into())
-        .spawn(move || vision_thread(settings, calib, calib_path, source, tx, pacing, dropped))
+        .spawn(move || {
+            let out = Outlet {
+                tx,
+                pacing,
+                dropped,
+                frames,
+            };
+            vision_thread(settings, calib, calib_path, source, out)
+        })
         .map_err(RuntimeError::Thread)?;
     Ok((
         Started {
@@ -136,15 +146,23 @@ pub(super) fn start_vision(
     ))
 }
 
-fn vision_thread(
-    settings: Settings,
-    calib: Calibration,
-    calib_path: PathBuf,
-    mut source: FrameSource,
+/// Where the vision thread's frames go, and how it keeps time.
+struct Outlet {
     tx: mpsc::Sender<VisionMsg>,
     pacing: Pacing,
+    /// Frames dropped (behind real time, or not taken by a busy control task).
     dropped: Arc<AtomicU64>,
-) {
+    /// The recording, when it takes the camera's frames.
+    frames: Option<crate::record::Recorder>,
+}
+
+fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mut source: FrameSource, out: Outlet) {
+    let Outlet {
+        tx,
+        pacing,
+        dropped,
+        frames,
+    } = out;
     let frame_period = Duration::from_secs_f64(1.0 / source.fps().max(1e-3));
     let (cw, ch) = (calib.image_width, calib.image_height);
     let mut vision = match Vision::new(&settings, calib, &calib_path) {
@@ -177,6 +195,9 @@ fn vision_thread(
                 tracing::debug!(frame = frame.index, "behind real time; frame dropped");
                 continue;
             }
+        }
+        if let Some(rec) = &frames {
+            rec.frame_image(frame.t, &frame.image);
         }
         let read_at = Instant::now();
         let size = frame

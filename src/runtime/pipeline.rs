@@ -191,7 +191,13 @@ pub async fn run_session(
     let dropped = Arc::new(AtomicU64::new(0));
     let (started, mut rx) = match &opts.log {
         Some(log) => start_log(&log.desc, log.frames.clone(), opts.speed)?,
-        None => start_vision(settings, opts.speed, opts.rig.as_deref(), dropped.clone())?,
+        None => start_vision(
+            settings,
+            opts.speed,
+            opts.rig.as_deref(),
+            dropped.clone(),
+            opts.recorder.clone(),
+        )?,
     };
     let wall_start = started.epoch;
     let mut control = ControlLoop::new(settings);

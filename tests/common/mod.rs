@@ -101,3 +101,56 @@ pub fn calibrate_floor(reference: &str, intrinsics: Option<&Path>, out: &Path) -
     let refs: Vec<&str> = args.iter().map(String::as_str).collect();
     swarmrig(&refs)
 }
+
+/// Messages per topic, each parsed as JSON; `complete` says whether the
+/// file read to its end without error.
+pub fn read_mcap(bytes: &[u8], ignore_end: bool) -> (std::collections::BTreeMap<String, Vec<serde_json::Value>>, bool) {
+    let stream = if ignore_end {
+        mcap::MessageStream::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into())
+    } else {
+        mcap::MessageStream::new(bytes)
+    }
+    .expect("an MCAP file");
+    let mut topics: std::collections::BTreeMap<String, Vec<serde_json::Value>> = std::collections::BTreeMap::new();
+    let mut complete = true;
+    for m in stream {
+        match m {
+            Ok(m) => {
+                assert_eq!(m.channel.message_encoding, "json");
+                let schema = m.channel.schema.as_ref().expect("every channel has a schema");
+                assert_eq!(schema.encoding, "jsonschema");
+                let v: serde_json::Value = serde_json::from_slice(&m.data).expect("JSON message");
+                topics.entry(m.channel.topic.clone()).or_default().push(v);
+            }
+            Err(_) => {
+                complete = false;
+                break;
+            }
+        }
+    }
+    (topics, complete)
+}
+
+/// Standard base64 (with or without padding) to bytes.
+pub fn base64_decode(s: &str) -> Vec<u8> {
+    let value = |c: u8| match c {
+        b'A'..=b'Z' => c - b'A',
+        b'a'..=b'z' => c - b'a' + 26,
+        b'0'..=b'9' => c - b'0' + 52,
+        b'+' => 62,
+        b'/' => 63,
+        _ => panic!("not base64: {c}"),
+    };
+    let bytes: Vec<u8> = s.bytes().filter(|&c| c != b'=').collect();
+    let mut out = Vec::with_capacity(bytes.len() * 3 / 4);
+    for chunk in bytes.chunks(4) {
+        let n = chunk
+            .iter()
+            .enumerate()
+            .fold(0u32, |acc, (i, &c)| acc | (value(c) as u32) << (18 - 6 * i));
+        for i in 0..chunk.len() - 1 {
+            out.push((n >> (16 - 8 * i)) as u8);
+        }
+    }
+    out
+}
