@@ -272,3 +272,68 @@ fn the_page_shows_every_robot_moves_goals_and_e_stops_the_robots() {
         "drove after the e-stop"
     );
 }
+
+/// `POST path` with a JSON body to `url` (`http://host:port/`): status code and body.
+fn post(url: &str, path: &str, body: &str) -> (u16, String) {
+    use std::io::Write;
+    let host = url.trim_start_matches("http://").trim_end_matches('/');
+    let mut s = TcpStream::connect(host).unwrap();
+    write!(
+        s,
+        "POST {path} HTTP/1.1\r\nHost: {host}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    )
+    .unwrap();
+    let mut reply = String::new();
+    s.read_to_string(&mut reply).unwrap();
+    let code = reply.split_whitespace().nth(1).unwrap().parse().unwrap();
+    let body = reply.split("\r\n\r\n").nth(1).unwrap_or_default().to_string();
+    (code, body)
+}
+
+#[test]
+fn pause_holds_every_robot_and_resume_lets_them_go_again() {
+    let (mut replay, url, stdout) = start_replay();
+    std::thread::sleep(Duration::from_millis(1500));
+    assert_eq!(post(&url, "/api/control", r#"{"op":"pause"}"#).0, 200);
+    std::thread::sleep(Duration::from_millis(1500));
+    assert_eq!(post(&url, "/api/control", r#"{"op":"resume"}"#).0, 200);
+    std::thread::sleep(Duration::from_millis(1500));
+    // Refused controls say why, and change nothing.
+    let (code, body) = post(&url, "/api/control", r#"{"op":"goal","team":0,"x":5,"y":0.5}"#);
+    assert_eq!(code, 400);
+    assert!(body.contains("outside the arena"), "{body}");
+    let (code, _) = post(&url, "/api/control", r#"{"op":"fly"}"#);
+    assert!(code >= 400, "{code}");
+    // SAFETY: kill(2) on our own child's pid.
+    assert_eq!(unsafe { libc::kill(replay.id() as i32, libc::SIGINT) }, 0);
+    assert_eq!(replay.wait().unwrap().code(), Some(0));
+    let out = stdout.recv_timeout(Duration::from_secs(10)).unwrap();
+    let lines: Vec<&str> = out.lines().filter(|l| l.contains("robot=")).collect();
+    let first = lines
+        .iter()
+        .position(|l| l.contains("reason=paused"))
+        .expect("a pause in the dry-run output");
+    assert!(lines[first..first + 12].iter().all(|l| l.contains("reason=paused")));
+    let last = lines.iter().rposition(|l| l.contains("reason=paused")).unwrap();
+    assert!(last > first + 12, "held over several ticks");
+    // Resumed: robots that were not at their goal drive again.
+    assert!(lines[last..].iter().any(|l| l.contains(" v=")), "drove after resume");
+}
+
+#[test]
+fn a_port_in_use_is_refused_before_any_robot_is_commanded() {
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = taken.local_addr().unwrap().port().to_string();
+    let out = common::demo_replay("fixtures/default", "max")
+        .env("SWARMRIG_VIEW_PORT", &port)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = common::stderr(&out);
+    assert!(
+        err.contains(&format!("127.0.0.1:{port}")) && err.contains("view.port"),
+        "{err}"
+    );
+    assert!(!common::stdout(&out).contains("robot="), "no robot was commanded");
+}
