@@ -157,9 +157,41 @@ impl Drop for Browser {
     }
 }
 
+/// A replay's stdout, line by line.
+struct Lines(mpsc::Receiver<String>);
+
+impl Lines {
+    /// Read until a line satisfies `pred` (within `within`); every line read.
+    fn until(&self, within: Duration, pred: impl Fn(&str) -> bool) -> Vec<String> {
+        let until = Instant::now() + within;
+        let mut seen = Vec::new();
+        loop {
+            let left = until.saturating_duration_since(Instant::now());
+            match self.0.recv_timeout(left) {
+                Ok(line) => {
+                    let done = pred(&line);
+                    seen.push(line);
+                    if done {
+                        return seen;
+                    }
+                }
+                Err(e) => panic!(
+                    "no such line ({e:?}); last lines: {:?}",
+                    &seen[seen.len().saturating_sub(5)..]
+                ),
+            }
+        }
+    }
+
+    /// Every line left, once the process has ended.
+    fn rest(&self) -> Vec<String> {
+        self.0.iter().collect()
+    }
+}
+
 /// A slow dry-run replay of the default fixture with its live view on a
-/// free port: the child, the page's address, and its stdout collected.
-fn start_replay() -> (Child, String, mpsc::Receiver<String>) {
+/// free port: the child, the page's address, and its stdout.
+fn start_replay() -> (Child, String, Lines) {
     let mut child = common::demo_replay("fixtures/default", "0.1")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -174,17 +206,19 @@ fn start_replay() -> (Child, String, mpsc::Receiver<String>) {
             }
         }
     });
-    let mut out = child.stdout.take().unwrap();
+    let out = BufReader::new(child.stdout.take().unwrap());
     let (out_tx, out_rx) = mpsc::channel();
     std::thread::spawn(move || {
-        let mut all = String::new();
-        let _ = out.read_to_string(&mut all);
-        let _ = out_tx.send(all);
+        for line in out.lines().map_while(Result::ok) {
+            if out_tx.send(line).is_err() {
+                return;
+            }
+        }
     });
     let url = url_rx
         .recv_timeout(Duration::from_secs(30))
         .expect("swarmrig printed no live view address");
-    (child, url, out_rx)
+    (child, url, Lines(out_rx))
 }
 
 #[test]
@@ -254,8 +288,12 @@ fn the_page_shows_every_robot_moves_goals_and_e_stops_the_robots() {
     assert_eq!(unsafe { libc::kill(replay.id() as i32, libc::SIGINT) }, 0);
     let status = replay.wait().unwrap();
     assert_eq!(status.code(), Some(0));
-    let out = stdout.recv_timeout(Duration::from_secs(10)).unwrap();
-    let lines: Vec<&str> = out.lines().filter(|l| l.contains("robot=")).collect();
+    let all = stdout.rest();
+    let lines: Vec<&str> = all
+        .iter()
+        .map(String::as_str)
+        .filter(|l| l.contains("robot="))
+        .collect();
     let first = lines
         .iter()
         .position(|l| l.contains("reason=e-stop"))
@@ -294,11 +332,23 @@ fn post(url: &str, path: &str, body: &str) -> (u16, String) {
 #[test]
 fn pause_holds_every_robot_and_resume_lets_them_go_again() {
     let (mut replay, url, stdout) = start_replay();
-    std::thread::sleep(Duration::from_millis(1500));
+    let within = Duration::from_secs(30);
+    stdout.until(within, |l| l.contains(" v="));
     assert_eq!(post(&url, "/api/control", r#"{"op":"pause"}"#).0, 200);
-    std::thread::sleep(Duration::from_millis(1500));
+    // Every robot stopped at once, then held over the next ticks.
+    let mut seen = stdout.until(within, |l| l.contains("reason=paused"));
+    let from = seen.len() - 1;
+    let count = std::cell::Cell::new(1);
+    seen.extend(stdout.until(within, |l| {
+        count.set(count.get() + usize::from(l.contains("reason=paused")));
+        count.get() >= 36
+    }));
+    let held = &seen[from..];
+    assert!(held[..12].iter().all(|l| l.contains("reason=paused")), "{held:?}");
+    assert!(!held.iter().any(|l| l.contains(" v=")), "drove while paused: {held:?}");
     assert_eq!(post(&url, "/api/control", r#"{"op":"resume"}"#).0, 200);
-    std::thread::sleep(Duration::from_millis(1500));
+    // Resumed: the robots drive again.
+    stdout.until(within, |l| l.contains(" v="));
     // Refused controls say why, and change nothing.
     let (code, body) = post(&url, "/api/control", r#"{"op":"goal","team":0,"x":5,"y":0.5}"#);
     assert_eq!(code, 400);
@@ -308,17 +358,6 @@ fn pause_holds_every_robot_and_resume_lets_them_go_again() {
     // SAFETY: kill(2) on our own child's pid.
     assert_eq!(unsafe { libc::kill(replay.id() as i32, libc::SIGINT) }, 0);
     assert_eq!(replay.wait().unwrap().code(), Some(0));
-    let out = stdout.recv_timeout(Duration::from_secs(10)).unwrap();
-    let lines: Vec<&str> = out.lines().filter(|l| l.contains("robot=")).collect();
-    let first = lines
-        .iter()
-        .position(|l| l.contains("reason=paused"))
-        .expect("a pause in the dry-run output");
-    assert!(lines[first..first + 12].iter().all(|l| l.contains("reason=paused")));
-    let last = lines.iter().rposition(|l| l.contains("reason=paused")).unwrap();
-    assert!(last > first + 12, "held over several ticks");
-    // Resumed: robots that were not at their goal drive again.
-    assert!(lines[last..].iter().any(|l| l.contains(" v=")), "drove after resume");
 }
 
 #[test]
