@@ -72,6 +72,13 @@ fn two_teams_of_six_swap_sides_under_vgvo_on_the_rendered_closed_loop() {
     let dropped = summary["frames_dropped"].as_u64().expect("dropped");
     assert!(frames > 300, "{summary}");
     assert!(dropped * 5 < frames, "the renderer kept up in real time: {summary}");
+    // Camera and controller run at the same rate: (nearly) every frame
+    // drives its own tick at once, none waits a period for the timer.
+    let samples = summary["latency"]["count"].as_u64().expect("latency samples");
+    assert!(
+        samples * 10 >= frames * 9,
+        "{samples} frame-driven ticks of {frames} frames: {summary}"
+    );
     for (name, r) in summary["robots"].as_object().expect("robots") {
         let seen = r["frames_seen"].as_u64().expect("seen");
         assert!(

@@ -181,6 +181,13 @@ async fn send_all(links: &mut [Box<dyn Link>], books: &mut Books, t: Duration, c
     }
 }
 
+/// How far before a tick's due time a frame still counts as that tick's.
+/// Capture times (index / fps) and tick times (a sum of periods) are
+/// rounded separately, so at equal rates a frame can be due a few
+/// nanoseconds "early"; without slack its tick would wait a whole period
+/// for the timer and run on a frame-old world.
+const TICK_SLACK: Duration = Duration::from_micros(500);
+
 /// Run a session over the configured source until its end, a shutdown, or a fatal error.
 pub async fn run_session(
     settings: &Settings,
@@ -295,7 +302,7 @@ pub async fn run_session(
                     }
                 }
                 // A gap in the footage: the ticks it skipped, on the old tracks.
-                while next_tick + period <= out.t {
+                while next_tick + period + TICK_SLACK <= out.t {
                     tick_and_send(&mut control, links, &mut books, next_tick, &tracks, last_frame).await;
                     next_tick += period;
                 }
@@ -321,7 +328,7 @@ pub async fn run_session(
                         break;
                     }
                 }
-                if out.t >= next_tick {
+                if out.t + TICK_SLACK >= next_tick {
                     let started = Instant::now();
                     tick_and_send(&mut control, links, &mut books, out.t, &tracks, last_frame).await;
                     // From the decoded frame to the hand-off of its commands.
