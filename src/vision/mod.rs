@@ -6,6 +6,7 @@
 
 pub mod detect;
 pub mod floor_calib;
+pub mod fuse;
 pub mod localize;
 pub mod mosaic;
 pub mod roi;
