@@ -48,7 +48,8 @@ pub fn run(cmd: Command) -> Result<()> {
         Command::Render { scenario, out, preview } => {
             let s = Scenario::load(&scenario)?;
             let started = std::time::Instant::now();
-            let bar = super::progress_bar(s.frame_count(), format!("rendering {} (frames)", s.name));
+            let views = s.views.len().max(1) as u64;
+            let bar = super::progress_bar(s.frame_count() * views, format!("rendering {} (frames)", s.name));
             let report = fixture::render_to_dir_with(&s, &out, preview, &|done, _| bar.set_position(done))?;
             bar.finish_and_clear();
             tracing::info!(
