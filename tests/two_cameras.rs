@@ -30,7 +30,7 @@ fn view_frames(dir: &std::path::Path, camera: usize) -> Vec<CameraFrame> {
     let settings = config::load(&common::path("configs/demo.toml"), &Overrides::default()).unwrap();
     let cal_path = dir.join("camera.toml");
     let calib = Calibration::load(&cal_path).unwrap();
-    let k = calib.intrinsics.clone().unwrap();
+    let k = calib.intrinsics.unwrap();
     let half_diagonal = 0.5 * (calib.image_width as f64).hypot(calib.image_height as f64);
     let robot_tags: Vec<u32> = settings.robots.iter().map(|r| r.tag).collect();
     let mut vision = Vision::new(&settings, calib, &cal_path).unwrap();
