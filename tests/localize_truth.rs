@@ -15,11 +15,6 @@ use swarmrig::frames::FrameSource;
 use swarmrig::geometry::wrap_angle;
 use swarmrig::vision::Vision;
 
-fn percentile(v: &mut [f64], q: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
-}
-
 /// The accuracy figures of one localisation run.
 #[derive(Debug)]
 struct Figures {
@@ -87,9 +82,9 @@ fn check_accuracy_in(
         }
     }
     let localised = visible_seen as f64 / visible as f64;
-    let median = percentile(&mut pos_mm, 0.5);
-    let p95 = percentile(&mut pos_mm, 0.95);
-    let head = percentile(&mut head_deg, 0.5);
+    let median = common::percentile(&mut pos_mm, 0.5);
+    let p95 = common::percentile(&mut pos_mm, 0.95);
+    let head = common::percentile(&mut head_deg, 0.5);
     eprintln!("localised {localised:.3}, median {median:.2} mm, p95 {p95:.2} mm, heading median {head:.2} deg");
     assert!(localised >= 0.98, "{localised}");
     assert!(median <= 3.0, "median {median} mm");

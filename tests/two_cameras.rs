@@ -19,11 +19,6 @@ use swarmrig::geometry::wrap_angle;
 use swarmrig::vision::fuse::{CameraFrame, Fusion, FusionSettings, Sighting};
 use swarmrig::vision::Vision;
 
-fn percentile(v: &mut [f64], q: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
-}
-
 /// Every frame of one view as the camera node would send it: the robot
 /// markers it localised, each with its place in the image.
 fn view_frames(dir: &std::path::Path, camera: usize) -> Vec<CameraFrame> {
@@ -116,9 +111,9 @@ fn two_overlapping_cameras_fuse_into_one_floor_frame_without_seams() {
             last.insert(tag, ([m.pose.x, m.pose.y], [row.x, row.y]));
         }
     }
-    let median = percentile(&mut pos_mm, 0.5);
-    let p95 = percentile(&mut pos_mm, 0.95);
-    let head = percentile(&mut head_deg, 0.5);
+    let median = common::percentile(&mut pos_mm, 0.5);
+    let p95 = common::percentile(&mut pos_mm, 0.95);
+    let head = common::percentile(&mut head_deg, 0.5);
     eprintln!(
         "fused: median {median:.2} mm, p95 {p95:.2} mm, heading median {head:.2} deg, worst jump {:.2} mm, {both} robot-frames in the overlap",
         worst_jump * 1000.0

@@ -154,3 +154,9 @@ pub fn base64_decode(s: &str) -> Vec<u8> {
     }
     out
 }
+
+/// The `q` quantile of `v` by nearest rank (sorts `v`).
+pub fn percentile(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
+}
