@@ -23,6 +23,7 @@ pub mod fixture;
 pub mod frames;
 pub mod geometry;
 pub mod link;
+pub mod nodes;
 pub mod record;
 pub mod rig;
 pub mod runtime;

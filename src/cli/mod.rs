@@ -5,6 +5,7 @@
 //! prints the chain with `{:#}`.
 
 mod calibrate;
+mod camera_node;
 mod check_config;
 mod detect;
 mod fixture;
@@ -38,6 +39,8 @@ pub enum Command {
     /// Calibrate the camera against the floor.
     #[command(subcommand)]
     Calibrate(calibrate::Command),
+    /// Capture, detect and localise one of `[[cameras]]`, publishing its poses to the server.
+    CameraNode(camera_node::Args),
     /// Validate a lab config and print a summary.
     CheckConfig(check_config::Args),
     /// Detect AprilTags in images or videos.
@@ -94,6 +97,7 @@ pub(crate) fn progress_bar(len: u64, msg: String) -> indicatif::ProgressBar {
 pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Calibrate(c) => calibrate::run(c),
+        Command::CameraNode(a) => camera_node::run(a),
         Command::CheckConfig(a) => check_config::run(a),
         Command::Detect(a) => detect::run(a),
         Command::Fixture(c) => fixture::run(c),

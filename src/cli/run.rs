@@ -37,6 +37,11 @@ pub struct Args {
     /// The live view.
     #[command(flatten)]
     pub view: session::ViewArgs,
+    /// With camera nodes (`[[cameras]]`): the session's time zero on the
+    /// lab clock, milliseconds since the UNIX epoch (default now); the same
+    /// value as the nodes' `--start-at` replays recorded footage in step.
+    #[arg(long, value_name = "UNIX_MS")]
+    pub start_at: Option<u64>,
     /// Summary format.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
@@ -58,6 +63,7 @@ pub fn run(args: Args) -> Result<()> {
             window: std::time::Duration::from_secs(5),
             force: args.force,
         }),
+        start_ns: args.start_at.map(|ms| ms * 1_000_000),
         ..Default::default()
     };
     let outputs = session::Outputs {

@@ -109,7 +109,13 @@ async fn start_view(
 ) -> Result<ViewServer> {
     let (tx, rx) = watch::channel(Arc::new(Snapshot::default()));
     let controller = ControlLoop::new(settings).controller_name();
-    let scene = Scene::new(settings, controller, &settings.camera.source.to_string(), v.rate_hz);
+    let source = if settings.cameras.is_empty() {
+        settings.camera.source.to_string()
+    } else {
+        let names: Vec<&str> = settings.cameras.iter().map(|c| c.name.as_str()).collect();
+        format!("camera nodes {}", names.join(", "))
+    };
+    let scene = Scene::new(settings, controller, &source, v.rate_hz);
     let server = view::serve(v.addr, scene, rx, controls.clone()).await.map_err(|e| {
         BadInput(format!(
             "{e} (view.port in {}): pick another port (0 for any free one), or pass --view-port or --no-view",

@@ -10,6 +10,7 @@ mod controller_params;
 mod error;
 mod raw;
 mod validate;
+mod validate_cameras;
 mod validate_robots;
 
 pub use controller_params::apply_table;
@@ -69,6 +70,46 @@ pub struct Settings {
     pub sim: crate::link::sim::SimParams,
     /// The live view; `None` when turned off.
     pub view: Option<ViewSettings>,
+    /// Cameras served by camera nodes (`[[cameras]]`); empty: the one
+    /// `[camera]` runs in the server's process.
+    pub cameras: Vec<NamedCamera>,
+    /// How camera nodes reach the server.
+    pub network: NetworkSettings,
+}
+
+/// One `[[cameras]]` entry, validated.
+#[derive(Debug, Clone)]
+pub struct NamedCamera {
+    /// Name, unique; part of its key expressions.
+    pub name: String,
+    /// Source, calibration and rate.
+    pub camera: CameraSettings,
+}
+
+/// `[network]`, validated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NetworkSettings {
+    /// The zenoh endpoint the server listens on and nodes connect to (`tcp/HOST:PORT`).
+    pub endpoint: String,
+    /// Let zenoh find peers by UDP multicast too (off: nothing leaves the
+    /// configured endpoint).
+    pub multicast_scouting: bool,
+}
+
+impl Settings {
+    /// This lab's key-expression prefix of camera `name`: `swarmrig/<lab>/camera/<name>`.
+    pub fn camera_key(&self, name: &str) -> String {
+        format!("swarmrig/{}/camera/{name}", self.lab)
+    }
+
+    /// The settings a camera node works with: `[camera]` replaced by the named camera.
+    pub fn for_camera(&self, name: &str) -> Option<Settings> {
+        let cam = self.cameras.iter().find(|c| c.name == name)?;
+        let mut one = self.clone();
+        one.camera = cam.camera.clone();
+        one.cameras.clear();
+        Some(one)
+    }
 }
 
 /// `[view]`, validated: where the live view is served.

@@ -33,6 +33,43 @@ pub struct RawConfig {
     pub sim: RawSim,
     #[serde(default)]
     pub view: RawView,
+    #[serde(default)]
+    pub cameras: Vec<RawNamedCamera>,
+    #[serde(default)]
+    pub network: RawNetwork,
+}
+
+/// `[[cameras]]`: one camera served by a camera node.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawNamedCamera {
+    pub name: String,
+    pub source: toml::Value,
+    pub calibration: String,
+    pub fps: Option<f64>,
+}
+
+/// `[network]`: how camera nodes reach the server (zenoh).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawNetwork {
+    #[serde(default = "default_endpoint")]
+    pub endpoint: String,
+    #[serde(default)]
+    pub multicast_scouting: bool,
+}
+
+impl Default for RawNetwork {
+    fn default() -> Self {
+        Self {
+            endpoint: default_endpoint(),
+            multicast_scouting: false,
+        }
+    }
+}
+
+fn default_endpoint() -> String {
+    "tcp/127.0.0.1:7447".into()
 }
 
 /// `[lab]`: naming only.

@@ -221,6 +221,7 @@ pub(super) fn validate(
     }
 
     let view = validate_view(&raw.view, overrides, &mut r);
+    let (cameras, network) = super::validate_cameras::validate_cameras(&raw, base, &raw.lab.name, &mut r);
 
     if !r.problems.is_empty() {
         return Err(r.problems);
@@ -239,6 +240,8 @@ pub(super) fn validate(
         safety,
         sim,
         view,
+        cameras,
+        network,
     })
 }
 
@@ -266,7 +269,7 @@ fn validate_view(v: &super::raw::RawView, overrides: &Overrides, r: &mut Report<
     })
 }
 
-fn resolve(base: &Path, p: &str) -> PathBuf {
+pub(super) fn resolve(base: &Path, p: &str) -> PathBuf {
     let p = Path::new(p);
     if p.is_absolute() {
         p.to_path_buf()

@@ -238,6 +238,54 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
     });
 }
 
+/// Receive the configured cameras' poses from their nodes and fuse them:
+/// the feed of a multi-camera session. Time zero is `start_ns` on the lab clock.
+pub(super) fn start_remote(
+    settings: &Settings,
+    start_ns: u64,
+) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
+    let mut cameras = crate::nodes::feed::RemoteCameras::open(settings, start_ns)?;
+    let now_ns = crate::nodes::unix_ns_now();
+    let now = tokio::time::Instant::now();
+    let epoch = if start_ns >= now_ns {
+        now + Duration::from_nanos(start_ns - now_ns)
+    } else {
+        now.checked_sub(Duration::from_nanos(now_ns - start_ns)).unwrap_or(now)
+    };
+    let desc = format!(
+        "camera nodes {} on {}",
+        settings.cameras.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", "),
+        settings.network.endpoint
+    );
+    let (tx, rx) = mpsc::channel(2);
+    let thread = std::thread::Builder::new()
+        .name("camera-nodes".into())
+        .spawn(move || loop {
+            match cameras.next(Duration::from_millis(50)) {
+                Ok(Some((out, latency))) => {
+                    if tx.blocking_send(VisionMsg::Frame(Box::new(out), latency)).is_err() {
+                        return;
+                    }
+                }
+                Ok(None) if tx.is_closed() => return,
+                Ok(None) => {}
+                Err(e) => {
+                    let _ = tx.blocking_send(VisionMsg::Failed(e.into()));
+                    return;
+                }
+            }
+        })
+        .map_err(RuntimeError::Thread)?;
+    Ok((
+        Started {
+            source: desc,
+            epoch,
+            thread,
+        },
+        rx,
+    ))
+}
+
 /// How long the end of a session waits for the vision thread to finish its frame.
 pub(super) const THREAD_GRACE: Duration = Duration::from_secs(3);
 

@@ -51,6 +51,9 @@ pub enum RuntimeError {
     /// Vision problems.
     #[error(transparent)]
     Vision(#[from] crate::vision::VisionError),
+    /// Camera nodes (zenoh) problems.
+    #[error(transparent)]
+    Nodes(#[from] crate::nodes::NodeError),
     /// A configured serial device does not exist.
     #[error("robot {robot}: serial device {} does not exist (is it bound with `rfcomm bind`, or plugged in?)", path.display())]
     MissingDevice {

@@ -25,7 +25,7 @@ use tokio::sync::watch;
 
 use super::books::Books;
 use super::control_loop::ControlLoop;
-use super::feed::{start_log, start_vision, wait_for_thread, VisionMsg, THREAD_GRACE};
+use super::feed::{start_log, start_remote, start_vision, wait_for_thread, VisionMsg, THREAD_GRACE};
 use super::operator::OperatorInputs;
 use super::shutdown::{Shutdown, ShutdownKind};
 use super::summary::Summary;
@@ -62,6 +62,9 @@ pub struct SessionOptions {
     pub recorder: Option<crate::record::Recorder>,
     /// Recorded tracks to run the controller on instead of a camera (`replay --log`).
     pub log: Option<TrackLog>,
+    /// With camera nodes: the session's time zero on the lab clock (UNIX
+    /// ns); default now.
+    pub start_ns: Option<u64>,
 }
 
 /// Recorded tracks: a description of the recording, and its frames (capture
@@ -127,6 +130,7 @@ impl Default for SessionOptions {
             rig: None,
             recorder: None,
             log: None,
+            start_ns: None,
         }
     }
 }
@@ -198,6 +202,9 @@ pub async fn run_session(
     let dropped = Arc::new(AtomicU64::new(0));
     let (started, mut rx) = match &opts.log {
         Some(log) => start_log(&log.desc, log.frames.clone(), opts.speed)?,
+        None if !settings.cameras.is_empty() => {
+            start_remote(settings, opts.start_ns.unwrap_or_else(crate::nodes::unix_ns_now))?
+        }
         None => start_vision(
             settings,
             opts.speed,

@@ -141,6 +141,14 @@ impl Fusion {
         }
     }
 
+    /// Note that camera `camera` is alive at `now` (a health message)
+    /// without a new frame.
+    pub fn heard(&mut self, camera: usize, now: Duration) {
+        if let Some(cam) = self.cameras.get_mut(camera) {
+            cam.heard = Some(now);
+        }
+    }
+
     /// Whether camera `i` is up.
     pub fn is_up(&self, i: usize) -> bool {
         self.cameras.get(i).is_some_and(|c| c.up)

@@ -1,0 +1,76 @@
+//! `swarmrig camera-node --config FILE --camera NAME [--start-at UNIX_MS]`:
+//! one camera of `[[cameras]]` captured, detected and localised here, its
+//! floor poses published over zenoh to the server (`swarmrig run`).
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use anyhow::Result;
+
+use super::BadInput;
+use crate::config::{self, Overrides};
+use crate::nodes::node::{self, NodeOptions};
+use crate::nodes::NodeError;
+
+/// Arguments.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The lab config (the same file the server reads).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Which of its `[[cameras]]`.
+    #[arg(long)]
+    pub camera: String,
+    /// Recorded footage: its time zero on the lab clock, milliseconds since
+    /// the UNIX epoch (default now). Give several nodes, and `run`, the same
+    /// value to replay their footage in step.
+    #[arg(long, value_name = "UNIX_MS")]
+    pub start_at: Option<u64>,
+}
+
+/// Run.
+pub fn run(args: Args) -> Result<()> {
+    let settings = config::load(&args.config, &Overrides::default())?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [libc::SIGINT, libc::SIGTERM] {
+        let stop = stop.clone();
+        // SAFETY: the handler only stores to an atomic flag.
+        let _ = unsafe { signal_hook(sig, stop) };
+    }
+    let opts = NodeOptions {
+        start_ns: args
+            .start_at
+            .map(|ms| ms * 1_000_000)
+            .unwrap_or_else(crate::nodes::unix_ns_now),
+        stop,
+    };
+    match node::run(&settings, &args.camera, &opts) {
+        Ok(report) => {
+            eprintln!(
+                "camera {}: {} frames published, {} dropped",
+                args.camera, report.frames, report.dropped
+            );
+            Ok(())
+        }
+        Err(e @ NodeError::UnknownCamera { .. }) => Err(BadInput(e.to_string()).into()),
+        Err(e) => Err(e.into()),
+    }
+}
+
+static STOP: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
+
+extern "C" fn on_signal(_: libc::c_int) {
+    if let Some(stop) = STOP.get() {
+        stop.store(true, Ordering::Relaxed);
+    }
+}
+
+/// Set the stop flag on `sig`.
+///
+/// # Safety
+/// Installs a process-wide signal handler.
+unsafe fn signal_hook(sig: libc::c_int, stop: Arc<AtomicBool>) -> libc::sighandler_t {
+    let _ = STOP.set(stop);
+    libc::signal(sig, on_signal as *const () as libc::sighandler_t)
+}

@@ -1,0 +1,75 @@
+//! Validation of `[[cameras]]` (cameras served by camera nodes) and
+//! `[network]` (the zenoh endpoint they reach the server on).
+
+use std::path::Path;
+
+use super::raw::RawConfig;
+use super::validate::{resolve, Report};
+use super::*;
+
+/// Characters a lab or camera name may use: they become key-expression chunks.
+fn key_safe(s: &str) -> bool {
+    !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+}
+
+pub(super) fn validate_cameras(
+    raw: &RawConfig,
+    base: &Path,
+    lab: &str,
+    r: &mut Report<'_, '_>,
+) -> (Vec<NamedCamera>, NetworkSettings) {
+    let mut cameras: Vec<NamedCamera> = Vec::new();
+    for (i, c) in raw.cameras.iter().enumerate() {
+        let at = |f: &str| format!("cameras[{i}].{f}");
+        if !key_safe(&c.name) {
+            r.add(
+                &at("name"),
+                format!("`{}`: use letters, digits, `-` or `_` (it is part of the camera's key expressions)", c.name),
+            );
+        }
+        if cameras.iter().any(|o| o.name == c.name) {
+            r.add(&at("name"), format!("camera `{}` is defined twice", c.name));
+        }
+        let source = classify_source(&c.source, base).unwrap_or_else(|e| {
+            r.add(&at("source"), e);
+            CameraSource::Device(0)
+        });
+        if let Some(fps) = c.fps {
+            r.positive(&at("fps"), fps);
+        }
+        cameras.push(NamedCamera {
+            name: c.name.clone(),
+            camera: CameraSettings {
+                source,
+                calibration: Some(resolve(base, &c.calibration)),
+                size: None,
+                fps: c.fps.or(raw.camera.fps),
+            },
+        });
+    }
+    if !cameras.is_empty() && !key_safe(lab) {
+        r.add(
+            "lab.name",
+            format!("`{lab}`: with [[cameras]] use letters, digits, `-` or `_` (it is part of the key expressions)"),
+        );
+    }
+    let n = &raw.network;
+    let ok = n
+        .endpoint
+        .strip_prefix("tcp/")
+        .and_then(|hp| hp.rsplit_once(':'))
+        .is_some_and(|(host, port)| !host.is_empty() && port.parse::<u16>().is_ok_and(|p| p > 0));
+    if !ok {
+        r.add(
+            "network.endpoint",
+            format!("expected `tcp/HOST:PORT` such as tcp/127.0.0.1:7447, got `{}`", n.endpoint),
+        );
+    }
+    (
+        cameras,
+        NetworkSettings {
+            endpoint: n.endpoint.clone(),
+            multicast_scouting: n.multicast_scouting,
+        },
+    )
+}

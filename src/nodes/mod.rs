@@ -1,0 +1,101 @@
+//! Camera nodes over zenoh: cameras on other computers (or other
+//! processes) that capture, detect and localise, and publish the floor poses
+//! they saw; the server subscribes to every configured camera and fuses
+//! them ([`crate::vision::fuse`]) into the one set of tracks the control
+//! loop runs on.
+//!
+//! Key expressions, per camera (`<lab>` is `lab.name`, `<name>` the camera's):
+//!
+//! | key | what | when |
+//! |---|---|---|
+//! | `swarmrig/<lab>/camera/<name>/poses` | [`msg::PosesMsg`] (JSON) | every frame, even with nothing seen |
+//! | `swarmrig/<lab>/camera/<name>/health` | [`msg::HealthMsg`] (JSON) | every 100 ms |
+//!
+//! Capture times are nanoseconds on the lab's clock (UNIX time: the
+//! computers' clocks must agree, as with NTP or PTP). The server notices a
+//! camera that has published nothing for 500 ms and leaves it out; robots
+//! only it saw then go lost.
+//!
+//! Networking is zenoh in peer mode over TCP only: the server listens on
+//! `network.endpoint`, nodes connect to it, and multicast scouting is off
+//! unless `network.multicast_scouting` turns it on.
+
+pub mod feed;
+pub mod msg;
+pub mod node;
+
+use crate::config::NetworkSettings;
+
+/// Camera-node errors.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeError {
+    /// zenoh failed (configuration, session, publisher or subscriber).
+    #[error("zenoh: {what}: {message}")]
+    Zenoh {
+        /// What was being done.
+        what: &'static str,
+        /// zenoh's message.
+        message: String,
+    },
+    /// The config has no camera of that name.
+    #[error("no camera `{name}` in [[cameras]] (configured: {known})")]
+    UnknownCamera {
+        /// Asked for.
+        name: String,
+        /// Those configured.
+        known: String,
+    },
+    /// Frames, calibration or vision failed.
+    #[error(transparent)]
+    Vision(#[from] crate::vision::VisionError),
+    /// The frame source failed.
+    #[error(transparent)]
+    Frames(#[from] crate::frames::FrameError),
+    /// The calibration could not be read.
+    #[error(transparent)]
+    Camera(#[from] crate::camera::CameraError),
+}
+
+/// Wrap a zenoh error with what was being done.
+pub(crate) fn zerr(what: &'static str) -> impl FnOnce(zenoh::Error) -> NodeError {
+    move |e| NodeError::Zenoh {
+        what,
+        message: e.to_string(),
+    }
+}
+
+/// Which end of the link a process is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// The server: listens on the endpoint.
+    Server,
+    /// A camera node: connects to it.
+    Node,
+}
+
+/// The zenoh configuration of one end: peer mode, TCP, the configured
+/// endpoint, multicast scouting only when asked for.
+pub fn zenoh_config(net: &NetworkSettings, role: Role) -> Result<zenoh::Config, NodeError> {
+    let mut c = zenoh::Config::default();
+    let endpoint = serde_json::to_string(&[&net.endpoint]).unwrap_or_default();
+    let set = |c: &mut zenoh::Config, key: &str, value: &str| c.insert_json5(key, value).map_err(zerr("config"));
+    set(&mut c, "mode", "\"peer\"")?;
+    match role {
+        Role::Server => set(&mut c, "listen/endpoints", &endpoint)?,
+        Role::Node => {
+            set(&mut c, "connect/endpoints", &endpoint)?;
+            set(&mut c, "listen/endpoints", "[\"tcp/127.0.0.1:0\"]")?;
+        }
+    }
+    let multicast = if net.multicast_scouting { "true" } else { "false" };
+    set(&mut c, "scouting/multicast/enabled", multicast)?;
+    Ok(c)
+}
+
+/// Nanoseconds since the UNIX epoch, now.
+pub fn unix_ns_now() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
+}

@@ -1,0 +1,54 @@
+//! The messages camera nodes publish (JSON). Their JSON schemas are in
+//! `docs/camera-nodes.md`.
+
+use serde::{Deserialize, Serialize};
+
+/// What one camera saw in one frame (`…/poses`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PosesMsg {
+    /// Camera name.
+    pub camera: String,
+    /// Frame index at the node.
+    pub frame: u64,
+    /// Capture time, nanoseconds since the UNIX epoch (the lab's clock).
+    pub capture_ns: u64,
+    /// The markers of configured robots seen in this frame.
+    pub poses: Vec<PoseMsg>,
+}
+
+/// One marker seen.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PoseMsg {
+    /// Tag id.
+    pub tag: u32,
+    /// The robot it belongs to.
+    pub robot: String,
+    /// Floor x, metres.
+    pub x: f64,
+    /// Floor y, metres.
+    pub y: f64,
+    /// Marker heading, radians.
+    pub theta: f64,
+    /// AprilTag decision margin (quality).
+    pub decision_margin: f32,
+    /// Marker side on the floor, metres (a sanity check).
+    pub side: f64,
+    /// Distance of the tag's centre from the principal point relative to
+    /// the image's half-diagonal (quality: 0 in the middle, 1 in a corner).
+    pub edge: f64,
+}
+
+/// A node's health (`…/health`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HealthMsg {
+    /// Camera name.
+    pub camera: String,
+    /// Frames published so far.
+    pub frames: u64,
+    /// Frames dropped (behind real time).
+    pub dropped: u64,
+    /// Frames per second over the last second.
+    pub fps: f64,
+    /// Capture time of the last frame published, if any.
+    pub last_capture_ns: Option<u64>,
+}

@@ -1,0 +1,154 @@
+//! The camera node (`swarmrig camera-node`): one camera's capture,
+//! detection and localisation, its floor poses published every frame and
+//! its health every 100 ms. Synchronous: zenoh's blocking API, one thread.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use zenoh::Wait;
+
+use super::msg::{HealthMsg, PoseMsg, PosesMsg};
+use super::{unix_ns_now, zenoh_config, zerr, NodeError, Role};
+use crate::camera::Calibration;
+use crate::config::Settings;
+use crate::frames::FrameSource;
+use crate::vision::Vision;
+
+/// How a node runs.
+#[derive(Debug, Clone)]
+pub struct NodeOptions {
+    /// Time zero of recorded footage on the lab clock (UNIX ns): frame `t`
+    /// is published as captured at `start_ns + t`, at that moment. Lets
+    /// several nodes replay their footage in step.
+    pub start_ns: u64,
+    /// Set to stop after the current frame.
+    pub stop: Arc<AtomicBool>,
+}
+
+/// What a node did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct NodeReport {
+    /// Frames published.
+    pub frames: u64,
+    /// Frames dropped (behind real time).
+    pub dropped: u64,
+}
+
+const HEALTH_EVERY: Duration = Duration::from_millis(100);
+
+/// Run camera `name` of `settings` until its source ends or `opts.stop` is set.
+pub fn run(settings: &Settings, name: &str, opts: &NodeOptions) -> Result<NodeReport, NodeError> {
+    let one = settings.for_camera(name).ok_or_else(|| NodeError::UnknownCamera {
+        name: name.to_string(),
+        known: settings.cameras.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", "),
+    })?;
+    let calib_path = one.camera.calibration.clone().unwrap_or_default();
+    let calib = Calibration::load(&calib_path)?;
+    let (cx, cy) = match calib.intrinsics {
+        Some(k) => (k.cx, k.cy),
+        None => (0.5 * calib.image_width as f64, 0.5 * calib.image_height as f64),
+    };
+    let half_diagonal = 0.5 * (calib.image_width as f64).hypot(calib.image_height as f64);
+    let mut source = FrameSource::open(&one.camera.source, one.camera.fps)?;
+    let period = Duration::from_secs_f64(1.0 / source.fps().max(1e-3));
+    let mut vision = Vision::new(&one, calib, &calib_path)?;
+    let robots: HashMap<u32, String> = one.robots.iter().map(|r| (r.tag, r.name.clone())).collect();
+
+    let session = zenoh::open(zenoh_config(&settings.network, Role::Node)?)
+        .wait()
+        .map_err(zerr("open session"))?;
+    let key = settings.camera_key(name);
+    let poses = session
+        .declare_publisher(format!("{key}/poses"))
+        .wait()
+        .map_err(zerr("declare poses publisher"))?;
+    let health = session
+        .declare_publisher(format!("{key}/health"))
+        .wait()
+        .map_err(zerr("declare health publisher"))?;
+    tracing::info!(camera = name, key = %key, endpoint = %settings.network.endpoint, "camera node publishing");
+
+    // Recorded footage plays on the lab clock from `start_ns`.
+    let start = Instant::now() + Duration::from_nanos(opts.start_ns.saturating_sub(unix_ns_now()));
+    let mut report = NodeReport::default();
+    let mut last_capture = None;
+    let mut last_health = Instant::now() - HEALTH_EVERY;
+    let mut recent: std::collections::VecDeque<Instant> = Default::default();
+    let send_health = |report: &NodeReport, recent: &std::collections::VecDeque<Instant>, last: Option<u64>| {
+        let msg = HealthMsg {
+            camera: name.to_string(),
+            frames: report.frames,
+            dropped: report.dropped,
+            fps: recent.len() as f64,
+            last_capture_ns: last,
+        };
+        if let Err(e) = health.put(serde_json::to_vec(&msg).unwrap_or_default()).wait() {
+            tracing::warn!(error = %e, "health not published");
+        }
+    };
+    while !opts.stop.load(Ordering::Relaxed) {
+        let Some(frame) = source.next_frame()? else { break };
+        let capture_ns = if source.is_live() {
+            unix_ns_now()
+        } else {
+            let due = start + frame.t;
+            let now = Instant::now();
+            if now > due + period {
+                report.dropped += 1;
+                continue;
+            }
+            // Wait for the frame's time, keeping the health beat.
+            while Instant::now() < due && !opts.stop.load(Ordering::Relaxed) {
+                if last_health.elapsed() >= HEALTH_EVERY && report.frames > 0 {
+                    send_health(&report, &recent, last_capture);
+                    last_health = Instant::now();
+                }
+                std::thread::sleep(due.saturating_duration_since(Instant::now()).min(HEALTH_EVERY));
+            }
+            opts.start_ns + frame.t.as_nanos() as u64
+        };
+        let out = vision.step(&frame.gray, frame.t)?;
+        let msg = PosesMsg {
+            camera: name.to_string(),
+            frame: frame.index,
+            capture_ns,
+            poses: out
+                .markers
+                .iter()
+                .filter_map(|m| {
+                    let robot = robots.get(&m.tag)?;
+                    let d = out.detections.iter().find(|d| d.id == m.tag)?;
+                    Some(PoseMsg {
+                        tag: m.tag,
+                        robot: robot.clone(),
+                        x: m.pose.x,
+                        y: m.pose.y,
+                        theta: m.pose.theta,
+                        decision_margin: m.decision_margin,
+                        side: m.side,
+                        edge: (d.center[0] - cx).hypot(d.center[1] - cy) / half_diagonal,
+                    })
+                })
+                .collect(),
+        };
+        poses
+            .put(serde_json::to_vec(&msg).unwrap_or_default())
+            .wait()
+            .map_err(zerr("publish poses"))?;
+        report.frames += 1;
+        last_capture = Some(capture_ns);
+        let now = Instant::now();
+        recent.push_back(now);
+        while recent.front().is_some_and(|t| now.duration_since(*t) > Duration::from_secs(1)) {
+            recent.pop_front();
+        }
+        if last_health.elapsed() >= HEALTH_EVERY {
+            send_health(&report, &recent, last_capture);
+            last_health = now;
+        }
+    }
+    let _ = session.close().wait();
+    Ok(report)
+}
