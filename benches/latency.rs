@@ -26,8 +26,7 @@ fn decode_ms(video: &Path) -> (f64, f64) {
         };
         ms.push(t0.elapsed().as_secs_f64() * 1e3);
     }
-    ms.sort_by(f64::total_cmp);
-    let p99 = ms[((ms.len() as f64 * 0.99).ceil() as usize).clamp(1, ms.len()) - 1];
+    let p99 = swarmrig::runtime::summary::percentile(&mut ms, 0.99);
     (ms.iter().sum::<f64>() / ms.len() as f64, p99)
 }
 

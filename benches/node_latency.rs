@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 use swarmrig::config::NetworkSettings;
 use swarmrig::nodes::msg::{PoseMsg, PosesMsg};
 use swarmrig::nodes::{zenoh_config, Role};
+use swarmrig::runtime::summary::percentile;
 use zenoh::Wait;
 
 fn message(frame: u64) -> PosesMsg {
@@ -36,23 +37,28 @@ fn message(frame: u64) -> PosesMsg {
     }
 }
 
-fn percentile(v: &mut [f64], q: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
-}
-
 fn main() {
     let quick = std::env::var_os("SWARMRIG_BENCH_QUICK").is_some() || !std::env::args().any(|a| a == "--bench");
     let n: u64 = if quick { 30 } else { 300 };
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
     let net = NetworkSettings {
         endpoint: format!("tcp/127.0.0.1:{port}"),
         multicast_scouting: false,
     };
     let server = zenoh::open(zenoh_config(&net, Role::Server).unwrap()).wait().unwrap();
-    let sub = server.declare_subscriber("swarmrig/bench/camera/*/poses").wait().unwrap();
+    let sub = server
+        .declare_subscriber("swarmrig/bench/camera/*/poses")
+        .wait()
+        .unwrap();
     let node = zenoh::open(zenoh_config(&net, Role::Node).unwrap()).wait().unwrap();
-    let publisher = node.declare_publisher("swarmrig/bench/camera/left/poses").wait().unwrap();
+    let publisher = node
+        .declare_publisher("swarmrig/bench/camera/left/poses")
+        .wait()
+        .unwrap();
     // Until the two have found each other.
     let ready = Instant::now();
     loop {
@@ -60,7 +66,10 @@ fn main() {
         if sub.recv_timeout(Duration::from_millis(50)).unwrap().is_some() {
             break;
         }
-        assert!(ready.elapsed() < Duration::from_secs(10), "the sessions never connected");
+        assert!(
+            ready.elapsed() < Duration::from_secs(10),
+            "the sessions never connected"
+        );
     }
     while sub.try_recv().unwrap().is_some() {}
 
@@ -70,7 +79,10 @@ fn main() {
     for frame in 1..=n {
         std::thread::sleep((start + period * frame as u32).saturating_duration_since(Instant::now()));
         let sent = Instant::now();
-        publisher.put(serde_json::to_vec(&message(frame)).unwrap()).wait().unwrap();
+        publisher
+            .put(serde_json::to_vec(&message(frame)).unwrap())
+            .wait()
+            .unwrap();
         let sample = sub.recv_timeout(Duration::from_secs(1)).unwrap().expect("delivered");
         let msg: PosesMsg = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
         over_zenoh.push(sent.elapsed().as_secs_f64() * 1e3);

@@ -19,18 +19,23 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use swarmrig::fixture::{read_truth, render_to_dir, Scenario, TruthRow};
 
 /// Render the two-camera scene once per test into `dir`, and write a lab
-/// config with its two views as camera nodes on a free loopback port.
-fn setup(dir: &Path) -> PathBuf {
+/// config with its two views as `[[cameras]]`: camera nodes on a free
+/// loopback port when `remote`, else embedded in the server.
+fn setup(dir: &Path, remote: bool) -> PathBuf {
     let scenario = Scenario::load(&common::path("fixtures/scenarios/two-cameras.toml")).unwrap();
     render_to_dir(&scenario, &dir.join("render")).unwrap();
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
     let demo = std::fs::read_to_string(common::path("configs/demo.toml")).unwrap();
     let root = common::root();
     let mut config = demo.replace("../", &format!("{}/", root.display()));
     for view in ["left", "right"] {
         let d = dir.join("render").join(view);
         config.push_str(&format!(
-            "\n[[cameras]]\nname = \"{view}\"\nsource = \"{}\"\ncalibration = \"{}\"\n",
+            "\n[[cameras]]\nname = \"{view}\"\nsource = \"{}\"\ncalibration = \"{}\"\nremote = {remote}\n",
             d.join("video.avi").display(),
             d.join("camera.toml").display()
         ));
@@ -88,11 +93,6 @@ fn stderr_of(child: &mut Child) -> String {
     s
 }
 
-fn percentile(v: &mut [f64], q: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
-}
-
 /// Ground truth by (frame, robot).
 fn truth(dir: &Path, view: &str) -> BTreeMap<(u64, String), TruthRow> {
     read_truth(&dir.join("render").join(view).join("truth.csv"))
@@ -102,28 +102,13 @@ fn truth(dir: &Path, view: &str) -> BTreeMap<(u64, String), TruthRow> {
         .collect()
 }
 
-#[test]
-fn two_camera_nodes_fuse_into_one_floor_frame() {
-    let dir = tempfile::tempdir().unwrap();
-    let config = setup(dir.path());
-    let record = dir.path().join("session.mcap");
-    let start_at = unix_ms() + 4000;
-    let mut srv = server(&config, start_at, &record);
-    let mut left = node(&config, "left", start_at);
-    let mut right = node(&config, "right", start_at);
-    for (name, n) in [("left", &mut left), ("right", &mut right)] {
-        let status = n.wait().unwrap();
-        assert!(status.success(), "node {name}: {}", stderr_of(n));
-    }
-    std::thread::sleep(Duration::from_millis(300));
-    interrupt(&srv);
-    let status = srv.wait().unwrap();
-    let err = stderr_of(&mut srv);
-    assert!(status.success(), "{err}");
-
-    let (topics, complete) = common::read_mcap(&std::fs::read(&record).unwrap(), false);
+/// The session's recorded tracks against the renderer's ground truth: the
+/// single-camera accuracy targets across the arena, overlap included, and
+/// no jump at the seam.
+fn check_fused_against_truth(dir: &Path, record: &Path) {
+    let (topics, complete) = common::read_mcap(&std::fs::read(record).unwrap(), false);
     assert!(complete);
-    let truth = truth(dir.path(), "left");
+    let truth = truth(dir, "left");
     let fps = 12.0;
     let (mut pos_mm, mut fused_frames) = (Vec::new(), 0);
     let mut last: BTreeMap<String, ([f64; 2], [f64; 2])> = BTreeMap::new();
@@ -152,8 +137,8 @@ fn two_camera_nodes_fuse_into_one_floor_frame() {
         }
     }
     let seen = pos_mm.len();
-    let median = percentile(&mut pos_mm, 0.5);
-    let p95 = percentile(&mut pos_mm, 0.95);
+    let median = common::percentile(&mut pos_mm, 0.5);
+    let p95 = common::percentile(&mut pos_mm, 0.95);
     eprintln!(
         "{fused_frames} fused frames, {seen} robot-frames: median {median:.2} mm, p95 {p95:.2} mm, worst jump {:.2} mm",
         worst_jump * 1000.0
@@ -166,9 +151,49 @@ fn two_camera_nodes_fuse_into_one_floor_frame() {
 }
 
 #[test]
+fn two_embedded_cameras_fuse_in_one_process_and_end_with_their_footage() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = setup(dir.path(), false);
+    let record = dir.path().join("session.mcap");
+    let out = bin()
+        .args(["run", "--config"])
+        .arg(&config)
+        .args(["--dry-run", "--force", "--record"])
+        .arg(&record)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("left (embedded), right (embedded)"), "{err}");
+    check_fused_against_truth(dir.path(), &record);
+}
+
+#[test]
+fn two_camera_nodes_fuse_into_one_floor_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = setup(dir.path(), true);
+    let record = dir.path().join("session.mcap");
+    let start_at = unix_ms() + 4000;
+    let mut srv = server(&config, start_at, &record);
+    let mut left = node(&config, "left", start_at);
+    let mut right = node(&config, "right", start_at);
+    for (name, n) in [("left", &mut left), ("right", &mut right)] {
+        let status = n.wait().unwrap();
+        assert!(status.success(), "node {name}: {}", stderr_of(n));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    interrupt(&srv);
+    let status = srv.wait().unwrap();
+    let err = stderr_of(&mut srv);
+    assert!(status.success(), "{err}");
+
+    check_fused_against_truth(dir.path(), &record);
+}
+
+#[test]
 fn killing_a_node_stops_exactly_the_robots_only_it_could_see() {
     let dir = tempfile::tempdir().unwrap();
-    let config = setup(dir.path());
+    let config = setup(dir.path(), true);
     let record = dir.path().join("session.mcap");
     let start_at = unix_ms() + 4000;
     let mut srv = server(&config, start_at, &record);
@@ -192,7 +217,7 @@ fn killing_a_node_stops_exactly_the_robots_only_it_could_see() {
     interrupt(&srv);
     srv.wait().unwrap();
     let err = stderr_of(&mut srv);
-    assert!(err.contains("camera node silent"), "the server noticed: {err}");
+    assert!(err.contains("camera silent"), "the server noticed: {err}");
     let lines: Vec<String> = rx.iter().collect();
 
     // From 1 s after the kill to the end of the footage: robots the left
@@ -201,25 +226,43 @@ fn killing_a_node_stops_exactly_the_robots_only_it_could_see() {
     let left_truth = truth(dir.path(), "left");
     let mut checked = (0, 0);
     for line in &lines {
-        let Some(t) = line.split_whitespace().find_map(|w| w.strip_prefix("t=")) else { continue };
+        let Some(t) = line.split_whitespace().find_map(|w| w.strip_prefix("t=")) else {
+            continue;
+        };
         let t: f64 = t.parse().unwrap();
         if !(2.5..=3.9).contains(&t) {
             continue;
         }
         let robot = line.split("robot=").nth(1).unwrap().split_whitespace().next().unwrap();
+        // Not seen by the live node: out of its view for the loss timeout
+        // (250 ms: three frames) and the frame in flight. Seen by it: fully in
+        // its view for the last second; a robot that has just come into view
+        // is found by the node's next full-frame sweep (every 3 frames while
+        // a robot is missing), which may take a few frames on this machine.
         let frame = (t * 12.0).floor() as u64;
-        let row = &left_truth[&(frame, robot.to_string())];
-        if row.visible_fraction == 0.0 {
+        let rows: Vec<&TruthRow> = (frame.saturating_sub(12)..=frame)
+            .map(|f| &left_truth[&(f, robot.to_string())])
+            .collect();
+        if rows[8..].iter().all(|r| r.visible_fraction == 0.0) {
             assert!(line.contains("reason=lost"), "{robot} only the killed node saw: {line}");
             checked.0 += 1;
-        } else if row.visible == 1 && (t * 12.0).fract() > 0.2 {
-            assert!(line.contains(" v=") || line.contains("reason=at-goal"), "{robot} in view of the live node: {line}");
+        } else if rows.iter().all(|r| r.visible == 1) {
+            assert!(
+                line.contains(" v=") || line.contains("reason=at-goal"),
+                "{robot} in view of the live node: {line}"
+            );
             checked.1 += 1;
         }
     }
-    eprintln!("{} lines of robots only the killed node saw, {} of robots the other sees", checked.0, checked.1);
+    eprintln!(
+        "{} lines of robots only the killed node saw, {} of robots the other sees",
+        checked.0, checked.1
+    );
     assert!(checked.0 > 0 && checked.1 > 0, "{checked:?}");
     // epuck-12 (right only) ends stopped as lost; epuck-06 (left only) was driven after the kill.
-    let last_12 = lines.iter().rev().find(|l| l.contains("robot=epuck-12 ") && !l.contains("shutdown"));
+    let last_12 = lines
+        .iter()
+        .rev()
+        .find(|l| l.contains("robot=epuck-12 ") && !l.contains("shutdown"));
     assert!(last_12.is_some_and(|l| l.contains("reason=lost")), "{last_12:?}");
 }

@@ -11,7 +11,6 @@ use anyhow::Result;
 use super::BadInput;
 use crate::config::{self, Overrides};
 use crate::nodes::node::{self, NodeOptions};
-use crate::nodes::NodeError;
 
 /// Arguments.
 #[derive(Debug, clap::Args)]
@@ -53,7 +52,7 @@ pub fn run(args: Args) -> Result<()> {
             );
             Ok(())
         }
-        Err(e @ NodeError::UnknownCamera { .. }) => Err(BadInput(e.to_string()).into()),
+        Err(e) if e.is_bad_input() => Err(BadInput(format!("{:#}", anyhow::Error::from(e))).into()),
         Err(e) => Err(e.into()),
     }
 }

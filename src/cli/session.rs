@@ -109,11 +109,9 @@ async fn start_view(
 ) -> Result<ViewServer> {
     let (tx, rx) = watch::channel(Arc::new(Snapshot::default()));
     let controller = ControlLoop::new(settings).controller_name();
-    let source = if settings.cameras.is_empty() {
-        settings.camera.source.to_string()
-    } else {
-        let names: Vec<&str> = settings.cameras.iter().map(|c| c.name.as_str()).collect();
-        format!("camera nodes {}", names.join(", "))
+    let source = match settings.cameras.is_empty() {
+        true => settings.camera.source.to_string(),
+        false => crate::nodes::describe(settings),
     };
     let scene = Scene::new(settings, controller, &source, v.rate_hz);
     let server = view::serve(v.addr, scene, rx, controls.clone()).await.map_err(|e| {

@@ -70,8 +70,8 @@ pub struct Settings {
     pub sim: crate::link::sim::SimParams,
     /// The live view; `None` when turned off.
     pub view: Option<ViewSettings>,
-    /// Cameras served by camera nodes (`[[cameras]]`); empty: the one
-    /// `[camera]` runs in the server's process.
+    /// Several cameras, fused (`[[cameras]]`), each embedded in the server
+    /// or served by a camera node; empty: the one `[camera]`, as always.
     pub cameras: Vec<NamedCamera>,
     /// How camera nodes reach the server.
     pub network: NetworkSettings,
@@ -82,6 +82,9 @@ pub struct Settings {
 pub struct NamedCamera {
     /// Name, unique; part of its key expressions.
     pub name: String,
+    /// Served by a camera node on another computer or process (`swarmrig
+    /// camera-node`); otherwise the server runs it (embedded).
+    pub remote: bool,
     /// Source, calibration and rate.
     pub camera: CameraSettings,
 }

@@ -47,6 +47,8 @@ pub struct RawNamedCamera {
     pub source: toml::Value,
     pub calibration: String,
     pub fps: Option<f64>,
+    #[serde(default)]
+    pub remote: bool,
 }
 
 /// `[network]`: how camera nodes reach the server (zenoh).

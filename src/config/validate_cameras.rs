@@ -24,7 +24,10 @@ pub(super) fn validate_cameras(
         if !key_safe(&c.name) {
             r.add(
                 &at("name"),
-                format!("`{}`: use letters, digits, `-` or `_` (it is part of the camera's key expressions)", c.name),
+                format!(
+                    "`{}`: use letters, digits, `-` or `_` (it is part of the camera's key expressions)",
+                    c.name
+                ),
             );
         }
         if cameras.iter().any(|o| o.name == c.name) {
@@ -39,6 +42,7 @@ pub(super) fn validate_cameras(
         }
         cameras.push(NamedCamera {
             name: c.name.clone(),
+            remote: c.remote,
             camera: CameraSettings {
                 source,
                 calibration: Some(resolve(base, &c.calibration)),
@@ -62,7 +66,10 @@ pub(super) fn validate_cameras(
     if !ok {
         r.add(
             "network.endpoint",
-            format!("expected `tcp/HOST:PORT` such as tcp/127.0.0.1:7447, got `{}`", n.endpoint),
+            format!(
+                "expected `tcp/HOST:PORT` such as tcp/127.0.0.1:7447, got `{}`",
+                n.endpoint
+            ),
         );
     }
     (

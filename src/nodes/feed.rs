@@ -1,7 +1,12 @@
-//! The server's side: every configured camera's poses and health, received
-//! over zenoh and fused into the tracks the control loop runs on.
+//! The server's side of `[[cameras]]`: the embedded cameras run on threads
+//! of the server and publish on its zenoh session, the remote ones arrive
+//! from camera nodes; every camera's poses and health are received the same
+//! way and fused into the tracks the control loop runs on.
 
 use std::collections::BTreeSet;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use zenoh::handlers::FifoChannelHandler;
@@ -10,29 +15,63 @@ use zenoh::sample::Sample;
 use zenoh::Wait;
 
 use super::msg::{HealthMsg, PosesMsg};
+use super::node::{CameraNode, NodeOptions, NodeReport};
 use super::{unix_ns_now, zenoh_config, zerr, NodeError, Role};
 use crate::config::Settings;
 use crate::geometry::Pose2;
-use crate::vision::fuse::{CameraFrame, Fusion, FusionSettings, Sighting};
+use crate::vision::fuse::{CameraFrame, Fusion, FusionSettings, HealthChange, Sighting};
 use crate::vision::{MarkerPose, Tracker, VisionOutput};
 
-/// The remote cameras of a session.
-pub struct RemoteCameras {
-    _session: zenoh::Session,
+/// What [`FusedCameras::next`] got.
+#[derive(Debug)]
+pub enum Fused {
+    /// A fused frame: its tracks, and the time from the newest capture to now.
+    Frame(Box<VisionOutput>, Duration),
+    /// Nothing new within the timeout.
+    Idle,
+    /// Every camera is embedded and their footage has ended.
+    Ended,
+}
+
+type CameraThread = (String, JoinHandle<Result<NodeReport, NodeError>>);
+
+/// The cameras of a multi-camera session, fused.
+pub struct FusedCameras {
+    session: zenoh::Session,
     subscriber: Subscriber<FifoChannelHandler<Sample>>,
+    /// The embedded cameras still running.
+    embedded: Vec<CameraThread>,
+    /// Tells the embedded cameras to stop.
+    stop: Arc<AtomicBool>,
+    /// Whether any camera is a remote node (then the session never ends by itself).
+    any_remote: bool,
+    /// The first embedded camera's failure, reported when all have ended.
+    failure: Option<NodeError>,
     names: Vec<String>,
     fusion: Fusion,
     tracker: Tracker,
     start_ns: u64,
     last_t: Option<Duration>,
+    /// When the oldest frame not fused yet arrived.
+    pending: Option<Instant>,
     unknown: BTreeSet<String>,
 }
 
-impl RemoteCameras {
-    /// Listen on the configured endpoint for the cameras of `settings`;
+impl FusedCameras {
+    /// Open the embedded cameras of `settings` and start them, and listen on
+    /// the configured endpoint for the remote ones (only if there are any);
     /// session time zero is `start_ns` on the lab clock.
     pub fn open(settings: &Settings, start_ns: u64) -> Result<Self, NodeError> {
-        let session = zenoh::open(zenoh_config(&settings.network, Role::Server)?)
+        // Open every embedded camera first: a bad one fails before anything runs.
+        let nodes = settings
+            .cameras
+            .iter()
+            .filter(|c| !c.remote)
+            .map(|c| CameraNode::open(settings, &c.name))
+            .collect::<Result<Vec<_>, _>>()?;
+        let any_remote = settings.cameras.iter().any(|c| c.remote);
+        let role = if any_remote { Role::Server } else { Role::Local };
+        let session = zenoh::open(zenoh_config(&settings.network, role)?)
             .wait()
             .map_err(zerr("open session"))?;
         let key = format!("swarmrig/{}/camera/*/*", settings.lab);
@@ -43,14 +82,38 @@ impl RemoteCameras {
         tracing::info!(key = %key, endpoint = %settings.network.endpoint, cameras = settings.cameras.len(), "listening for camera nodes");
         let tags: Vec<u32> = settings.robots.iter().map(|r| r.tag).collect();
         let offsets: Vec<f64> = settings.robots.iter().map(|r| r.heading_offset).collect();
+        let stop = Arc::new(AtomicBool::new(false));
+        let mut embedded = Vec::new();
+        for node in nodes {
+            let name = node.name().to_string();
+            let key = settings.camera_key(&name);
+            let opts = NodeOptions {
+                start_ns,
+                stop: stop.clone(),
+            };
+            let session = session.clone();
+            let thread = std::thread::Builder::new()
+                .name(format!("camera-{name}"))
+                .spawn(move || node.publish(&session, &key, &opts))
+                .map_err(|e| NodeError::Zenoh {
+                    what: "start camera thread",
+                    message: e.to_string(),
+                })?;
+            embedded.push((name, thread));
+        }
         Ok(Self {
-            _session: session,
+            session,
             subscriber,
+            embedded,
+            stop,
+            any_remote,
+            failure: None,
             names: settings.cameras.iter().map(|c| c.name.clone()).collect(),
             fusion: Fusion::new(settings.cameras.len(), FusionSettings::default()),
             tracker: Tracker::new(&tags, &offsets, &[], settings.safety.loss_timeout),
             start_ns,
             last_t: None,
+            pending: None,
             unknown: BTreeSet::new(),
         })
     }
@@ -59,42 +122,89 @@ impl RemoteCameras {
         Duration::from_nanos(ns.saturating_sub(self.start_ns))
     }
 
-    /// Wait up to `timeout` for the next fused frame: its tracks, and the
-    /// time from the newest capture to now. `None` when nothing new came.
-    pub fn next(&mut self, timeout: Duration) -> Result<Option<(VisionOutput, Duration)>, NodeError> {
+    /// Join the embedded cameras that have ended; whether all have.
+    fn reap(&mut self) -> bool {
+        let mut i = 0;
+        while i < self.embedded.len() {
+            if !self.embedded[i].1.is_finished() {
+                i += 1;
+                continue;
+            }
+            let (camera, thread) = self.embedded.swap_remove(i);
+            match thread.join() {
+                Ok(Ok(r)) => tracing::info!(camera, frames = r.frames, dropped = r.dropped, "camera footage ended"),
+                Ok(Err(e)) => {
+                    tracing::error!(camera, error = %error_chain(&e), "camera failed; robots only it saw go lost");
+                    self.failure.get_or_insert(e);
+                }
+                Err(_) => tracing::error!(camera, "camera thread panicked; robots only it saw go lost"),
+            }
+        }
+        self.embedded.is_empty()
+    }
+
+    /// Wait up to `timeout` for the next fused frame. A frame that
+    /// arrives is fused once every camera's frame of the same instant is in
+    /// ([`Fusion::complete`]), or after [`Fusion::sync_wait`]; a fusion
+    /// never goes back in time, nor repeats one.
+    pub fn next(&mut self, timeout: Duration) -> Result<Fused, NodeError> {
         let deadline = Instant::now() + timeout;
         loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            let got = self.subscriber.recv_timeout(left).map_err(zerr("receive"))?;
+            let until = match self.pending {
+                Some(p) => deadline.min(p + self.fusion.sync_wait()),
+                None => deadline,
+            };
+            let got = self
+                .subscriber
+                .recv_timeout(until.saturating_duration_since(Instant::now()))
+                .map_err(zerr("receive"))?;
             let now = self.session_time(unix_ns_now());
-            let mut fresh = false;
             if let Some(sample) = got.as_ref() {
-                fresh = self.take(sample, now);
-            }
-            let out = self.fusion.step(now);
-            for c in &out.changes {
-                let camera = self.names.get(c.camera).map(String::as_str).unwrap_or("?");
-                if c.up {
-                    tracing::info!(camera, "camera node up");
-                } else {
-                    tracing::warn!(camera, "camera node silent for 500 ms: left out; robots only it saw go lost");
+                if self.take(sample, now) && self.pending.is_none() {
+                    self.pending = Some(Instant::now());
                 }
             }
-            if let Some(t) = out.t.filter(|t| fresh && self.last_t.is_none_or(|l| *t >= l)) {
-                self.last_t = Some(t);
-                let (tracks, events) = self.tracker.step(t, &out.markers);
-                let latency = now.saturating_sub(t);
-                let output = VisionOutput {
-                    t,
-                    detections: Vec::new(),
-                    markers: out.markers,
-                    tracks,
-                    events,
-                };
-                return Ok(Some((output, latency)));
+            let due = self
+                .pending
+                .is_some_and(|p| self.fusion.complete(now) || p.elapsed() >= self.fusion.sync_wait());
+            if due || self.pending.is_none() {
+                let out = self.fusion.step(now);
+                self.log_health(&out.changes);
+                if due {
+                    self.pending = None;
+                    if let Some(t) = out.t.filter(|t| self.last_t.is_none_or(|l| *t > l)) {
+                        self.last_t = Some(t);
+                        let (tracks, events) = self.tracker.step(t, &out.markers);
+                        let output = VisionOutput {
+                            t,
+                            detections: Vec::new(),
+                            markers: out.markers,
+                            tracks,
+                            events,
+                        };
+                        return Ok(Fused::Frame(Box::new(output), now.saturating_sub(t)));
+                    }
+                }
             }
-            if got.is_none() {
-                return Ok(None);
+            if Instant::now() >= deadline {
+                if got.is_none() && self.pending.is_none() && self.reap() && !self.any_remote {
+                    return match self.failure.take() {
+                        Some(e) => Err(e),
+                        None => Ok(Fused::Ended),
+                    };
+                }
+                return Ok(Fused::Idle);
+            }
+        }
+    }
+
+    fn log_health(&self, changes: &[HealthChange]) {
+        for c in changes {
+            let camera = self.names.get(c.camera).map(String::as_str).unwrap_or("?");
+            if c.up {
+                tracing::info!(camera, "camera up");
+            } else {
+                tracing::warn!(camera, "camera silent for 500 ms: left out; robots only it saw go lost");
             }
         }
     }
@@ -148,4 +258,28 @@ impl RemoteCameras {
             false
         }
     }
+}
+
+impl Drop for FusedCameras {
+    /// Stop the embedded cameras and wait for them to finish their frame,
+    /// so that no native code runs on after the session.
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        for (_, thread) in self.embedded.drain(..) {
+            let _ = thread.join();
+        }
+        let _ = self.session.close().wait();
+    }
+}
+
+/// `e: cause: cause…`, as `{:#}` prints an `anyhow` chain.
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        s.push_str(": ");
+        s.push_str(&c.to_string());
+        cause = c.source();
+    }
+    s
 }

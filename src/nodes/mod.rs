@@ -45,6 +45,29 @@ pub enum NodeError {
         /// Those configured.
         known: String,
     },
+    /// The camera is embedded: the server runs it.
+    #[error("camera `{name}` is embedded (the server runs it): set `remote = true` in its [[cameras]] entry to run it as a camera node")]
+    NotRemote {
+        /// Asked for.
+        name: String,
+    },
+    /// The calibration does not belong to this camera.
+    #[error(
+        "camera `{camera}`: calibration {} is for {}×{} but {source_desc} delivers {}×{}; recalibrate or pick the matching file",
+        calibration.display(), calib_size.0, calib_size.1, source_size.0, source_size.1
+    )]
+    ResolutionMismatch {
+        /// Camera name.
+        camera: String,
+        /// Calibration file.
+        calibration: std::path::PathBuf,
+        /// Its image size.
+        calib_size: (u32, u32),
+        /// The frame source.
+        source_desc: String,
+        /// Its frame size.
+        source_size: (u32, u32),
+    },
     /// Frames, calibration or vision failed.
     #[error(transparent)]
     Vision(#[from] crate::vision::VisionError),
@@ -54,6 +77,20 @@ pub enum NodeError {
     /// The calibration could not be read.
     #[error(transparent)]
     Camera(#[from] crate::camera::CameraError),
+}
+
+impl NodeError {
+    /// Whether the error is about bad input (exit code 2) rather than a failure.
+    pub fn is_bad_input(&self) -> bool {
+        matches!(
+            self,
+            NodeError::UnknownCamera { .. }
+                | NodeError::NotRemote { .. }
+                | NodeError::ResolutionMismatch { .. }
+                | NodeError::Camera(_)
+                | NodeError::Frames(crate::frames::FrameError::Open { .. })
+        )
+    }
 }
 
 /// Wrap a zenoh error with what was being done.
@@ -71,6 +108,8 @@ pub enum Role {
     Server,
     /// A camera node: connects to it.
     Node,
+    /// A server whose cameras are all embedded: no network at all.
+    Local,
 }
 
 /// The zenoh configuration of one end: peer mode, TCP, the configured
@@ -86,10 +125,32 @@ pub fn zenoh_config(net: &NetworkSettings, role: Role) -> Result<zenoh::Config, 
             set(&mut c, "connect/endpoints", &endpoint)?;
             set(&mut c, "listen/endpoints", "[\"tcp/127.0.0.1:0\"]")?;
         }
+        Role::Local => {
+            set(&mut c, "listen/endpoints", "[]")?;
+            set(&mut c, "connect/endpoints", "[]")?;
+        }
     }
-    let multicast = if net.multicast_scouting { "true" } else { "false" };
+    let multicast = if net.multicast_scouting && role != Role::Local {
+        "true"
+    } else {
+        "false"
+    };
     set(&mut c, "scouting/multicast/enabled", multicast)?;
     Ok(c)
+}
+
+/// A multi-camera session's source, for people: `cameras left (embedded),
+/// right (node via tcp/…)`.
+pub fn describe(settings: &crate::config::Settings) -> String {
+    let each: Vec<String> = settings
+        .cameras
+        .iter()
+        .map(|c| match c.remote {
+            true => format!("{} (node via {})", c.name, settings.network.endpoint),
+            false => format!("{} (embedded)", c.name),
+        })
+        .collect();
+    format!("cameras {}", each.join(", "))
 }
 
 /// Nanoseconds since the UNIX epoch, now.

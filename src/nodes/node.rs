@@ -3,6 +3,7 @@
 //! its health every 100 ms. Synchronous: zenoh's blocking API, one thread.
 
 use std::collections::HashMap;
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -38,117 +39,191 @@ pub struct NodeReport {
 
 const HEALTH_EVERY: Duration = Duration::from_millis(100);
 
-/// Run camera `name` of `settings` until its source ends or `opts.stop` is set.
-pub fn run(settings: &Settings, name: &str, opts: &NodeOptions) -> Result<NodeReport, NodeError> {
-    let one = settings.for_camera(name).ok_or_else(|| NodeError::UnknownCamera {
-        name: name.to_string(),
-        known: settings.cameras.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", "),
-    })?;
-    let calib_path = one.camera.calibration.clone().unwrap_or_default();
-    let calib = Calibration::load(&calib_path)?;
-    let (cx, cy) = match calib.intrinsics {
-        Some(k) => (k.cx, k.cy),
-        None => (0.5 * calib.image_width as f64, 0.5 * calib.image_height as f64),
-    };
-    let half_diagonal = 0.5 * (calib.image_width as f64).hypot(calib.image_height as f64);
-    let mut source = FrameSource::open(&one.camera.source, one.camera.fps)?;
-    let period = Duration::from_secs_f64(1.0 / source.fps().max(1e-3));
-    let mut vision = Vision::new(&one, calib, &calib_path)?;
-    let robots: HashMap<u32, String> = one.robots.iter().map(|r| (r.tag, r.name.clone())).collect();
+/// One camera opened for publishing: its source and calibration read and
+/// checked against each other, so that a bad camera fails before anything
+/// runs.
+pub struct CameraNode {
+    name: String,
+    settings: Settings,
+    calib: Calibration,
+    calib_path: PathBuf,
+    source: FrameSource,
+}
 
+impl CameraNode {
+    /// Open camera `name` of `settings`' `[[cameras]]`.
+    pub fn open(settings: &Settings, name: &str) -> Result<Self, NodeError> {
+        let one = settings.for_camera(name).ok_or_else(|| NodeError::UnknownCamera {
+            name: name.to_string(),
+            known: settings
+                .cameras
+                .iter()
+                .map(|c| c.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+        })?;
+        let calib_path = one.camera.calibration.clone().unwrap_or_default();
+        let calib = Calibration::load(&calib_path)?;
+        let source = FrameSource::open(&one.camera.source, one.camera.fps)?;
+        if let Some(source_size) = source.size() {
+            let calib_size = (calib.image_width, calib.image_height);
+            if source_size != calib_size {
+                return Err(NodeError::ResolutionMismatch {
+                    camera: name.to_string(),
+                    calibration: calib_path,
+                    calib_size,
+                    source_desc: source.describe().to_string(),
+                    source_size,
+                });
+            }
+        }
+        Ok(Self {
+            name: name.to_string(),
+            settings: one,
+            calib,
+            calib_path,
+            source,
+        })
+    }
+
+    /// The camera's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Capture, detect, localise and publish on `session` until the source
+    /// ends or `opts.stop` is set. `key` is the camera's key-expression
+    /// prefix ([`Settings::camera_key`]).
+    #[tracing::instrument(name = "camera", skip_all, fields(camera = %self.name))]
+    pub fn publish(self, session: &zenoh::Session, key: &str, opts: &NodeOptions) -> Result<NodeReport, NodeError> {
+        let Self {
+            name,
+            settings: one,
+            calib,
+            calib_path,
+            mut source,
+        } = self;
+        let name = name.as_str();
+        let (cx, cy) = match calib.intrinsics {
+            Some(k) => (k.cx, k.cy),
+            None => (0.5 * calib.image_width as f64, 0.5 * calib.image_height as f64),
+        };
+        let half_diagonal = 0.5 * (calib.image_width as f64).hypot(calib.image_height as f64);
+        let period = Duration::from_secs_f64(1.0 / source.fps().max(1e-3));
+        let mut vision = Vision::new(&one, calib, &calib_path)?;
+        let robots: HashMap<u32, String> = one.robots.iter().map(|r| (r.tag, r.name.clone())).collect();
+        let poses = session
+            .declare_publisher(format!("{key}/poses"))
+            .wait()
+            .map_err(zerr("declare poses publisher"))?;
+        let health = session
+            .declare_publisher(format!("{key}/health"))
+            .wait()
+            .map_err(zerr("declare health publisher"))?;
+        tracing::info!(key = %key, source = %source.describe(), "camera publishing");
+        // Recorded footage plays on the lab clock from `start_ns`.
+        let start = Instant::now() + Duration::from_nanos(opts.start_ns.saturating_sub(unix_ns_now()));
+        let mut report = NodeReport::default();
+        let mut next_index = 0;
+        let mut last_capture = None;
+        let mut last_health = Instant::now() - HEALTH_EVERY;
+        let mut recent: std::collections::VecDeque<Instant> = Default::default();
+        let send_health = |report: &NodeReport, recent: &std::collections::VecDeque<Instant>, last: Option<u64>| {
+            let msg = HealthMsg {
+                camera: name.to_string(),
+                frames: report.frames,
+                dropped: report.dropped,
+                fps: recent.len() as f64,
+                last_capture_ns: last,
+            };
+            if let Err(e) = health.put(serde_json::to_vec(&msg).unwrap_or_default()).wait() {
+                tracing::warn!(error = %e, "health not published");
+            }
+        };
+        while !opts.stop.load(Ordering::Relaxed) {
+            let Some(frame) = source.next_frame()? else { break };
+            let capture_ns = if source.is_live() {
+                // A live source skips the frames it exposed while we were busy.
+                report.dropped += frame.index.saturating_sub(next_index);
+                next_index = frame.index + 1;
+                unix_ns_now()
+            } else {
+                let due = start + frame.t;
+                let now = Instant::now();
+                if now > due + period {
+                    report.dropped += 1;
+                    continue;
+                }
+                // Wait for the frame's time, keeping the health beat.
+                while Instant::now() < due && !opts.stop.load(Ordering::Relaxed) {
+                    if last_health.elapsed() >= HEALTH_EVERY && report.frames > 0 {
+                        send_health(&report, &recent, last_capture);
+                        last_health = Instant::now();
+                    }
+                    std::thread::sleep(due.saturating_duration_since(Instant::now()).min(HEALTH_EVERY));
+                }
+                opts.start_ns + frame.t.as_nanos() as u64
+            };
+            let out = vision.step(&frame.gray, frame.t)?;
+            let msg = PosesMsg {
+                camera: name.to_string(),
+                frame: frame.index,
+                capture_ns,
+                poses: out
+                    .markers
+                    .iter()
+                    .filter_map(|m| {
+                        let robot = robots.get(&m.tag)?;
+                        let d = out.detections.iter().find(|d| d.id == m.tag)?;
+                        Some(PoseMsg {
+                            tag: m.tag,
+                            robot: robot.clone(),
+                            x: m.pose.x,
+                            y: m.pose.y,
+                            theta: m.pose.theta,
+                            decision_margin: m.decision_margin,
+                            side: m.side,
+                            edge: (d.center[0] - cx).hypot(d.center[1] - cy) / half_diagonal,
+                        })
+                    })
+                    .collect(),
+            };
+            poses
+                .put(serde_json::to_vec(&msg).unwrap_or_default())
+                .wait()
+                .map_err(zerr("publish poses"))?;
+            report.frames += 1;
+            last_capture = Some(capture_ns);
+            let now = Instant::now();
+            recent.push_back(now);
+            while recent
+                .front()
+                .is_some_and(|t| now.duration_since(*t) > Duration::from_secs(1))
+            {
+                recent.pop_front();
+            }
+            if last_health.elapsed() >= HEALTH_EVERY {
+                send_health(&report, &recent, last_capture);
+                last_health = now;
+            }
+        }
+        Ok(report)
+    }
+}
+
+/// Run camera `name` of `settings` as a camera node: its own zenoh session,
+/// connected to the server's endpoint, until its source ends or `opts.stop`
+/// is set.
+pub fn run(settings: &Settings, name: &str, opts: &NodeOptions) -> Result<NodeReport, NodeError> {
+    if settings.cameras.iter().any(|c| c.name == name && !c.remote) {
+        return Err(NodeError::NotRemote { name: name.to_string() });
+    }
+    let node = CameraNode::open(settings, name)?;
     let session = zenoh::open(zenoh_config(&settings.network, Role::Node)?)
         .wait()
         .map_err(zerr("open session"))?;
-    let key = settings.camera_key(name);
-    let poses = session
-        .declare_publisher(format!("{key}/poses"))
-        .wait()
-        .map_err(zerr("declare poses publisher"))?;
-    let health = session
-        .declare_publisher(format!("{key}/health"))
-        .wait()
-        .map_err(zerr("declare health publisher"))?;
-    tracing::info!(camera = name, key = %key, endpoint = %settings.network.endpoint, "camera node publishing");
-
-    // Recorded footage plays on the lab clock from `start_ns`.
-    let start = Instant::now() + Duration::from_nanos(opts.start_ns.saturating_sub(unix_ns_now()));
-    let mut report = NodeReport::default();
-    let mut last_capture = None;
-    let mut last_health = Instant::now() - HEALTH_EVERY;
-    let mut recent: std::collections::VecDeque<Instant> = Default::default();
-    let send_health = |report: &NodeReport, recent: &std::collections::VecDeque<Instant>, last: Option<u64>| {
-        let msg = HealthMsg {
-            camera: name.to_string(),
-            frames: report.frames,
-            dropped: report.dropped,
-            fps: recent.len() as f64,
-            last_capture_ns: last,
-        };
-        if let Err(e) = health.put(serde_json::to_vec(&msg).unwrap_or_default()).wait() {
-            tracing::warn!(error = %e, "health not published");
-        }
-    };
-    while !opts.stop.load(Ordering::Relaxed) {
-        let Some(frame) = source.next_frame()? else { break };
-        let capture_ns = if source.is_live() {
-            unix_ns_now()
-        } else {
-            let due = start + frame.t;
-            let now = Instant::now();
-            if now > due + period {
-                report.dropped += 1;
-                continue;
-            }
-            // Wait for the frame's time, keeping the health beat.
-            while Instant::now() < due && !opts.stop.load(Ordering::Relaxed) {
-                if last_health.elapsed() >= HEALTH_EVERY && report.frames > 0 {
-                    send_health(&report, &recent, last_capture);
-                    last_health = Instant::now();
-                }
-                std::thread::sleep(due.saturating_duration_since(Instant::now()).min(HEALTH_EVERY));
-            }
-            opts.start_ns + frame.t.as_nanos() as u64
-        };
-        let out = vision.step(&frame.gray, frame.t)?;
-        let msg = PosesMsg {
-            camera: name.to_string(),
-            frame: frame.index,
-            capture_ns,
-            poses: out
-                .markers
-                .iter()
-                .filter_map(|m| {
-                    let robot = robots.get(&m.tag)?;
-                    let d = out.detections.iter().find(|d| d.id == m.tag)?;
-                    Some(PoseMsg {
-                        tag: m.tag,
-                        robot: robot.clone(),
-                        x: m.pose.x,
-                        y: m.pose.y,
-                        theta: m.pose.theta,
-                        decision_margin: m.decision_margin,
-                        side: m.side,
-                        edge: (d.center[0] - cx).hypot(d.center[1] - cy) / half_diagonal,
-                    })
-                })
-                .collect(),
-        };
-        poses
-            .put(serde_json::to_vec(&msg).unwrap_or_default())
-            .wait()
-            .map_err(zerr("publish poses"))?;
-        report.frames += 1;
-        last_capture = Some(capture_ns);
-        let now = Instant::now();
-        recent.push_back(now);
-        while recent.front().is_some_and(|t| now.duration_since(*t) > Duration::from_secs(1)) {
-            recent.pop_front();
-        }
-        if last_health.elapsed() >= HEALTH_EVERY {
-            send_health(&report, &recent, last_capture);
-            last_health = now;
-        }
-    }
+    tracing::info!(endpoint = %settings.network.endpoint, "camera node connected");
+    let report = node.publish(&session, &settings.camera_key(name), opts);
     let _ = session.close().wait();
-    Ok(report)
+    report
 }

@@ -238,13 +238,14 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
     });
 }
 
-/// Receive the configured cameras' poses from their nodes and fuse them:
-/// the feed of a multi-camera session. Time zero is `start_ns` on the lab clock.
+/// Run the embedded cameras, receive the remote ones' poses from their
+/// nodes, and fuse them all: the feed of a multi-camera session (`[[cameras]]`). Time zero is `start_ns` on the lab clock.
 pub(super) fn start_remote(
     settings: &Settings,
     start_ns: u64,
 ) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
-    let mut cameras = crate::nodes::feed::RemoteCameras::open(settings, start_ns)?;
+    use crate::nodes::feed::{Fused, FusedCameras};
+    let mut cameras = FusedCameras::open(settings, start_ns)?;
     let now_ns = crate::nodes::unix_ns_now();
     let now = tokio::time::Instant::now();
     let epoch = if start_ns >= now_ns {
@@ -252,23 +253,23 @@ pub(super) fn start_remote(
     } else {
         now.checked_sub(Duration::from_nanos(now_ns - start_ns)).unwrap_or(now)
     };
-    let desc = format!(
-        "camera nodes {} on {}",
-        settings.cameras.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", "),
-        settings.network.endpoint
-    );
+    let desc = crate::nodes::describe(settings);
     let (tx, rx) = mpsc::channel(2);
     let thread = std::thread::Builder::new()
         .name("camera-nodes".into())
         .spawn(move || loop {
             match cameras.next(Duration::from_millis(50)) {
-                Ok(Some((out, latency))) => {
-                    if tx.blocking_send(VisionMsg::Frame(Box::new(out), latency)).is_err() {
+                Ok(Fused::Frame(out, latency)) => {
+                    if tx.blocking_send(VisionMsg::Frame(out, latency)).is_err() {
                         return;
                     }
                 }
-                Ok(None) if tx.is_closed() => return,
-                Ok(None) => {}
+                Ok(Fused::Idle) if tx.is_closed() => return,
+                Ok(Fused::Idle) => {}
+                Ok(Fused::Ended) => {
+                    let _ = tx.blocking_send(VisionMsg::Done { corrupt: 0 });
+                    return;
+                }
                 Err(e) => {
                     let _ = tx.blocking_send(VisionMsg::Failed(e.into()));
                     return;

@@ -104,6 +104,7 @@ impl RuntimeError {
             RuntimeError::Rig(e) => !matches!(e, crate::rig::RigError::Render(_) | crate::rig::RigError::Truth { .. }),
             RuntimeError::Frames(crate::frames::FrameError::Open { .. }) => true,
             RuntimeError::Aborted { source, .. } => source.is_bad_input(),
+            RuntimeError::Nodes(e) => e.is_bad_input(),
             _ => false,
         }
     }

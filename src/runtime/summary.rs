@@ -5,6 +5,12 @@ use std::fmt;
 
 use serde::Serialize;
 
+/// The `q` quantile of `v` by nearest rank (sorts `v`; `v` must not be empty).
+pub fn percentile(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
+}
+
 /// Latency percentiles in milliseconds.
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]
 pub struct Latency {
@@ -24,12 +30,10 @@ impl Latency {
         if ms.is_empty() {
             return Self::default();
         }
-        ms.sort_by(f64::total_cmp);
-        let rank = |q: f64| ms[((q * ms.len() as f64).ceil() as usize).clamp(1, ms.len()) - 1];
         Self {
             count: ms.len(),
-            p50_ms: rank(0.5),
-            p99_ms: rank(0.99),
+            p50_ms: percentile(&mut ms, 0.5),
+            p99_ms: percentile(&mut ms, 0.99),
             max_ms: *ms.last().expect("non-empty"),
         }
     }

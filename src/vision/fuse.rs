@@ -7,7 +7,10 @@
 //! - **Time alignment.** Each camera's latest frame is kept with its capture
 //!   time. A step fuses at the newest capture time among the cameras that
 //!   are up; an older sighting (within [`FusionSettings::window`]) is moved
-//!   forward along the marker's fused velocity to that time.
+//!   forward along the marker's fused velocity to that time. Cameras that
+//!   capture in step are fused frame with frame: [`Fusion::complete`] says
+//!   when every camera's frame of the instant is in, and a caller waits for
+//!   that up to [`Fusion::sync_wait`].
 //! - **Quality weighting.** A sighting's weight falls smoothly from 1 in the
 //!   middle of its image to nearly 0 at the image's corners, and with a low
 //!   decision margin. Where fields of view overlap the cameras are averaged
@@ -54,6 +57,12 @@ pub struct FusionSettings {
     pub window: Duration,
     /// A camera silent for longer is down.
     pub camera_timeout: Duration,
+    /// Capture times closer than this are the same instant (cameras
+    /// capturing in step).
+    pub sync_tolerance: Duration,
+    /// The longest a fusion waits for the other cameras' frames of the same
+    /// instant ([`Fusion::sync_wait`] also keeps it under a frame period).
+    pub sync_wait: Duration,
 }
 
 impl Default for FusionSettings {
@@ -61,6 +70,8 @@ impl Default for FusionSettings {
         Self {
             window: Duration::from_millis(100),
             camera_timeout: Duration::from_millis(500),
+            sync_tolerance: Duration::from_millis(2),
+            sync_wait: Duration::from_millis(25),
         }
     }
 }
@@ -92,6 +103,8 @@ struct Camera {
     heard: Option<Duration>,
     frame: Option<CameraFrame>,
     up: bool,
+    /// Its frame period: the smallest recent gap between captures.
+    period: Option<Duration>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -136,9 +149,55 @@ impl Fusion {
             return;
         };
         cam.heard = Some(now);
-        if cam.frame.as_ref().is_none_or(|f| frame.capture >= f.capture) {
-            cam.frame = Some(frame);
+        match &cam.frame {
+            Some(f) if frame.capture < f.capture => {}
+            Some(f) => {
+                // A dropped frame widens one gap: follow gaps down at once, up slowly.
+                let gap = frame.capture - f.capture;
+                if !gap.is_zero() {
+                    cam.period = Some(match cam.period {
+                        Some(p) if gap > p => p.mul_f64(0.95) + gap.mul_f64(0.05),
+                        _ => gap,
+                    });
+                }
+                cam.frame = Some(frame);
+            }
+            None => cam.frame = Some(frame),
         }
+    }
+
+    fn is_up_at(&self, cam: &Camera, now: Duration) -> bool {
+        cam.heard
+            .is_some_and(|h| now.saturating_sub(h) <= self.settings.camera_timeout)
+    }
+
+    /// Whether the frames held are all there is to fuse at the newest
+    /// capture time, as of `now`: every camera that is up has sent its frame
+    /// of that instant, or will capture none near it (its next frame is due
+    /// later). Until then a caller may wait, up to [`Fusion::sync_wait`],
+    /// rather than fuse one camera's new frame with another's old one moved
+    /// forward.
+    pub fn complete(&self, now: Duration) -> bool {
+        let up: Vec<&Camera> = self.cameras.iter().filter(|c| self.is_up_at(c, now)).collect();
+        let Some(t) = up.iter().filter_map(|c| c.frame.as_ref()).map(|f| f.capture).max() else {
+            return true;
+        };
+        let tol = self.settings.sync_tolerance;
+        up.iter().all(|c| match (&c.frame, c.period) {
+            (None, _) => true,
+            (Some(f), _) if t.saturating_sub(f.capture) <= tol => true,
+            (Some(f), Some(p)) => f.capture + p > t + tol,
+            (Some(_), None) => false,
+        })
+    }
+
+    /// How long to wait for a fusion to be [`complete`](Fusion::complete):
+    /// `sync_wait`, but under three quarters of the shortest frame period.
+    pub fn sync_wait(&self) -> Duration {
+        let shortest = self.cameras.iter().filter_map(|c| c.period).min();
+        shortest.map_or(self.settings.sync_wait, |p| {
+            self.settings.sync_wait.min(p.mul_f64(0.75))
+        })
     }
 
     /// Note that camera `camera` is alive at `now` (a health message)
@@ -157,10 +216,9 @@ impl Fusion {
     /// Fuse what the cameras that are up at `now` last sent.
     pub fn step(&mut self, now: Duration) -> Fused {
         let mut changes = Vec::new();
+        let timeout = self.settings.camera_timeout;
         for (i, cam) in self.cameras.iter_mut().enumerate() {
-            let up = cam
-                .heard
-                .is_some_and(|h| now.saturating_sub(h) <= self.settings.camera_timeout);
+            let up = cam.heard.is_some_and(|h| now.saturating_sub(h) <= timeout);
             if up != cam.up {
                 cam.up = up;
                 changes.push(HealthChange { camera: i, up });
@@ -418,5 +476,57 @@ mod tests {
         let mut weak = sighting(0, 0.0, 0.0, 0.0);
         weak.marker.decision_margin = 10.0;
         assert!(weight(&weak) < 0.25 * centre);
+    }
+
+    fn empty(camera: usize, capture: Duration) -> CameraFrame {
+        CameraFrame {
+            camera,
+            capture,
+            sightings: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn cameras_in_step_are_complete_only_when_both_frames_of_an_instant_are_in() {
+        let mut f = Fusion::new(2, FusionSettings::default());
+        f.push(empty(0, ms(0)), ms(0));
+        f.push(empty(1, ms(0)), ms(10));
+        for k in 1..4 {
+            let t = ms(83 * k);
+            f.push(empty(0, t), t);
+            // Until the second camera's period is known, and while its frame
+            // of this instant is missing, the fusion is not complete.
+            assert!(!f.complete(t + ms(10)), "frame {k}: only camera 0's frame is in");
+            f.push(empty(1, t), t + ms(10));
+            assert!(f.complete(t + ms(10)), "frame {k}: both are in");
+        }
+        assert_eq!(f.sync_wait(), ms(25));
+    }
+
+    #[test]
+    fn cameras_out_of_step_do_not_wait_for_each_other() {
+        let mut f = Fusion::new(2, FusionSettings::default());
+        for k in 0..4 {
+            let t = ms(100 * k);
+            f.push(empty(0, t), t);
+            f.push(empty(1, t + ms(50)), t + ms(50));
+        }
+        // Camera 1's last frame is at 350 ms, its next due at 450 ms:
+        // camera 0's frame at 400 ms has no partner to wait for.
+        f.push(empty(0, ms(400)), ms(400));
+        assert!(f.complete(ms(400)));
+        // A silent camera is not waited for either.
+        f.push(empty(0, ms(1000)), ms(1000));
+        assert!(f.complete(ms(1000)));
+    }
+
+    #[test]
+    fn the_wait_stays_under_a_frame_period() {
+        let mut f = Fusion::new(1, FusionSettings::default());
+        // 60 fps, with one dropped frame: the period is the short gap.
+        for t in [0, 17, 50, 67] {
+            f.push(empty(0, ms(t)), ms(t));
+        }
+        assert_eq!(f.sync_wait(), ms(17).mul_f64(0.75));
     }
 }

@@ -155,8 +155,6 @@ pub fn base64_decode(s: &str) -> Vec<u8> {
     out
 }
 
-/// The `q` quantile of `v` by nearest rank (sorts `v`).
-pub fn percentile(v: &mut [f64], q: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
-}
+/// The nearest-rank percentile the summaries use.
+#[allow(unused_imports)]
+pub use swarmrig::runtime::summary::percentile;
