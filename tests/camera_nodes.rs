@@ -18,6 +18,14 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use swarmrig::fixture::{read_truth, render_to_dir, Scenario, TruthRow};
 
+/// The tests replay footage in real time with several vision pipelines
+/// each; run one at a time so that two cores keep up.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// Render the two-camera scene once per test into `dir`, and write a lab
 /// config with its two views as `[[cameras]]`: camera nodes on a free
 /// loopback port when `remote`, else embedded in the server.
@@ -152,6 +160,7 @@ fn check_fused_against_truth(dir: &Path, record: &Path) {
 
 #[test]
 fn two_embedded_cameras_fuse_in_one_process_and_end_with_their_footage() {
+    let _serial = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let config = setup(dir.path(), false);
     let record = dir.path().join("session.mcap");
@@ -170,6 +179,7 @@ fn two_embedded_cameras_fuse_in_one_process_and_end_with_their_footage() {
 
 #[test]
 fn two_camera_nodes_fuse_into_one_floor_frame() {
+    let _serial = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let config = setup(dir.path(), true);
     let record = dir.path().join("session.mcap");
@@ -192,6 +202,7 @@ fn two_camera_nodes_fuse_into_one_floor_frame() {
 
 #[test]
 fn killing_a_node_stops_exactly_the_robots_only_it_could_see() {
+    let _serial = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let config = setup(dir.path(), true);
     let record = dir.path().join("session.mcap");
