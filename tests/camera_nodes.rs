@@ -174,6 +174,11 @@ fn two_embedded_cameras_fuse_in_one_process_and_end_with_their_footage() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     assert!(err.contains("left (embedded), right (embedded)"), "{err}");
+    // Every frame of both videos published and fused; both up to the end.
+    for camera in ["left", "right"] {
+        let line = format!("camera {camera} (embedded): 48 frames, 0 dropped");
+        assert!(err.contains(&line) && !err.contains("went silent"), "{line}: {err}");
+    }
     check_fused_against_truth(dir.path(), &record);
 }
 
@@ -229,6 +234,11 @@ fn killing_a_node_stops_exactly_the_robots_only_it_could_see() {
     srv.wait().unwrap();
     let err = stderr_of(&mut srv);
     assert!(err.contains("camera silent"), "the server noticed: {err}");
+    let summary = err
+        .lines()
+        .find(|l| l.contains("camera right (node)"))
+        .unwrap_or_default();
+    assert!(summary.ends_with("down, went silent 1×"), "{summary}");
     let lines: Vec<String> = rx.iter().collect();
 
     // From 1 s after the kill to the end of the footage: robots the left

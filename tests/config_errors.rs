@@ -227,3 +227,54 @@ fn a_missing_serial_device_is_exit_2_naming_the_robot() {
     let err = common::stderr(&out);
     assert!(err.contains("epuck-01") && err.contains("/dev/rfcomm0"), "{err}");
 }
+
+#[test]
+fn cameras_and_the_network_are_checked_and_listed() {
+    let cameras = "\n[[cameras]]\nname = \"left\"\nsource = \"/dev/video0\"\ncalibration = \"left.toml\"\n\
+                   \n[[cameras]]\nname = \"right\"\nsource = \"/dev/video1\"\ncalibration = \"right.toml\"\nremote = true\n\
+                   \n[network]\nendpoint = \"tcp/127.0.0.1:7447\"\n";
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "lab.toml", &(base() + cameras));
+    let out = swarmrig(&["check-config", p.to_str().unwrap()]);
+    let text = common::stdout(&out);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        text.contains("camera left (embedded): V4L2 device /dev/video0"),
+        "{text}"
+    );
+    assert!(text.contains("camera right (node): V4L2 device /dev/video1"), "{text}");
+    assert!(
+        text.contains("network    zenoh tcp/127.0.0.1:7447, multicast scouting off"),
+        "{text}"
+    );
+
+    // A name that cannot be a key-expression chunk, a name used twice, an
+    // endpoint that is not tcp/HOST:PORT: each named by its field.
+    let bad = (base() + cameras)
+        .replace("name = \"left\"", "name = \"left/top\"")
+        .replace("name = \"right\"", "name = \"left/top\"")
+        .replace("tcp/127.0.0.1:7447", "udp/127.0.0.1");
+    let (code, err) = check(&bad);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("cameras[0].name") && err.contains("left/top"), "{err}");
+    assert!(
+        err.contains("cameras[1].name") && err.contains("defined twice"),
+        "{err}"
+    );
+    assert!(
+        err.contains("network.endpoint") && err.contains("tcp/HOST:PORT"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_camera_node_for_an_embedded_or_unknown_camera_is_refused() {
+    let cameras = "\n[[cameras]]\nname = \"left\"\nsource = \"/dev/video0\"\ncalibration = \"left.toml\"\n";
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "lab.toml", &(base() + cameras));
+    for (camera, expect) in [("left", "embedded"), ("middle", "no camera `middle`")] {
+        let out = swarmrig(&["camera-node", "--config", p.to_str().unwrap(), "--camera", camera]);
+        assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+        assert!(stderr(&out).contains(expect), "{}", stderr(&out));
+    }
+}

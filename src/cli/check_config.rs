@@ -42,6 +42,24 @@ pub fn summary(s: &Settings) -> String {
             None => ", no calibration".into(),
         }
     ));
+    for c in &s.cameras {
+        let calibration = c.camera.calibration.as_deref().unwrap_or(std::path::Path::new(""));
+        line(format!(
+            "  camera {} {}: {}, calibration {}{}",
+            c.name,
+            if c.remote { "(node)" } else { "(embedded)" },
+            c.camera.source,
+            calibration.display(),
+            if calibration.is_file() { "" } else { " (missing!)" }
+        ));
+    }
+    if s.cameras.iter().any(|c| c.remote) {
+        line(format!(
+            "network    zenoh {}, multicast scouting {}",
+            s.network.endpoint,
+            if s.network.multicast_scouting { "on" } else { "off" }
+        ));
+    }
     let d = &s.detector;
     line(format!(
         "detector   {} decimate {} sigma {} refine_edges {} threads {}",

@@ -37,9 +37,10 @@ pub struct Args {
     /// The live view.
     #[command(flatten)]
     pub view: session::ViewArgs,
-    /// With camera nodes (`[[cameras]]`): the session's time zero on the
-    /// lab clock, milliseconds since the UNIX epoch (default now); the same
-    /// value as the nodes' `--start-at` replays recorded footage in step.
+    /// With several cameras (`[[cameras]]`): the session's time zero on the
+    /// lab clock, milliseconds since the UNIX epoch (default: half a second
+    /// from now); the same value as the nodes' `--start-at` replays recorded
+    /// footage in step.
     #[arg(long, value_name = "UNIX_MS")]
     pub start_at: Option<u64>,
     /// Summary format.

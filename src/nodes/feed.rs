@@ -5,7 +5,7 @@
 
 use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -19,6 +19,7 @@ use super::node::{CameraNode, NodeOptions, NodeReport};
 use super::{unix_ns_now, zenoh_config, zerr, NodeError, Role};
 use crate::config::Settings;
 use crate::geometry::Pose2;
+use crate::runtime::summary::CameraSummary;
 use crate::vision::fuse::{CameraFrame, Fusion, FusionSettings, HealthChange, Sighting};
 use crate::vision::{MarkerPose, Tracker, VisionOutput};
 
@@ -31,6 +32,26 @@ pub enum Fused {
     Idle,
     /// Every camera is embedded and their footage has ended.
     Ended,
+}
+
+/// The cameras' health as the server sees it, shared with the session
+/// (its summary).
+#[derive(Debug, Clone, Default)]
+pub struct CameraHealth(Arc<Mutex<Vec<CameraSummary>>>);
+
+impl CameraHealth {
+    /// Every camera's health now.
+    pub fn snapshot(&self) -> Vec<CameraSummary> {
+        self.0.lock().map(|c| c.clone()).unwrap_or_default()
+    }
+
+    fn update(&self, camera: usize, f: impl FnOnce(&mut CameraSummary)) {
+        if let Ok(mut all) = self.0.lock() {
+            if let Some(c) = all.get_mut(camera) {
+                f(c);
+            }
+        }
+    }
 }
 
 type CameraThread = (String, JoinHandle<Result<NodeReport, NodeError>>);
@@ -47,6 +68,7 @@ pub struct FusedCameras {
     any_remote: bool,
     /// The first embedded camera's failure, reported when all have ended.
     failure: Option<NodeError>,
+    health: CameraHealth,
     names: Vec<String>,
     fusion: Fusion,
     tracker: Tracker,
@@ -79,35 +101,30 @@ impl FusedCameras {
             .declare_subscriber(key.clone())
             .wait()
             .map_err(zerr("declare subscriber"))?;
-        tracing::info!(key = %key, endpoint = %settings.network.endpoint, cameras = settings.cameras.len(), "listening for camera nodes");
+        match any_remote {
+            true => tracing::info!(key = %key, endpoint = %settings.network.endpoint, "listening for camera nodes"),
+            false => tracing::info!(key = %key, "embedded cameras only: no network"),
+        }
         let tags: Vec<u32> = settings.robots.iter().map(|r| r.tag).collect();
         let offsets: Vec<f64> = settings.robots.iter().map(|r| r.heading_offset).collect();
-        let stop = Arc::new(AtomicBool::new(false));
-        let mut embedded = Vec::new();
-        for node in nodes {
-            let name = node.name().to_string();
-            let key = settings.camera_key(&name);
-            let opts = NodeOptions {
-                start_ns,
-                stop: stop.clone(),
-            };
-            let session = session.clone();
-            let thread = std::thread::Builder::new()
-                .name(format!("camera-{name}"))
-                .spawn(move || node.publish(&session, &key, &opts))
-                .map_err(|e| NodeError::Zenoh {
-                    what: "start camera thread",
-                    message: e.to_string(),
-                })?;
-            embedded.push((name, thread));
-        }
-        Ok(Self {
+        let mut this = Self {
             session,
             subscriber,
-            embedded,
-            stop,
+            embedded: Vec::new(),
+            stop: Arc::new(AtomicBool::new(false)),
             any_remote,
             failure: None,
+            health: CameraHealth(Arc::new(Mutex::new(
+                settings
+                    .cameras
+                    .iter()
+                    .map(|c| CameraSummary {
+                        name: c.name.clone(),
+                        remote: c.remote,
+                        ..Default::default()
+                    })
+                    .collect(),
+            ))),
             names: settings.cameras.iter().map(|c| c.name.clone()).collect(),
             fusion: Fusion::new(settings.cameras.len(), FusionSettings::default()),
             tracker: Tracker::new(&tags, &offsets, &[], settings.safety.loss_timeout),
@@ -115,7 +132,23 @@ impl FusedCameras {
             last_t: None,
             pending: None,
             unknown: BTreeSet::new(),
-        })
+        };
+        // On an error the cameras already started are stopped by `drop`.
+        for node in nodes {
+            let name = node.name().to_string();
+            let key = settings.camera_key(&name);
+            let opts = NodeOptions {
+                start_ns,
+                stop: this.stop.clone(),
+            };
+            let session = this.session.clone();
+            let thread = std::thread::Builder::new()
+                .name(format!("camera-{name}"))
+                .spawn(move || node.publish(&session, &key, &opts))
+                .map_err(NodeError::Thread)?;
+            this.embedded.push((name, thread));
+        }
+        Ok(this)
     }
 
     fn session_time(&self, ns: u64) -> Duration {
@@ -198,8 +231,17 @@ impl FusedCameras {
         }
     }
 
+    /// The cameras' health, kept up to date from here on.
+    pub fn health(&self) -> CameraHealth {
+        self.health.clone()
+    }
+
     fn log_health(&self, changes: &[HealthChange]) {
         for c in changes {
+            self.health.update(c.camera, |h| {
+                h.up = c.up;
+                h.silences += u64::from(!c.up);
+            });
             let camera = self.names.get(c.camera).map(String::as_str).unwrap_or("?");
             if c.up {
                 tracing::info!(camera, "camera up");
@@ -248,10 +290,18 @@ impl FusedCameras {
             self.fusion.push(frame, now);
             true
         } else if key.ends_with("/health") {
-            if let Ok(msg) = serde_json::from_slice::<HealthMsg>(&bytes) {
-                if let Some(camera) = camera_of(&msg.camera) {
-                    self.fusion.heard(camera, now);
+            match serde_json::from_slice::<HealthMsg>(&bytes) {
+                Ok(msg) => {
+                    if let Some(camera) = camera_of(&msg.camera) {
+                        self.fusion.heard(camera, now);
+                        self.health.update(camera, |h| {
+                            h.frames = msg.frames;
+                            h.dropped = msg.dropped;
+                            h.fps = msg.fps;
+                        });
+                    }
                 }
+                Err(e) => tracing::warn!(key, error = %e, "malformed health message ignored"),
             }
             false
         } else {

@@ -37,6 +37,9 @@ pub enum NodeError {
         /// zenoh's message.
         message: String,
     },
+    /// A camera's thread could not be started.
+    #[error("could not start a camera thread: {0}")]
+    Thread(#[source] std::io::Error),
     /// The config has no camera of that name.
     #[error("no camera `{name}` in [[cameras]] (configured: {known})")]
     UnknownCamera {
@@ -151,6 +154,17 @@ pub fn describe(settings: &crate::config::Settings) -> String {
         })
         .collect();
     format!("cameras {}", each.join(", "))
+}
+
+/// The monotonic instant of a moment on the lab clock (UNIX ns), past or future.
+pub fn instant_at(unix_ns: u64) -> std::time::Instant {
+    let (now_ns, now) = (unix_ns_now(), std::time::Instant::now());
+    match unix_ns.checked_sub(now_ns) {
+        Some(ahead) => now + std::time::Duration::from_nanos(ahead),
+        None => now
+            .checked_sub(std::time::Duration::from_nanos(now_ns - unix_ns))
+            .unwrap_or(now),
+    }
 }
 
 /// Nanoseconds since the UNIX epoch, now.

@@ -122,7 +122,8 @@ impl CameraNode {
             .map_err(zerr("declare health publisher"))?;
         tracing::info!(key = %key, source = %source.describe(), "camera publishing");
         // Recorded footage plays on the lab clock from `start_ns`.
-        let start = Instant::now() + Duration::from_nanos(opts.start_ns.saturating_sub(unix_ns_now()));
+        // A node started late joins in: the frames already due are dropped.
+        let start = super::instant_at(opts.start_ns);
         let mut report = NodeReport::default();
         let mut next_index = 0;
         let mut last_capture = None;
@@ -207,6 +208,8 @@ impl CameraNode {
                 last_health = now;
             }
         }
+        // The last word: the final counts.
+        send_health(&report, &recent, last_capture);
         Ok(report)
     }
 }

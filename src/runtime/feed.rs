@@ -30,6 +30,8 @@ pub(super) struct Started {
     pub epoch: tokio::time::Instant,
     /// The thread feeding the session, waited for at the end.
     pub thread: std::thread::JoinHandle<()>,
+    /// With several cameras: their health, kept up to date by the feed.
+    pub cameras: Option<crate::nodes::feed::CameraHealth>,
 }
 
 /// Real-time pacing the vision thread keeps up with: `(wall clock at time
@@ -78,6 +80,7 @@ pub(super) fn start_log(
             source: desc.to_string(),
             epoch,
             thread,
+            cameras: None,
         },
         rx,
     ))
@@ -141,6 +144,7 @@ pub(super) fn start_vision(
             source: desc,
             epoch,
             thread,
+            cameras: None,
         },
         rx,
     ))
@@ -246,13 +250,8 @@ pub(super) fn start_remote(
 ) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
     use crate::nodes::feed::{Fused, FusedCameras};
     let mut cameras = FusedCameras::open(settings, start_ns)?;
-    let now_ns = crate::nodes::unix_ns_now();
-    let now = tokio::time::Instant::now();
-    let epoch = if start_ns >= now_ns {
-        now + Duration::from_nanos(start_ns - now_ns)
-    } else {
-        now.checked_sub(Duration::from_nanos(now_ns - start_ns)).unwrap_or(now)
-    };
+    let health = cameras.health();
+    let epoch = tokio::time::Instant::from_std(crate::nodes::instant_at(start_ns));
     let desc = crate::nodes::describe(settings);
     let (tx, rx) = mpsc::channel(2);
     let thread = std::thread::Builder::new()
@@ -282,6 +281,7 @@ pub(super) fn start_remote(
             source: desc,
             epoch,
             thread,
+            cameras: Some(health),
         },
         rx,
     ))

@@ -67,6 +67,16 @@ pub struct SessionOptions {
     pub start_ns: Option<u64>,
 }
 
+/// A multi-camera session's time zero when none is given: now, plus a lead
+/// that lets every embedded camera open its detector before its recorded
+/// footage is due (a frame late by a period is dropped).
+fn default_start() -> u64 {
+    crate::nodes::unix_ns_now() + RECORDED_LEAD.as_nanos() as u64
+}
+
+/// See [`default_start`].
+const RECORDED_LEAD: Duration = Duration::from_millis(500);
+
 /// Recorded tracks: a description of the recording, and its frames (capture
 /// time, one track per configured robot).
 #[derive(Debug, Clone)]
@@ -202,9 +212,7 @@ pub async fn run_session(
     let dropped = Arc::new(AtomicU64::new(0));
     let (started, mut rx) = match &opts.log {
         Some(log) => start_log(&log.desc, log.frames.clone(), opts.speed)?,
-        None if !settings.cameras.is_empty() => {
-            start_remote(settings, opts.start_ns.unwrap_or_else(crate::nodes::unix_ns_now))?
-        }
+        None if !settings.cameras.is_empty() => start_remote(settings, opts.start_ns.unwrap_or_else(default_start))?,
         None => start_vision(
             settings,
             opts.speed,
@@ -387,6 +395,9 @@ pub async fn run_session(
     view.end(ended_by);
     let mut summary = books.finish(next_tick, ended_by.as_str());
     summary.frames_dropped = dropped.load(Ordering::Relaxed);
+    if let Some(cameras) = &started.cameras {
+        summary.cameras = cameras.snapshot();
+    }
     for (i, link) in links.iter().enumerate() {
         if let (Some(status), Some(robot)) = (link.status(), settings.robots.get(i)) {
             if let Some(r) = summary.robots.get_mut(&robot.name) {

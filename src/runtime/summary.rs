@@ -57,6 +57,25 @@ pub struct RobotSummary {
     pub link: Option<crate::link::manager::LinkStatus>,
 }
 
+/// One camera of a multi-camera session, as its health messages told.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct CameraSummary {
+    /// Camera name.
+    pub name: String,
+    /// Served by a camera node (otherwise embedded in the server).
+    pub remote: bool,
+    /// Frames it published.
+    pub frames: u64,
+    /// Frames it dropped (behind real time).
+    pub dropped: u64,
+    /// Its frame rate over its last second, as last reported.
+    pub fps: f64,
+    /// Times it went silent (500 ms without a message) and was left out.
+    pub silences: u64,
+    /// Up at the end.
+    pub up: bool,
+}
+
 /// What a session did.
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]
 pub struct Summary {
@@ -83,6 +102,9 @@ pub struct Summary {
     pub latency: Latency,
     /// How the session ended (`end-of-input`, `shutdown`, `fatal`).
     pub ended_by: String,
+    /// With several cameras (`[[cameras]]`): each camera's health.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub cameras: Vec<CameraSummary>,
     /// The virtual rig's verdict from the ground truth, on the virtual rig.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rig: Option<crate::rig::RigReport>,
@@ -136,6 +158,22 @@ impl fmt::Display for Summary {
                     l.battery.map_or(String::new(), |b| format!(", battery {b}")),
                 )?;
             }
+        }
+        for c in &self.cameras {
+            writeln!(
+                f,
+                "  camera {} ({}): {} frames, {} dropped, {:.1} fps; {}{}",
+                c.name,
+                if c.remote { "node" } else { "embedded" },
+                c.frames,
+                c.dropped,
+                c.fps,
+                if c.up { "up" } else { "down" },
+                match c.silences {
+                    0 => String::new(),
+                    n => format!(", went silent {n}×"),
+                }
+            )?;
         }
         if let Some(rig) = &self.rig {
             write!(f, "{rig}")?;
