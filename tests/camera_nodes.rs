@@ -182,16 +182,45 @@ fn two_embedded_cameras_fuse_in_one_process_and_end_with_their_footage() {
     check_fused_against_truth(dir.path(), &record);
 }
 
+/// The server and the two camera nodes, started on a free loopback port,
+/// their footage due 4 s from now (every process is ready by then).
+struct Lab {
+    dir: tempfile::TempDir,
+    record: PathBuf,
+    start_at: u64,
+    srv: Child,
+    left: Child,
+    right: Child,
+}
+
+impl Lab {
+    fn start() -> Self {
+        let dir = tempfile::tempdir().unwrap();
+        let config = setup(dir.path(), true);
+        let record = dir.path().join("session.mcap");
+        let start_at = unix_ms() + 4000;
+        Self {
+            srv: server(&config, start_at, &record),
+            left: node(&config, "left", start_at),
+            right: node(&config, "right", start_at),
+            dir,
+            record,
+            start_at,
+        }
+    }
+}
+
 #[test]
 fn two_camera_nodes_fuse_into_one_floor_frame() {
     let _serial = one_at_a_time();
-    let dir = tempfile::tempdir().unwrap();
-    let config = setup(dir.path(), true);
-    let record = dir.path().join("session.mcap");
-    let start_at = unix_ms() + 4000;
-    let mut srv = server(&config, start_at, &record);
-    let mut left = node(&config, "left", start_at);
-    let mut right = node(&config, "right", start_at);
+    let Lab {
+        dir,
+        record,
+        mut srv,
+        mut left,
+        mut right,
+        ..
+    } = Lab::start();
     for (name, n) in [("left", &mut left), ("right", &mut right)] {
         let status = n.wait().unwrap();
         assert!(status.success(), "node {name}: {}", stderr_of(n));
@@ -201,20 +230,24 @@ fn two_camera_nodes_fuse_into_one_floor_frame() {
     let status = srv.wait().unwrap();
     let err = stderr_of(&mut srv);
     assert!(status.success(), "{err}");
-
+    for camera in ["left", "right"] {
+        let line = format!("camera {camera} (node): 48 frames, 0 dropped");
+        assert!(err.contains(&line) && !err.contains("went silent"), "{line}: {err}");
+    }
     check_fused_against_truth(dir.path(), &record);
 }
 
 #[test]
 fn killing_a_node_stops_exactly_the_robots_only_it_could_see() {
     let _serial = one_at_a_time();
-    let dir = tempfile::tempdir().unwrap();
-    let config = setup(dir.path(), true);
-    let record = dir.path().join("session.mcap");
-    let start_at = unix_ms() + 4000;
-    let mut srv = server(&config, start_at, &record);
-    let mut left = node(&config, "left", start_at);
-    let mut right = node(&config, "right", start_at);
+    let Lab {
+        dir,
+        start_at,
+        mut srv,
+        mut left,
+        mut right,
+        ..
+    } = Lab::start();
     // The server's dry-run output, line by line.
     let out = BufReader::new(srv.stdout.take().unwrap());
     let (tx, rx) = std::sync::mpsc::channel::<String>();
