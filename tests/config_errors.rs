@@ -268,7 +268,7 @@ fn cameras_and_the_network_are_checked_and_listed() {
 }
 
 #[test]
-fn a_camera_node_for_an_embedded_or_unknown_camera_is_refused() {
+fn a_camera_node_for_an_embedded_or_unknown_camera_and_a_fast_multi_camera_replay_are_refused() {
     let cameras = "\n[[cameras]]\nname = \"left\"\nsource = \"/dev/video0\"\ncalibration = \"left.toml\"\n";
     let dir = tempfile::tempdir().unwrap();
     let p = write(dir.path(), "lab.toml", &(base() + cameras));
@@ -277,4 +277,9 @@ fn a_camera_node_for_an_embedded_or_unknown_camera_is_refused() {
         assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
         assert!(stderr(&out).contains(expect), "{}", stderr(&out));
     }
+    // Several cameras are fused by capture time: they replay in real time only.
+    let out = swarmrig(&["replay", "--config", p.to_str().unwrap(), "--dry-run", "--speed", "max"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("real time only"), "{}", stderr(&out));
+    assert!(common::stdout(&out).is_empty(), "no robot line");
 }

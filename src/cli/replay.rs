@@ -90,7 +90,20 @@ pub fn run(args: Args) -> Result<()> {
         overrides.force_link = Some(LinkKind::Sim);
     }
     args.view.apply(&mut overrides);
-    let settings = config::load(&args.config, &overrides)?;
+    let mut settings = config::load(&args.config, &overrides)?;
+    if !settings.cameras.is_empty() {
+        if args.video.is_some() || args.log.is_some() {
+            // One video (or a recording) replaces the lab's cameras.
+            tracing::info!(cameras = settings.cameras.len(), "[[cameras]] left out: replaying one source");
+            settings.cameras.clear();
+        } else if args.speed != Speed::Realtime(1.0) {
+            return Err(BadInput(format!(
+                "--speed: the [[cameras]] of {} replay in real time only (fused by capture time); drop --speed, or replay one camera's video",
+                args.config.display()
+            ))
+            .into());
+        }
+    }
     let mut opts = SessionOptions {
         speed: args.speed,
         ..Default::default()

@@ -266,6 +266,7 @@ pub async fn run_session(
         tx: opts.view.as_ref(),
         teams: settings.robots.iter().map(|r| r.team).collect(),
         team_count: settings.teams.len(),
+        cameras: started.cameras.clone(),
     };
     view.publish(&control, &books, Duration::ZERO, &tracks, links, holds);
     loop {
@@ -476,6 +477,8 @@ struct View<'a> {
     tx: Option<&'a watch::Sender<Arc<Snapshot>>>,
     teams: Vec<usize>,
     team_count: usize,
+    /// With several cameras: their health.
+    cameras: Option<crate::nodes::feed::CameraHealth>,
 }
 
 impl View<'_> {
@@ -502,6 +505,7 @@ impl View<'_> {
             paused: holds.paused,
             estop: holds.estop,
             startup: holds.startup,
+            cameras: self.cameras.as_ref().map(|c| c.snapshot()).unwrap_or_default(),
         });
         tx.send_replace(Arc::new(snapshot));
     }

@@ -124,6 +124,8 @@ pub struct Snapshot {
     pub d_avg: Vec<Vec<Option<f64>>>,
     /// M of eq. 3.15 (pairwise hull overlap area), m².
     pub m: f64,
+    /// With several cameras: each camera's health.
+    pub cameras: Vec<crate::runtime::summary::CameraSummary>,
 }
 
 /// One robot at one instant.
@@ -169,6 +171,8 @@ pub struct SnapshotInput<'a> {
     pub estop: bool,
     /// Start-up hold.
     pub startup: bool,
+    /// With several cameras: each camera's health.
+    pub cameras: Vec<crate::runtime::summary::CameraSummary>,
 }
 
 impl Snapshot {
@@ -224,6 +228,7 @@ impl Snapshot {
             robots,
             d_avg,
             m: hull_overlap(&q, &teams, k),
+            cameras: input.cameras,
         }
     }
 }
@@ -363,6 +368,7 @@ mod tests {
             paused: false,
             estop: true,
             startup: false,
+            cameras: Vec::new(),
         });
         assert_eq!(s.t, 1.5);
         assert_eq!(s.robots[0].pose, Some([0.0, 0.0, 0.5]));

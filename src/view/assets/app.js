@@ -137,11 +137,24 @@ function setState(state) {
   render();
 }
 
+// Several cameras: one badge each, red while the camera is silent.
+function drawCameras(cameras) {
+  const el = $("cameras");
+  el.replaceChildren(...cameras.map((c) => {
+    const span = document.createElement("span");
+    span.className = "camera " + (c.up ? "up" : "down");
+    const dropped = c.dropped ? `, ${c.dropped} dropped` : "";
+    span.textContent = `${c.name}${c.remote ? " (node)" : ""}: ${c.up ? `${c.fps.toFixed(0)} fps${dropped}` : c.frames ? "SILENT" : "waiting"}`;
+    return span;
+  }));
+}
+
 function render() {
   const { scene, state } = view;
   $("clock").textContent = `t = ${state.t.toFixed(1)} s`;
   $("frames").textContent = state.frames;
   $("rate").textContent = `${view.rateHz} Hz`;
+  drawCameras(state.cameras || []);
   if (state.ended) setStatus("ended", `ended: ${state.ended}`);
   else if (state.estop) setStatus("estop", "E-STOP");
   else if (state.startup) setStatus("startup", "start-up checks");
