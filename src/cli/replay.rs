@@ -94,7 +94,10 @@ pub fn run(args: Args) -> Result<()> {
     if !settings.cameras.is_empty() {
         if args.video.is_some() || args.log.is_some() {
             // One video (or a recording) replaces the lab's cameras.
-            tracing::info!(cameras = settings.cameras.len(), "[[cameras]] left out: replaying one source");
+            tracing::info!(
+                cameras = settings.cameras.len(),
+                "[[cameras]] left out: replaying one source"
+            );
             settings.cameras.clear();
         } else if args.speed != Speed::Realtime(1.0) {
             return Err(BadInput(format!(
