@@ -8,10 +8,12 @@ use tracing_subscriber::EnvFilter;
 
 fn main() -> ExitCode {
     let cli = swarmrig::cli::Cli::parse();
+    // zenoh's own logs only from -vv on (its session ids and opens/closes
+    // are noise to a lab session), its warnings always.
     let default = match (cli.quiet, cli.verbose) {
         (true, _) => "warn",
-        (false, 0) => "info",
-        (false, 1) => "debug",
+        (false, 0) => "info,zenoh=warn",
+        (false, 1) => "debug,zenoh=warn",
         _ => "trace",
     };
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default));
