@@ -17,8 +17,9 @@
 //! only it saw then go lost.
 //!
 //! Networking is zenoh in peer mode over TCP only: the server listens on
-//! `network.endpoint`, nodes connect to it, and multicast scouting is off
-//! unless `network.multicast_scouting` turns it on.
+//! `network.endpoint`, nodes connect to it (and listen nowhere), and
+//! scouting (multicast and gossip) is off unless `network.multicast_scouting`
+//! turns it on.
 
 pub mod feed;
 pub mod msg;
@@ -126,7 +127,7 @@ pub fn zenoh_config(net: &NetworkSettings, role: Role) -> Result<zenoh::Config, 
         Role::Server => set(&mut c, "listen/endpoints", &endpoint)?,
         Role::Node => {
             set(&mut c, "connect/endpoints", &endpoint)?;
-            set(&mut c, "listen/endpoints", "[\"tcp/127.0.0.1:0\"]")?;
+            set(&mut c, "listen/endpoints", "[]")?;
         }
         Role::Local => {
             set(&mut c, "listen/endpoints", "[]")?;
@@ -139,6 +140,9 @@ pub fn zenoh_config(net: &NetworkSettings, role: Role) -> Result<zenoh::Config, 
         "false"
     };
     set(&mut c, "scouting/multicast/enabled", multicast)?;
+    // Without scouting every connection is the configured one: nodes do not
+    // try to reach each other at addresses learnt from the server.
+    set(&mut c, "scouting/gossip/enabled", multicast)?;
     Ok(c)
 }
 
