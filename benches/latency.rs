@@ -9,7 +9,8 @@
 use std::path::Path;
 use std::time::Instant;
 
-use swarmrig::config::{self, CameraSource, Overrides};
+use swarmrig::config::{self, Overrides};
+use swarmrig::frames::CameraSource;
 use swarmrig::frames::FrameSource;
 use swarmrig::link::{dry_run, Link};
 use swarmrig::runtime::{self, SessionOptions, ShutdownController, Speed};

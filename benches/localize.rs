@@ -12,9 +12,10 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use swarmrig::camera::Calibration;
-use swarmrig::config::{self, DetectorSettings, Overrides};
+use swarmrig::config::{self, Overrides};
 use swarmrig::fixture::read_truth;
 use swarmrig::frames::FrameSource;
+use swarmrig::vision::DetectorSettings;
 use swarmrig::vision::Vision;
 
 mod support;
@@ -49,7 +50,7 @@ fn run(footage: &Footage, detector: DetectorSettings) -> (f64, f64) {
     let cal_path = footage.dir.join("camera.toml");
     let calib = Calibration::load(&cal_path).expect("calibration");
     let truth = read_truth(&footage.dir.join("truth.csv")).expect("truth");
-    let mut vision = Vision::new(&settings, calib, &cal_path).expect("vision");
+    let mut vision = Vision::new(&settings.vision(), calib, &cal_path).expect("vision");
     let (mut visible, mut found) = (0usize, 0usize);
     let mut busy = Duration::ZERO;
     for (index, t, gray) in &footage.frames {

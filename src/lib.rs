@@ -10,11 +10,16 @@
 //! Every stage is a pure, synchronous core with a `step` method; I/O happens
 //! only at the edges ([`frames`] reads pixels, [`link`] writes to robots) and
 //! [`runtime`] is the async glue that moves values between the stages.
-//! [`config`] turns one TOML file plus command-line overrides into a validated
-//! [`config::Settings`]; [`fixture`] renders synthetic footage for tests, and [`rig`] closes the
+//! Each stage owns its settings section and validates its own fields with
+//! [`checks::Problems`]; [`config`] turns one TOML file plus command-line
+//! overrides into a validated [`config::Settings`] composed of them. Stages
+//! never import `config`, `runtime`, `cli`, `view`, `operator`, `nodes` or `rig`
+//! (docs/architecture.md; checked by `tests/it/architecture.rs`).
+//! [`fixture`] renders synthetic footage for tests, and [`rig`] closes the
 //! loop without hardware: simulated robots filmed by a rendering camera.
 
 pub mod camera;
+pub mod checks;
 pub mod cli;
 pub mod config;
 pub mod control;
@@ -24,6 +29,7 @@ pub mod frames;
 pub mod geometry;
 pub mod link;
 pub mod nodes;
+pub mod operator;
 pub mod record;
 pub mod rig;
 pub mod runtime;

@@ -155,6 +155,23 @@ pub struct Calibration {
     pub references: Vec<ReferenceMarker>,
 }
 
+/// A frame source whose images are not the size its calibration was made for.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "calibration {} is for {}×{} but {source_desc} delivers {}×{}; recalibrate or pick the matching file",
+    calibration.display(), calib_size.0, calib_size.1, source_size.0, source_size.1
+)]
+pub struct SizeMismatch {
+    /// Calibration file.
+    pub calibration: std::path::PathBuf,
+    /// Its image size.
+    pub calib_size: (u32, u32),
+    /// The frame source.
+    pub source_desc: String,
+    /// Its frame size.
+    pub source_size: (u32, u32),
+}
+
 /// Convert an AprilTag pixel coordinate to OpenCV's convention.
 pub fn apriltag_to_opencv(p: [f64; 2]) -> [f64; 2] {
     [p[0] - 0.5, p[1] - 0.5]
@@ -180,6 +197,21 @@ impl Calibration {
             path,
             format!("# swarmrig camera calibration (see docs/configuration.md)\n{text}"),
         )
+    }
+
+    /// Check that frames of `size` from `source_desc` are what this calibration
+    /// (read from `path`) was made for.
+    pub fn check_size(&self, path: &Path, source_desc: &str, size: (u32, u32)) -> Result<(), SizeMismatch> {
+        let calib_size = (self.image_width, self.image_height);
+        if size == calib_size {
+            return Ok(());
+        }
+        Err(SizeMismatch {
+            calibration: path.to_path_buf(),
+            calib_size,
+            source_desc: source_desc.to_string(),
+            source_size: size,
+        })
     }
 
     /// The pose, or an error naming the file.

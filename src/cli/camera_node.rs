@@ -11,6 +11,7 @@ use anyhow::Result;
 use super::BadInput;
 use crate::config::{self, Overrides};
 use crate::nodes::node::{self, NodeOptions};
+use crate::runtime::{shutdown, ShutdownController};
 
 /// Arguments.
 #[derive(Debug, clap::Args)]
@@ -32,10 +33,24 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let settings = config::load(&args.config, &Overrides::default())?;
     let stop = Arc::new(AtomicBool::new(false));
-    for sig in [libc::SIGINT, libc::SIGTERM] {
+    // SIGINT/SIGTERM through the shutdown module, as in `run`: the node stops
+    // after its current frame. One worker thread listens; the node itself is
+    // synchronous.
+    let signals = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .thread_name("signals")
+        .enable_all()
+        .build()?;
+    let ctl = ShutdownController::new();
+    let (mut shutdown, _done) = ctl.subscribe();
+    {
+        let _in_runtime = signals.enter();
+        shutdown::spawn_signal_listener(ctl.trigger());
         let stop = stop.clone();
-        // SAFETY: the handler only stores to an atomic flag.
-        let _ = unsafe { signal_hook(sig, stop) };
+        signals.spawn(async move {
+            shutdown.recv().await;
+            stop.store(true, Ordering::Relaxed);
+        });
     }
     let opts = NodeOptions {
         start_ns: args
@@ -55,21 +70,4 @@ pub fn run(args: Args) -> Result<()> {
         Err(e) if e.is_bad_input() => Err(BadInput(format!("{:#}", anyhow::Error::from(e))).into()),
         Err(e) => Err(e.into()),
     }
-}
-
-static STOP: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
-
-extern "C" fn on_signal(_: libc::c_int) {
-    if let Some(stop) = STOP.get() {
-        stop.store(true, Ordering::Relaxed);
-    }
-}
-
-/// Set the stop flag on `sig`.
-///
-/// # Safety
-/// Installs a process-wide signal handler.
-unsafe fn signal_hook(sig: libc::c_int, stop: Arc<AtomicBool>) -> libc::sighandler_t {
-    let _ = STOP.set(stop);
-    libc::signal(sig, on_signal as *const () as libc::sighandler_t)
 }

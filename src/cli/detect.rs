@@ -14,8 +14,8 @@ use opencv::prelude::*;
 use serde::Serialize;
 
 use super::{BadInput, Format};
-use crate::config::DetectorSettings;
 use crate::frames::{is_image_path, to_gray, FrameSource};
+use crate::vision::DetectorSettings;
 use crate::vision::{Detection, TagDetector};
 
 /// Arguments.

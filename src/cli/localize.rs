@@ -15,8 +15,9 @@ use serde::Serialize;
 
 use super::BadInput;
 use crate::camera::Calibration;
-use crate::config::{self, DetectorSettings, Overrides};
+use crate::config::{self, Overrides};
 use crate::frames::FrameSource;
+use crate::vision::DetectorSettings;
 use crate::vision::Vision;
 
 /// Output format.
@@ -104,7 +105,7 @@ pub fn run(args: Args) -> Result<()> {
                 }
             }
             let names = settings.robots.iter().map(|r| Some(r.name.clone())).collect();
-            (Vision::new(&settings, calib, &args.calibration)?, names)
+            (Vision::new(&settings.vision(), calib, &args.calibration)?, names)
         }
         None => (
             Vision::discovering(

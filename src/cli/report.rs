@@ -13,7 +13,7 @@ use anyhow::{Context, Result};
 use super::{BadInput, Format};
 use crate::geometry::Vec2;
 use crate::record::read;
-use crate::record::report::{report, Roster};
+use crate::record::report::report;
 use crate::sim::plot;
 
 /// Arguments.
@@ -37,7 +37,7 @@ pub fn run(args: Args) -> Result<()> {
         .config
         .clone()
         .ok_or_else(|| bad("the recording holds no /config".into()))?;
-    let roster = Roster::from_toml(&toml).map_err(|e| bad(format!("recorded config: {e}")))?;
+    let roster = crate::config::roster(&toml).map_err(|e| bad(format!("recorded config: {e}")))?;
     if rec.frames.is_empty() {
         return Err(bad("the recording holds no tracks".into()).into());
     }

@@ -11,10 +11,10 @@ use tokio::sync::watch;
 use super::{BadInput, Format};
 use crate::config::{Settings, ViewSettings};
 use crate::link::dry_run;
+use crate::operator::Controls;
 use crate::record::Recording;
 use crate::rig::VirtualRig;
 use crate::runtime::control_loop::ControlLoop;
-use crate::runtime::operator::Controls;
 use crate::runtime::{self, shutdown, RuntimeError, SessionOptions, ShutdownController, Summary};
 use crate::view::{self, Scene, Snapshot, ViewServer};
 
@@ -148,7 +148,7 @@ fn run_recorded(
         if std::io::IsTerminal::is_terminal(&std::io::stdin()) {
             eprintln!("type `e` + Enter to e-stop every robot, `r` to release, `p` to pause, `c` to continue");
         }
-        runtime::operator::spawn_stdin(controls.clone());
+        crate::operator::spawn_stdin(controls.clone());
         opts.operator = Some(controls.inputs());
         let ctl = ShutdownController::new();
         shutdown::spawn_signal_listener(ctl.trigger());

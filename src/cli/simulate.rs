@@ -377,30 +377,25 @@ pub fn run(cmd: Command) -> Result<()> {
     }
 }
 
-/// Apply `NAME=VALUE` overrides to a parameter struct through its serde form;
-/// unknown names and bad values are bad input naming the valid names.
+/// Apply `NAME=VALUE` overrides to a parameter struct
+/// ([`crate::control::apply_params`]); unknown names and bad values are bad
+/// input naming the valid names.
 pub fn apply_params<T: Serialize + serde::de::DeserializeOwned>(base: T, overrides: &[String]) -> Result<T, BadInput> {
-    let mut value = serde_json::to_value(&base).map_err(|e| BadInput(e.to_string()))?;
-    let obj = value.as_object_mut().expect("parameter structs serialize to objects");
-    let names: Vec<String> = obj.keys().cloned().collect();
+    let mut table = serde_json::Map::new();
     for o in overrides {
         let (k, v) = o
             .split_once('=')
             .ok_or_else(|| BadInput(format!("--param {o}: expected NAME=VALUE")))?;
-        let k = k.trim().replace('-', "_");
-        if !obj.contains_key(&k) {
-            return Err(BadInput(format!(
-                "--param {o}: unknown parameter `{k}`; known: {}",
-                names.join(", ")
-            )));
-        }
         let parsed = match v.trim() {
             "none" | "null" => serde_json::Value::Null,
             t => serde_json::from_str(t).unwrap_or_else(|_| serde_json::Value::String(t.to_string())),
         };
-        obj.insert(k, parsed);
+        table.insert(k.trim().replace('-', "_"), parsed);
     }
-    serde_json::from_value(value).map_err(|e| BadInput(format!("--param: {e}")))
+    crate::control::apply_params(base, &table).map_err(|e| match e.name {
+        Some(name) => BadInput(format!("--param {name}: {}", e.message)),
+        None => BadInput(format!("--param: {}", e.message)),
+    })
 }
 
 /// Build the controller for a navigation scenario; Circle uses RVO2's example values.

@@ -5,24 +5,33 @@
 //! the raw document, checks the schema (unknown keys are errors) and every
 //! cross-field rule, and reports *all* problems at once, each with the file,
 //! line, column and field path.
+//!
+//! Each stage owns its section and its settings type, and validates its own
+//! fields (`vision::DetectorSection`, `control::ControllerSection`,
+//! `drive::DriveSection`, `link::{LinksSection, LinkSection, SimSection}`,
+//! `frames::CameraSection`); this module is the only one that knows the file is
+//! TOML. It composes the sections into [`Settings`], adds the rules that span
+//! sections (robots against teams and the tag family, adapters, cameras) and
+//! turns field paths into file positions. The session-wide settings (arena,
+//! teams, robots, safety, view, network) are defined here.
 
-mod controller_params;
 mod error;
 mod raw;
 mod validate;
 mod validate_cameras;
 mod validate_robots;
 
-pub use controller_params::apply_table;
 pub use error::{ConfigError, FieldPath, Location, Problem, Seg, SpanIndex};
 pub use raw::RawConfig;
-pub use validate::{classify_source, parse_colour, MAX_LINKS_PER_ADAPTER};
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use crate::drive::ModelKind;
-use crate::link::{LinkKind, LinkSpec};
+use crate::control::ControllerSettings;
+use crate::drive::{DriveSettings, ModelKind};
+use crate::frames::CameraSettings;
+use crate::link::{sim::SimParams, LinkKind, LinkSettings, LinkSpec};
+use crate::vision::{DetectorSettings, RobotMarker, VisionSettings};
 
 /// Command-line values that replace the file's.
 #[derive(Debug, Clone, Default)]
@@ -67,7 +76,7 @@ pub struct Settings {
     /// Safety limits.
     pub safety: SafetySettings,
     /// The simulated robots behind `sim` links.
-    pub sim: crate::link::sim::SimParams,
+    pub sim: SimParams,
     /// The live view; `None` when turned off.
     pub view: Option<ViewSettings>,
     /// Several cameras, fused (`[[cameras]]`), each embedded in the server
@@ -142,96 +151,6 @@ impl Arena {
     }
 }
 
-/// Where frames come from.
-#[derive(Debug, Clone, PartialEq)]
-pub enum CameraSource {
-    /// A camera by OpenCV device index.
-    Device(i32),
-    /// A V4L2 device path such as `/dev/video0`.
-    V4l2(PathBuf),
-    /// A stream URL (`rtsp://…`, `http://…`).
-    Url(String),
-    /// A video file.
-    Video(PathBuf),
-    /// A folder of images, read in name order.
-    Images(PathBuf),
-    /// The closed-loop virtual rig: frames rendered from the simulated
-    /// robots' true poses through this scenario's camera (`virtual:FILE`).
-    Virtual(PathBuf),
-}
-
-impl std::fmt::Display for CameraSource {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            CameraSource::Device(i) => write!(f, "camera device {i}"),
-            CameraSource::V4l2(p) => write!(f, "V4L2 device {}", p.display()),
-            CameraSource::Url(u) => write!(f, "stream {u}"),
-            CameraSource::Video(p) => write!(f, "video file {}", p.display()),
-            CameraSource::Images(p) => write!(f, "image folder {}", p.display()),
-            CameraSource::Virtual(p) => write!(f, "virtual camera of {}", p.display()),
-        }
-    }
-}
-
-/// `[camera]`, validated.
-#[derive(Debug, Clone)]
-pub struct CameraSettings {
-    /// Frame source.
-    pub source: CameraSource,
-    /// Calibration file (intrinsics + floor pose), resolved against the config's folder.
-    pub calibration: Option<PathBuf>,
-    /// Expected frame size, if stated.
-    pub size: Option<(u32, u32)>,
-    /// Requested or assumed frame rate.
-    pub fps: Option<f64>,
-}
-
-/// `[detector]`, validated.
-#[derive(Debug, Clone, PartialEq)]
-pub struct DetectorSettings {
-    /// Tag family name, e.g. `tag36h11`.
-    pub family: String,
-    /// AprilTag `quad_decimate`.
-    pub quad_decimate: f32,
-    /// AprilTag `quad_sigma`.
-    pub quad_sigma: f32,
-    /// AprilTag `refine_edges`.
-    pub refine_edges: bool,
-    /// Worker threads.
-    pub threads: u8,
-    /// Bits the decoder may correct.
-    pub bits_corrected: usize,
-    /// Largest accepted Hamming distance.
-    pub max_hamming: u32,
-    /// Smallest accepted decision margin.
-    pub min_decision_margin: f32,
-    /// Detect in windows around the predicted markers between full sweeps.
-    pub roi_tracking: bool,
-    /// Full-frame sweep every this many frames (every 3 while a robot is missing).
-    pub full_sweep_every: u32,
-    /// Run the sweeps on their own thread, off the frames' critical path
-    /// (a sweep's tags join the next frame's windows).
-    pub sweep_in_background: bool,
-}
-
-impl Default for DetectorSettings {
-    fn default() -> Self {
-        Self {
-            family: "tag36h11".into(),
-            quad_decimate: 1.0,
-            quad_sigma: 0.0,
-            refine_edges: false,
-            threads: 2,
-            bits_corrected: 2,
-            max_hamming: 1,
-            min_decision_margin: 20.0,
-            roi_tracking: true,
-            full_sweep_every: 15,
-            sweep_in_background: true,
-        }
-    }
-}
-
 /// A team of robots.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Team {
@@ -264,97 +183,6 @@ pub struct Robot {
     pub link: LinkSpec,
 }
 
-/// Which controller drives the robots.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ControllerKind {
-    /// Straight to the team goal (the walking skeleton's controller).
-    GoToGoal,
-    /// Virtual Group Velocity Obstacle.
-    Vgvo,
-    /// Reciprocal Velocity Obstacle.
-    Rvo,
-    /// Attractive/repulsive potential field.
-    Apf,
-    /// Hierarchical abstraction.
-    Hierarchical,
-}
-
-/// Validated parameters of a swarm controller.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum SwarmParams {
-    /// VGVO or RVO.
-    Vo(crate::control::vo::VoParams),
-    /// APF.
-    Apf(crate::control::apf::ApfParams),
-    /// Hierarchical abstraction.
-    Hierarchical(crate::control::hierarchical::HierParams),
-}
-
-/// `[controller]`, validated.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ControllerSettings {
-    /// Controller.
-    pub kind: ControllerKind,
-    /// Control ticks per second.
-    pub rate_hz: f64,
-    /// Largest commanded speed, m/s.
-    pub max_speed: f64,
-    /// Largest commanded acceleration, m/s².
-    pub max_accel: f64,
-    /// Proportional gain towards the goal, 1/s.
-    pub gain: f64,
-    /// Virtual sensing radius, metres.
-    pub sensing_radius: f64,
-    /// Parameters of a swarm controller (`None` for go-to-goal).
-    pub swarm: Option<SwarmParams>,
-}
-
-impl ControllerSettings {
-    /// The control period.
-    pub fn period(&self) -> Duration {
-        Duration::from_secs_f64(1.0 / self.rate_hz)
-    }
-}
-
-/// How planar velocities become unicycle commands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Mapping {
-    /// Static offset-point mapping.
-    OffsetPoint,
-    /// Dynamic feedback linearisation.
-    Dfl,
-}
-
-/// `[drive]`, validated.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DriveSettings {
-    /// Mapping.
-    pub mapping: Mapping,
-    /// Offset of the controlled point ahead of the axle, metres.
-    pub offset: f64,
-    /// DFL position gain.
-    pub kp: f64,
-    /// DFL velocity gain.
-    pub kd: f64,
-    /// DFL floor on ξ, m/s.
-    pub xi_min: f64,
-}
-
-/// `[links]`, validated.
-#[derive(Debug, Clone, PartialEq)]
-pub struct LinkSettings {
-    /// Every robot forced onto this kind, if set.
-    pub force: Option<LinkKind>,
-    /// Connect timeout.
-    pub connect_timeout: Duration,
-    /// Write timeout.
-    pub write_timeout: Duration,
-    /// Read timeout.
-    pub read_timeout: Duration,
-    /// Commands older than this are not sent after a reconnect.
-    pub staleness: Duration,
-}
-
 /// `[safety]`, validated.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SafetySettings {
@@ -375,6 +203,23 @@ impl Settings {
     /// The robot carrying `tag`, if any.
     pub fn robot_by_tag(&self, tag: u32) -> Option<usize> {
         self.robots.iter().position(|r| r.tag == tag)
+    }
+
+    /// What the vision stage needs: the detector, each robot's marker, the loss timeout.
+    pub fn vision(&self) -> VisionSettings {
+        VisionSettings {
+            detector: self.detector.clone(),
+            markers: self
+                .robots
+                .iter()
+                .map(|r| RobotMarker {
+                    tag: r.tag,
+                    height: r.marker_height,
+                    heading_offset: r.heading_offset,
+                })
+                .collect(),
+            loss_timeout: self.safety.loss_timeout,
+        }
     }
 
     /// The link kind robot `i` actually uses, after `links.force`.
@@ -405,4 +250,30 @@ pub fn parse(text: &str, path: &Path, overrides: &Overrides) -> Result<Settings,
     let raw = validate::deserialize(text, &spans).map_err(|p| invalid(vec![p]))?;
     let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
     validate::validate(raw, overrides, &base, path, &spans).map_err(invalid)
+}
+
+/// The teams (in file order) and each robot's team of a lab file's text, read
+/// leniently: a recorded config is read back even when this version of
+/// swarmrig would refuse it otherwise.
+pub fn roster(text: &str) -> Result<crate::record::report::Roster, String> {
+    #[derive(serde::Deserialize)]
+    struct Named {
+        name: String,
+        team: Option<String>,
+    }
+    #[derive(serde::Deserialize)]
+    struct Lists {
+        #[serde(default)]
+        teams: Vec<Named>,
+        #[serde(default)]
+        robots: Vec<Named>,
+    }
+    let lists: Lists = toml::from_str(text).map_err(|e| e.message().to_string())?;
+    let teams = lists.teams.into_iter().map(|t| t.name).collect();
+    let robots: Vec<(String, String)> = lists
+        .robots
+        .into_iter()
+        .filter_map(|r| Some((r.name, r.team?)))
+        .collect();
+    crate::record::report::Roster::new(teams, &robots)
 }

@@ -4,8 +4,9 @@
 use std::path::Path;
 
 use super::raw::RawConfig;
-use super::validate::{resolve, Report};
 use super::*;
+use crate::checks::Problems;
+use crate::frames::{resolve, CameraSource};
 
 /// Characters a lab or camera name may use: they become key-expression chunks.
 fn key_safe(s: &str) -> bool {
@@ -16,7 +17,7 @@ pub(super) fn validate_cameras(
     raw: &RawConfig,
     base: &Path,
     lab: &str,
-    r: &mut Report<'_, '_>,
+    r: &mut Problems,
 ) -> (Vec<NamedCamera>, NetworkSettings) {
     let mut cameras: Vec<NamedCamera> = Vec::new();
     for (i, c) in raw.cameras.iter().enumerate() {
@@ -33,7 +34,7 @@ pub(super) fn validate_cameras(
         if cameras.iter().any(|o| o.name == c.name) {
             r.add(&at("name"), format!("camera `{}` is defined twice", c.name));
         }
-        let source = classify_source(&c.source, base).unwrap_or_else(|e| {
+        let source = c.source.classify(base).unwrap_or_else(|e| {
             r.add(&at("source"), e);
             CameraSource::Device(0)
         });

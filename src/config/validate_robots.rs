@@ -2,15 +2,13 @@
 //! known team, a well-formed link for each, and the per-adapter limit.
 
 use std::collections::HashMap;
-use std::path::PathBuf;
 
-use super::raw::{RawConfig, RawLink};
-use super::validate::Report;
+use super::raw::RawConfig;
 use super::*;
-use crate::drive::ModelKind;
-use crate::link::{LinkKind, LinkSpec, MacAddress, Protocol};
+use crate::checks::Problems;
+use crate::link::MAX_LINKS_PER_ADAPTER;
 
-pub(super) fn validate_robots(raw: &RawConfig, teams: &[Team], r: &mut Report<'_, '_>) -> Vec<Robot> {
+pub(super) fn validate_robots(raw: &RawConfig, teams: &[Team], r: &mut Problems) -> Vec<Robot> {
     let family_size = crate::vision::detect::family_size(&raw.detector.family).unwrap_or(u32::MAX);
     let mut names: HashMap<&str, usize> = HashMap::new();
     let mut tags: HashMap<i64, usize> = HashMap::new();
@@ -72,18 +70,15 @@ pub(super) fn validate_robots(raw: &RawConfig, teams: &[Team], r: &mut Report<'_
         if rb.marker_height > 1.0 {
             r.add(&at("marker_height"), "above 1 m is not a robot marker");
         }
+        r.finite(&at("heading_offset_deg"), rb.heading_offset_deg);
         let model = rb.model.parse::<ModelKind>().unwrap_or_else(|e| {
             r.add(&at("model"), format!("robot `{}`: {e}", rb.name));
             ModelKind::Epuck1
         });
-        let link = validate_link(&rb.link, rb.adapter.as_deref(), &rb.name, i, r);
-        // Classic-Bluetooth links occupy a slot on their adapter's piconet:
-        // RFCOMM sockets always, serial ttys when bound through a named adapter.
-        match (&link, &rb.adapter) {
-            (LinkSpec::Rfcomm { adapter, .. }, _) | (LinkSpec::Serial { .. }, Some(adapter)) => {
-                adapters.entry(adapter.clone()).or_default().push(i);
-            }
-            _ => {}
+        let link = r.scoped(&at("link"), |r| rb.link.validate(&rb.name, rb.adapter.as_deref(), r));
+        // Classic-Bluetooth links occupy a slot on their adapter's piconet.
+        if let Some(adapter) = link.classic_adapter(rb.adapter.as_deref()) {
+            adapters.entry(adapter).or_default().push(i);
         }
         robots.push(Robot {
             name: rb.name.clone(),
@@ -112,88 +107,4 @@ pub(super) fn validate_robots(raw: &RawConfig, teams: &[Team], r: &mut Report<'_
         );
     }
     robots
-}
-
-fn validate_link(l: &RawLink, adapter: Option<&str>, robot: &str, i: usize, r: &mut Report<'_, '_>) -> LinkSpec {
-    let at = |f: &str| format!("robots[{i}].link.{f}");
-    let kind = match l.kind.parse::<LinkKind>() {
-        Ok(k) => k,
-        Err(e) => {
-            r.add(&at("kind"), format!("robot `{robot}`: {e}"));
-            return LinkSpec::DryRun;
-        }
-    };
-    let protocol = match &l.protocol {
-        None => Protocol::default_for(kind),
-        Some(p) => p.parse::<Protocol>().unwrap_or_else(|e| {
-            r.add(&at("protocol"), format!("robot `{robot}`: {e}"));
-            Protocol::default_for(kind)
-        }),
-    };
-    let mut mac = |field: &str, value: &str| -> Option<MacAddress> {
-        match value.parse::<MacAddress>() {
-            Ok(m) => Some(m),
-            Err(e) => {
-                r.add(&at(field), format!("robot `{robot}`: {e}"));
-                None
-            }
-        }
-    };
-    match kind {
-        LinkKind::DryRun => LinkSpec::DryRun,
-        LinkKind::Sim => LinkSpec::Sim,
-        LinkKind::Serial => match &l.path {
-            Some(path) if !path.trim().is_empty() => LinkSpec::Serial {
-                path: PathBuf::from(path),
-                baud: l.baud.unwrap_or(115_200),
-                protocol,
-            },
-            _ => {
-                r.add(
-                    &at("path"),
-                    format!("robot `{robot}`: a serial link needs `path`, e.g. /dev/rfcomm0"),
-                );
-                LinkSpec::DryRun
-            }
-        },
-        LinkKind::Rfcomm => {
-            let address = match &l.address {
-                Some(a) => mac("address", a),
-                None => {
-                    r.add(
-                        &at("address"),
-                        format!("robot `{robot}`: an rfcomm link needs `address`"),
-                    );
-                    None
-                }
-            };
-            match address {
-                Some(address) => LinkSpec::Rfcomm {
-                    address,
-                    channel: l.channel.unwrap_or(1),
-                    adapter: adapter.unwrap_or("hci0").to_string(),
-                    protocol,
-                },
-                None => LinkSpec::DryRun,
-            }
-        }
-        LinkKind::Ble => {
-            let address = l.address.as_deref().and_then(|a| mac("address", a));
-            if l.name.is_none() && address.is_none() && l.address.is_none() {
-                r.add(
-                    &at("name"),
-                    format!("robot `{robot}`: a ble link needs `name` or `address`"),
-                );
-            }
-            LinkSpec::Ble {
-                name: l.name.clone(),
-                address,
-                characteristic: l
-                    .characteristic
-                    .clone()
-                    .unwrap_or_else(|| crate::link::NUS_RX_CHARACTERISTIC.to_string()),
-                protocol,
-            }
-        }
-    }
 }

@@ -16,11 +16,12 @@ pub mod grid;
 mod group;
 pub mod hierarchical;
 pub mod segclu;
+mod settings;
 pub mod swarm;
 pub mod vo;
 
-use crate::config::{ControllerKind, ControllerSettings};
 use crate::geometry::{Pose2, Vec2};
+pub use settings::{apply_params, ControllerKind, ControllerSection, ControllerSettings, ParamError, SwarmParams};
 
 /// One robot as the controller sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -74,7 +75,6 @@ pub trait Controller: Send {
 
 /// Build the configured controller for robots of the given body radii.
 pub fn build(settings: &ControllerSettings, radii: &[f64], seed: u64) -> Box<dyn Controller> {
-    use crate::config::SwarmParams;
     let swarm: Box<dyn swarm::SwarmController> = match (settings.kind, settings.swarm) {
         (ControllerKind::GoToGoal, _) | (_, None) => return Box::new(GoToGoal::new(settings, radii.len())),
         (_, Some(SwarmParams::Vo(params))) => Box::new(swarm::Sampled { params, seed }),

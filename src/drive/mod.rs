@@ -1,7 +1,7 @@
 //! Drive: planar velocities from the controller become unicycle commands
 //! (v, ω) and then wheel speeds for each robot's hardware model.
 //!
-//! Two mappings ([`crate::config::Mapping`]):
+//! Two mappings ([`Mapping`]):
 //! - **offset point** (static): steer a point `l` ahead of the axle,
 //!   `v = cosθ ẋ + sinθ ẏ`, `ω = (−sinθ ẋ + cosθ ẏ)/l`;
 //! - **dynamic feedback linearisation** (De Luca, Oriolo, Vendittelli 2000):
@@ -19,11 +19,11 @@
 //! - while moving, ξ never drops below `xi_min` (the floor), so ω stays bounded.
 
 mod model;
+mod settings;
 
-pub use model::{ModelKind, RobotModel, WheelCommand};
-
-use crate::config::{DriveSettings, Mapping};
 use crate::geometry::{wrap_angle, Pose2, Vec2};
+pub use model::{ModelKind, RobotModel, WheelCommand};
+pub use settings::{DriveSection, DriveSettings, Mapping};
 
 /// Cone (radians) inside which the DFL starts moving instead of turning in place.
 pub const START_CONE: f64 = std::f64::consts::FRAC_PI_3;

@@ -2,18 +2,22 @@
 //!
 //! A [`Link`] is chosen at run time from the configuration ([`LinkSpec`]);
 //! the rest of the pipeline only sees the trait. This module holds the
-//! description types shared with the configuration, the trait itself and the
+//! description and settings types ([`LinkSpec`], [`LinkSettings`]), the trait itself and the
 //! always-available implementations ([`dry_run::DryRunLink`]).
 
 pub mod ble;
 pub mod dry_run;
 pub mod manager;
+mod open;
 pub mod protocol;
 pub mod rfcomm;
 pub mod serial;
+mod settings;
 pub mod sim;
 mod spec;
 
+pub use open::{spawn_managed, OpenError};
+pub use settings::{LinkSection, LinkSettings, LinksSection, SimSection, MAX_LINKS_PER_ADAPTER};
 pub use spec::{LinkKind, LinkSpec, MacAddress, Protocol, NUS_RX_CHARACTERISTIC};
 
 use std::time::Duration;

@@ -19,7 +19,6 @@ use super::node::{CameraNode, NodeOptions, NodeReport};
 use super::{unix_ns_now, zenoh_config, zerr, NodeError, Role};
 use crate::config::Settings;
 use crate::geometry::Pose2;
-use crate::runtime::summary::CameraSummary;
 use crate::vision::fuse::{CameraFrame, Fusion, FusionSettings, HealthChange, Sighting};
 use crate::vision::{MarkerPose, Tracker, VisionOutput};
 
@@ -34,6 +33,25 @@ pub enum Fused {
     Ended,
 }
 
+/// One camera of a multi-camera session, as its health messages told.
+#[derive(Debug, Clone, Default, serde::Serialize, PartialEq)]
+pub struct CameraSummary {
+    /// Camera name.
+    pub name: String,
+    /// Served by a camera node (otherwise embedded in the server).
+    pub remote: bool,
+    /// Frames it published.
+    pub frames: u64,
+    /// Frames it dropped (behind real time).
+    pub dropped: u64,
+    /// Its frame rate over its last second, as last reported.
+    pub fps: f64,
+    /// Times it went silent (500 ms without a message) and was left out.
+    pub silences: u64,
+    /// Up at the end.
+    pub up: bool,
+}
+
 /// The cameras' health as the server sees it, shared with the session
 /// (its summary).
 #[derive(Debug, Clone, Default)]
@@ -43,6 +61,17 @@ impl CameraHealth {
     /// Every camera's health now.
     pub fn snapshot(&self) -> Vec<CameraSummary> {
         self.0.lock().map(|c| c.clone()).unwrap_or_default()
+    }
+
+    /// The index of camera `name` in `[[cameras]]`.
+    fn index_of(&self, name: &str) -> Option<usize> {
+        self.0.lock().ok()?.iter().position(|c| c.name == name)
+    }
+
+    /// The name of camera `i`.
+    fn name_of(&self, i: usize) -> String {
+        let name = self.0.lock().ok().and_then(|c| c.get(i).map(|c| c.name.clone()));
+        name.unwrap_or_else(|| "?".into())
     }
 
     fn update(&self, camera: usize, f: impl FnOnce(&mut CameraSummary)) {
@@ -68,8 +97,8 @@ pub struct FusedCameras {
     any_remote: bool,
     /// The first embedded camera's failure, reported when all have ended.
     failure: Option<NodeError>,
+    /// Each camera's health, in `[[cameras]]` order: also where its name is kept.
     health: CameraHealth,
-    names: Vec<String>,
     fusion: Fusion,
     tracker: Tracker,
     start_ns: u64,
@@ -125,7 +154,6 @@ impl FusedCameras {
                     })
                     .collect(),
             ))),
-            names: settings.cameras.iter().map(|c| c.name.clone()).collect(),
             fusion: Fusion::new(settings.cameras.len(), FusionSettings::default()),
             tracker: Tracker::new(&tags, &offsets, &[], settings.safety.loss_timeout),
             start_ns,
@@ -242,7 +270,8 @@ impl FusedCameras {
                 h.up = c.up;
                 h.silences += u64::from(!c.up);
             });
-            let camera = self.names.get(c.camera).map(String::as_str).unwrap_or("?");
+            let camera = self.health.name_of(c.camera);
+            let camera = camera.as_str();
             if c.up {
                 tracing::info!(camera, "camera up");
             } else {
@@ -255,7 +284,8 @@ impl FusedCameras {
     fn take(&mut self, sample: &Sample, now: Duration) -> bool {
         let key = sample.key_expr().as_str();
         let bytes = sample.payload().to_bytes();
-        let camera_of = |name: &str| self.names.iter().position(|n| n == name);
+        let health = self.health.clone();
+        let camera_of = |name: &str| health.index_of(name);
         if key.ends_with("/poses") {
             let msg: PosesMsg = match serde_json::from_slice(&bytes) {
                 Ok(m) => m,

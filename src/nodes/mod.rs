@@ -25,6 +25,8 @@ pub mod feed;
 pub mod msg;
 pub mod node;
 
+pub use feed::CameraSummary;
+
 use crate::config::NetworkSettings;
 
 /// Camera-node errors.
@@ -56,21 +58,12 @@ pub enum NodeError {
         name: String,
     },
     /// The calibration does not belong to this camera.
-    #[error(
-        "camera `{camera}`: calibration {} is for {}×{} but {source_desc} delivers {}×{}; recalibrate or pick the matching file",
-        calibration.display(), calib_size.0, calib_size.1, source_size.0, source_size.1
-    )]
-    ResolutionMismatch {
+    #[error("camera `{camera}`: {mismatch}")]
+    SizeMismatch {
         /// Camera name.
         camera: String,
-        /// Calibration file.
-        calibration: std::path::PathBuf,
-        /// Its image size.
-        calib_size: (u32, u32),
-        /// The frame source.
-        source_desc: String,
-        /// Its frame size.
-        source_size: (u32, u32),
+        /// What does not match.
+        mismatch: crate::camera::SizeMismatch,
     },
     /// Frames, calibration or vision failed.
     #[error(transparent)]
@@ -90,7 +83,7 @@ impl NodeError {
             self,
             NodeError::UnknownCamera { .. }
                 | NodeError::NotRemote { .. }
-                | NodeError::ResolutionMismatch { .. }
+                | NodeError::SizeMismatch { .. }
                 | NodeError::Camera(_)
                 | NodeError::Frames(crate::frames::FrameError::Open { .. })
         )

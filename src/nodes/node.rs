@@ -14,7 +14,7 @@ use super::msg::{HealthMsg, PoseMsg, PosesMsg};
 use super::{unix_ns_now, zenoh_config, zerr, NodeError, Role};
 use crate::camera::Calibration;
 use crate::config::Settings;
-use crate::frames::FrameSource;
+use crate::frames::{FrameSource, Pace, Pacer};
 use crate::vision::Vision;
 
 /// How a node runs.
@@ -65,17 +65,13 @@ impl CameraNode {
         let calib_path = one.camera.calibration.clone().unwrap_or_default();
         let calib = Calibration::load(&calib_path)?;
         let source = FrameSource::open(&one.camera.source, one.camera.fps)?;
-        if let Some(source_size) = source.size() {
-            let calib_size = (calib.image_width, calib.image_height);
-            if source_size != calib_size {
-                return Err(NodeError::ResolutionMismatch {
+        if let Some(size) = source.size() {
+            calib
+                .check_size(&calib_path, source.describe(), size)
+                .map_err(|mismatch| NodeError::SizeMismatch {
                     camera: name.to_string(),
-                    calibration: calib_path,
-                    calib_size,
-                    source_desc: source.describe().to_string(),
-                    source_size,
-                });
-            }
+                    mismatch,
+                })?;
         }
         Ok(Self {
             name: name.to_string(),
@@ -109,8 +105,7 @@ impl CameraNode {
             None => (0.5 * calib.image_width as f64, 0.5 * calib.image_height as f64),
         };
         let half_diagonal = 0.5 * (calib.image_width as f64).hypot(calib.image_height as f64);
-        let period = Duration::from_secs_f64(1.0 / source.fps().max(1e-3));
-        let mut vision = Vision::new(&one, calib, &calib_path)?;
+        let mut vision = Vision::new(&one.vision(), calib, &calib_path)?;
         let robots: HashMap<u32, String> = one.robots.iter().map(|r| (r.tag, r.name.clone())).collect();
         let poses = session
             .declare_publisher(format!("{key}/poses"))
@@ -125,7 +120,8 @@ impl CameraNode {
         // A node started late joins in: the frames already due are dropped.
         let start = super::instant_at(opts.start_ns);
         let mut report = NodeReport::default();
-        let mut next_index = 0;
+        let live = source.is_live();
+        let mut pacer = Pacer::new(live, source.fps(), Some(1.0));
         let mut last_capture = None;
         let mut last_health = Instant::now() - HEALTH_EVERY;
         let mut recent: std::collections::VecDeque<Instant> = Default::default();
@@ -143,19 +139,19 @@ impl CameraNode {
         };
         while !opts.stop.load(Ordering::Relaxed) {
             let Some(frame) = source.next_frame()? else { break };
-            let capture_ns = if source.is_live() {
-                // A live source skips the frames it exposed while we were busy.
-                report.dropped += frame.index.saturating_sub(next_index);
-                next_index = frame.index + 1;
+            // A live source is stamped on its own clock; footage on the lab clock from `start`.
+            let zero = if live { source.epoch() } else { start };
+            let pace = pacer.admit(frame.index, frame.t, zero.elapsed());
+            report.dropped = pacer.dropped();
+            let due = match pace {
+                Pace::Late => continue,
+                Pace::Process { due } => due,
+            };
+            let capture_ns = if live {
                 unix_ns_now()
             } else {
-                let due = start + frame.t;
-                let now = Instant::now();
-                if now > due + period {
-                    report.dropped += 1;
-                    continue;
-                }
                 // Wait for the frame's time, keeping the health beat.
+                let due = start + due.unwrap_or_default();
                 while Instant::now() < due && !opts.stop.load(Ordering::Relaxed) {
                     if last_health.elapsed() >= HEALTH_EVERY && report.frames > 0 {
                         send_health(&report, &recent, last_capture);

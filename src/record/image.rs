@@ -6,6 +6,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
+use base64::Engine;
 use opencv::core::{Mat, Vector};
 use opencv::prelude::*;
 use serde::Serialize;
@@ -68,30 +69,10 @@ pub fn message(t: Duration, image: &Mat) -> Result<Vec<u8>, String> {
             nsec: t.subsec_nanos(),
         },
         frame_id: "camera",
-        data: base64(jpeg.as_slice()),
+        data: base64::engine::general_purpose::STANDARD.encode(jpeg.as_slice()),
         format: "jpeg",
     };
     serde_json::to_vec(&msg).map_err(|e| e.to_string())
-}
-
-/// Standard base64 with padding.
-pub fn base64(bytes: &[u8]) -> String {
-    const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
-    for chunk in bytes.chunks(3) {
-        let n = chunk
-            .iter()
-            .enumerate()
-            .fold(0u32, |acc, (i, &b)| acc | (b as u32) << (16 - 8 * i));
-        for i in 0..4 {
-            if i <= chunk.len() {
-                out.push(ALPHABET[(n >> (18 - 6 * i) & 63) as usize] as char);
-            } else {
-                out.push('=');
-            }
-        }
-    }
-    out
 }
 
 /// Whether a frame is worth copying for the recording (non-empty).
@@ -102,21 +83,6 @@ pub fn recordable(image: &Mat) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn base64_matches_the_rfc_vectors() {
-        for (raw, enc) in [
-            ("", ""),
-            ("f", "Zg=="),
-            ("fo", "Zm8="),
-            ("foo", "Zm9v"),
-            ("foob", "Zm9vYg=="),
-            ("fooba", "Zm9vYmE="),
-            ("foobar", "Zm9vYmFy"),
-        ] {
-            assert_eq!(base64(raw.as_bytes()), enc, "{raw}");
-        }
-    }
 
     #[test]
     fn a_frame_becomes_a_jpeg_compressed_image() {

@@ -21,33 +21,17 @@ pub struct Roster {
 }
 
 impl Roster {
-    /// Read `[[teams]]` and `[[robots]]` from a lab file's text.
-    pub fn from_toml(text: &str) -> Result<Self, String> {
-        let v: toml::Table = text.parse().map_err(|e: toml::de::Error| e.message().to_string())?;
-        let teams: Vec<String> = v
-            .get("teams")
-            .and_then(|t| t.as_array())
-            .map(|a| {
-                a.iter()
-                    .filter_map(|t| t.get("name")?.as_str().map(String::from))
-                    .collect()
-            })
-            .unwrap_or_default();
-        let mut robots = BTreeMap::new();
-        for r in v.get("robots").and_then(|r| r.as_array()).into_iter().flatten() {
-            let (Some(name), Some(team)) = (
-                r.get("name").and_then(|n| n.as_str()),
-                r.get("team").and_then(|t| t.as_str()),
-            ) else {
-                continue;
-            };
+    /// The roster of `teams` (in config order) and `(robot, team name)` pairs.
+    pub fn new(teams: Vec<String>, robots: &[(String, String)]) -> Result<Self, String> {
+        let mut by_name = BTreeMap::new();
+        for (name, team) in robots {
             let k = teams
                 .iter()
                 .position(|t| t == team)
                 .ok_or_else(|| format!("robot {name}: team {team} is not among the teams"))?;
-            robots.insert(name.to_string(), k);
+            by_name.insert(name.clone(), k);
         }
-        Ok(Self { teams, robots })
+        Ok(Self { teams, robots: by_name })
     }
 }
 
@@ -249,12 +233,12 @@ mod tests {
 
     #[test]
     fn metrics_per_frame_and_per_robot() {
-        let roster = Roster::from_toml(
-            "[[teams]]\nname = \"A\"\n[[teams]]\nname = \"B\"\n\
-             [[robots]]\nname = \"a1\"\nteam = \"A\"\n[[robots]]\nname = \"a2\"\nteam = \"A\"\n\
-             [[robots]]\nname = \"b1\"\nteam = \"B\"\n[[robots]]\nname = \"b2\"\nteam = \"B\"\n",
-        )
-        .expect("roster");
+        let pairs: Vec<(String, String)> = [("a1", "A"), ("a2", "A"), ("b1", "B"), ("b2", "B")]
+            .iter()
+            .map(|(r, t)| (r.to_string(), t.to_string()))
+            .collect();
+        let roster = Roster::new(vec!["A".into(), "B".into()], &pairs).expect("roster");
+        assert!(Roster::new(vec!["A".into()], &pairs).is_err());
         assert_eq!(roster.robots["b2"], 1);
         let frame = |dx: f64| {
             vec![

@@ -15,9 +15,10 @@ pub mod truth;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
-use crate::config::{CameraSource, Settings};
+use crate::config::Settings;
 use crate::fixture::scenario::{Scenario, ScenarioError};
 use crate::fixture::RenderError;
+use crate::frames::CameraSource;
 use crate::geometry::Pose2;
 use crate::link::sim::{SharedWorld, SimWorld};
 use crate::link::LinkSpec;

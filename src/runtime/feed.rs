@@ -14,7 +14,7 @@ use super::pipeline::Speed;
 use super::RuntimeError;
 use crate::camera::Calibration;
 use crate::config::Settings;
-use crate::frames::FrameSource;
+use crate::frames::{FrameSource, Pace, Pacer};
 use crate::vision::{Track, Vision, VisionOutput};
 
 /// What the feed hands to the control task.
@@ -108,15 +108,8 @@ pub(super) fn start_vision(
         }
         None => FrameSource::open(&settings.camera.source, settings.camera.fps)?,
     };
-    if let Some((w, h)) = source.size() {
-        if (w, h) != (calib.image_width, calib.image_height) {
-            return Err(RuntimeError::ResolutionMismatch {
-                calibration: calib_path,
-                calib_size: (calib.image_width, calib.image_height),
-                source_desc: source.describe().to_string(),
-                source_size: (w, h),
-            });
-        }
+    if let Some(size) = source.size() {
+        calib.check_size(&calib_path, source.describe(), size)?;
     }
     let desc = source.describe().to_string();
     let epoch = tokio::time::Instant::from_std(source.epoch());
@@ -167,16 +160,18 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
         dropped,
         frames,
     } = out;
-    let frame_period = Duration::from_secs_f64(1.0 / source.fps().max(1e-3));
-    let (cw, ch) = (calib.image_width, calib.image_height);
-    let mut vision = match Vision::new(&settings, calib, &calib_path) {
+    let (epoch, speed) = match pacing {
+        Some((epoch, k)) => (Some(epoch), Some(k)),
+        None => (None, None),
+    };
+    let mut pacer = Pacer::new(source.is_live(), source.fps(), speed);
+    let mut vision = match Vision::new(&settings.vision(), calib.clone(), &calib_path) {
         Ok(v) => v,
         Err(e) => {
             let _ = tx.blocking_send(VisionMsg::Failed(e.into()));
             return;
         }
     };
-    let mut next_index = 0;
     loop {
         let frame = match source.next_frame() {
             Ok(Some(f)) => f,
@@ -186,19 +181,13 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
                 return;
             }
         };
-        // A live source skips the frames it exposed while we were busy.
-        if source.is_live() && frame.index > next_index {
-            dropped.fetch_add(frame.index - next_index, Ordering::Relaxed);
-        }
-        next_index = frame.index + 1;
-        // Behind real time by more than a frame: drop it rather than fall further behind.
-        if let Some((start, k)) = pacing {
-            let due = start + frame.t.div_f64(k);
-            if tokio::time::Instant::now() > due + frame_period.div_f64(k) {
-                dropped.fetch_add(1, Ordering::Relaxed);
-                tracing::debug!(frame = frame.index, "behind real time; frame dropped");
-                continue;
-            }
+        let before = pacer.dropped();
+        let elapsed = epoch.map(|e| e.elapsed()).unwrap_or_default();
+        let pace = pacer.admit(frame.index, frame.t, elapsed);
+        dropped.fetch_add(pacer.dropped() - before, Ordering::Relaxed);
+        if pace == Pace::Late {
+            tracing::debug!(frame = frame.index, "behind real time; frame dropped");
+            continue;
         }
         if let Some(rec) = &frames {
             rec.frame_image(frame.t, &frame.image);
@@ -209,13 +198,8 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
             .size()
             .map(|s| (s.width as u32, s.height as u32))
             .unwrap_or((0, 0));
-        if size != (cw, ch) {
-            let _ = tx.blocking_send(VisionMsg::Failed(RuntimeError::ResolutionMismatch {
-                calibration: calib_path.clone(),
-                calib_size: (cw, ch),
-                source_desc: source.describe().to_string(),
-                source_size: size,
-            }));
+        if let Err(e) = calib.check_size(&calib_path, source.describe(), size) {
+            let _ = tx.blocking_send(VisionMsg::Failed(e.into()));
             return;
         }
         let msg = match vision.step(&frame.gray, frame.t) {

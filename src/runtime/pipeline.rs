@@ -26,11 +26,11 @@ use tokio::sync::watch;
 use super::books::Books;
 use super::control_loop::ControlLoop;
 use super::feed::{start_log, start_remote, start_vision, wait_for_thread, VisionMsg, THREAD_GRACE};
-use super::operator::OperatorInputs;
 use super::shutdown::{Shutdown, ShutdownKind};
 use super::summary::Summary;
 use super::RuntimeError;
 use crate::geometry::Vec2;
+use crate::operator::OperatorInputs;
 use crate::view::state::{Snapshot, SnapshotInput};
 
 /// How fast recorded input is replayed.

@@ -57,25 +57,6 @@ pub struct RobotSummary {
     pub link: Option<crate::link::manager::LinkStatus>,
 }
 
-/// One camera of a multi-camera session, as its health messages told.
-#[derive(Debug, Clone, Default, Serialize, PartialEq)]
-pub struct CameraSummary {
-    /// Camera name.
-    pub name: String,
-    /// Served by a camera node (otherwise embedded in the server).
-    pub remote: bool,
-    /// Frames it published.
-    pub frames: u64,
-    /// Frames it dropped (behind real time).
-    pub dropped: u64,
-    /// Its frame rate over its last second, as last reported.
-    pub fps: f64,
-    /// Times it went silent (500 ms without a message) and was left out.
-    pub silences: u64,
-    /// Up at the end.
-    pub up: bool,
-}
-
 /// What a session did.
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]
 pub struct Summary {
@@ -104,7 +85,7 @@ pub struct Summary {
     pub ended_by: String,
     /// With several cameras (`[[cameras]]`): each camera's health.
     #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub cameras: Vec<CameraSummary>,
+    pub cameras: Vec<crate::nodes::CameraSummary>,
     /// The virtual rig's verdict from the ground truth, on the virtual rig.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rig: Option<crate::rig::RigReport>,

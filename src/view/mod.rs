@@ -6,7 +6,7 @@
 //! The pipeline publishes a [`state::Snapshot`] after every frame and tick
 //! into a `watch` channel; each WebSocket connection samples it at the
 //! configured rate. Controls from the page go to the same
-//! [`crate::runtime::operator::Controls`] the terminal uses. The page's
+//! [`crate::operator::Controls`] the terminal uses. The page's
 //! assets are compiled into the binary.
 
 pub mod server;

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use tokio::sync::{oneshot, watch};
 
 use super::state::{History, HistoryEntry, Scene, Snapshot};
-use crate::runtime::operator::{Controls, Operator};
+use crate::operator::{Controls, Operator};
 
 const INDEX_HTML: &str = include_str!("assets/index.html");
 const APP_JS: &str = include_str!("assets/app.js");

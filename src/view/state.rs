@@ -125,7 +125,7 @@ pub struct Snapshot {
     /// M of eq. 3.15 (pairwise hull overlap area), m².
     pub m: f64,
     /// With several cameras: each camera's health.
-    pub cameras: Vec<crate::runtime::summary::CameraSummary>,
+    pub cameras: Vec<crate::nodes::CameraSummary>,
 }
 
 /// One robot at one instant.
@@ -172,7 +172,7 @@ pub struct SnapshotInput<'a> {
     /// Start-up hold.
     pub startup: bool,
     /// With several cameras: each camera's health.
-    pub cameras: Vec<crate::runtime::summary::CameraSummary>,
+    pub cameras: Vec<crate::nodes::CameraSummary>,
 }
 
 impl Snapshot {

@@ -12,7 +12,7 @@ use opencv::core::{Mat, Rect};
 use opencv::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::config::DetectorSettings;
+use super::settings::DetectorSettings;
 
 /// One detected tag.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

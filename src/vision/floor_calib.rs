@@ -306,7 +306,7 @@ fn homography_only(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::DetectorSettings;
+    use crate::vision::DetectorSettings;
 
     #[test]
     fn recovers_the_true_pose_of_the_default_fixture() {

@@ -10,6 +10,7 @@ pub mod fuse;
 pub mod localize;
 pub mod mosaic;
 pub mod roi;
+pub mod settings;
 pub mod sweep;
 pub mod track;
 
@@ -19,10 +20,10 @@ use std::time::Duration;
 use opencv::core::Mat;
 
 use crate::camera::{Calibration, CameraError};
-use crate::config::Settings;
 
 pub use detect::{Detection, TagDetector};
 pub use localize::{Localizer, MarkerPose};
+pub use settings::{DetectorSection, DetectorSettings, RobotMarker, VisionSettings};
 pub use track::{Track, TrackEvents, Tracker};
 
 /// Vision errors.
@@ -77,7 +78,7 @@ pub struct Vision {
 
 /// The full-frame detector: as configured, or coarse (decimate ≥ 2) when it
 /// only sweeps for ROI tracking.
-fn sweep_detector(d: &crate::config::DetectorSettings) -> Result<TagDetector, detect::DetectError> {
+fn sweep_detector(d: &DetectorSettings) -> Result<TagDetector, detect::DetectError> {
     let mut s = d.clone();
     if d.roi_tracking {
         s.quad_decimate = d.quad_decimate.max(2.0);
@@ -85,7 +86,7 @@ fn sweep_detector(d: &crate::config::DetectorSettings) -> Result<TagDetector, de
     TagDetector::new(&s)
 }
 
-fn window_detector(d: &crate::config::DetectorSettings) -> Result<Option<TagDetector>, detect::DetectError> {
+fn window_detector(d: &DetectorSettings) -> Result<Option<TagDetector>, detect::DetectError> {
     if !d.roi_tracking {
         return Ok(None);
     }
@@ -113,7 +114,7 @@ fn located(calib: Calibration, path: &std::path::Path) -> Result<Localizer, Visi
 }
 
 /// The background sweep thread, with the sweep detector's settings.
-fn sweeper(d: &crate::config::DetectorSettings) -> Result<Option<sweep::Sweeper>, VisionError> {
+fn sweeper(d: &DetectorSettings) -> Result<Option<sweep::Sweeper>, VisionError> {
     if !(d.roi_tracking && d.sweep_in_background) {
         return Ok(None);
     }
@@ -124,7 +125,7 @@ fn sweeper(d: &crate::config::DetectorSettings) -> Result<Option<sweep::Sweeper>
     sweep::Sweeper::start(&s).map(Some).map_err(VisionError::Thread)
 }
 
-fn planner(d: &crate::config::DetectorSettings) -> Option<roi::RoiPlanner> {
+fn planner(d: &DetectorSettings) -> Option<roi::RoiPlanner> {
     d.roi_tracking.then(|| roi::RoiPlanner::new(d.full_sweep_every as u64))
 }
 
@@ -177,15 +178,19 @@ impl Vision {
     }
 
     /// Build the stage from validated settings and a calibration with a floor pose.
-    pub fn new(settings: &Settings, calib: Calibration, calib_path: &std::path::Path) -> Result<Self, VisionError> {
+    pub fn new(
+        settings: &VisionSettings,
+        calib: Calibration,
+        calib_path: &std::path::Path,
+    ) -> Result<Self, VisionError> {
         let refs: Vec<u32> = calib.references.iter().map(|m| m.id).collect();
         let localizer = located(calib, calib_path)?;
-        let tags: Vec<u32> = settings.robots.iter().map(|r| r.tag).collect();
-        let offsets: Vec<f64> = settings.robots.iter().map(|r| r.heading_offset).collect();
+        let tags: Vec<u32> = settings.markers.iter().map(|m| m.tag).collect();
+        let offsets: Vec<f64> = settings.markers.iter().map(|m| m.heading_offset).collect();
         Ok(Self {
             detector: sweep_detector(&settings.detector)?,
-            tracker: Tracker::new(&tags, &offsets, &refs, settings.safety.loss_timeout),
-            heights: settings.robots.iter().map(|r| (r.tag, r.marker_height)).collect(),
+            tracker: Tracker::new(&tags, &offsets, &refs, settings.loss_timeout),
+            heights: settings.markers.iter().map(|m| (m.tag, m.height)).collect(),
             default_height: None,
             references: refs,
             localizer,
@@ -199,7 +204,7 @@ impl Vision {
     /// A stage without a lab config: every tag that is not a reference marker
     /// becomes a track, localised at `marker_height`.
     pub fn discovering(
-        detector: &crate::config::DetectorSettings,
+        detector: &DetectorSettings,
         calib: Calibration,
         calib_path: &std::path::Path,
         marker_height: f64,

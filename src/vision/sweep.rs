@@ -18,7 +18,7 @@ use opencv::core::Mat;
 use opencv::prelude::*;
 
 use super::detect::{DetectError, Detection, TagDetector};
-use crate::config::DetectorSettings;
+use super::settings::DetectorSettings;
 
 /// A sweep thread with its own detector.
 pub struct Sweeper {

@@ -11,9 +11,9 @@ use serde::Deserialize;
 
 use crate::camera::{Calibration, ReferenceMarker};
 use crate::cli::BadInput;
-use crate::config::DetectorSettings;
 use crate::frames::FrameSource;
 use crate::vision::floor_calib::{calibrate_floor, FloorCalibError};
+use crate::vision::DetectorSettings;
 use crate::vision::{Detection, TagDetector};
 
 /// `calibrate floor`.

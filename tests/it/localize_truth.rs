@@ -6,7 +6,7 @@
 //! then `calibrate floor`. The default fixture has a robot spinning in place
 //! and one hidden by a hand; a fresh render adds one leaving the view.
 
-mod common;
+use crate::common;
 
 use swarmrig::camera::Calibration;
 use swarmrig::config::{self, Overrides};
@@ -37,12 +37,12 @@ fn check_accuracy(calib: Calibration) -> Figures {
 fn check_accuracy_in(
     dir: &std::path::Path,
     calib: Calibration,
-    detector: swarmrig::config::DetectorSettings,
+    detector: swarmrig::vision::DetectorSettings,
 ) -> Figures {
     let mut settings = config::load(&common::path("configs/demo.toml"), &Overrides::default()).unwrap();
     settings.detector = detector;
     let cal_path = dir.join("camera.toml");
-    let mut vision = Vision::new(&settings, calib, &cal_path).unwrap();
+    let mut vision = Vision::new(&settings.vision(), calib, &cal_path).unwrap();
     let truth = read_truth(&dir.join("truth.csv")).unwrap();
     let mut src = FrameSource::open_video(&dir.join("video.avi")).unwrap();
     let mut seen = Vec::new();
@@ -110,7 +110,7 @@ fn floor_calibrated_pose_meets_the_accuracy_targets() {
     let truth = Calibration::load(&common::path("fixtures/default/camera.toml")).unwrap();
     let mut src = FrameSource::open_video(&common::path("fixtures/default/video.avi")).unwrap();
     let frame = src.next_frame().unwrap().unwrap();
-    let dets = swarmrig::vision::TagDetector::new(&swarmrig::config::DetectorSettings::default())
+    let dets = swarmrig::vision::TagDetector::new(&swarmrig::vision::DetectorSettings::default())
         .unwrap()
         .detect(&frame.gray)
         .unwrap();
@@ -147,7 +147,7 @@ fn floor_pose(dir: &std::path::Path, intrinsics: &Calibration) -> Calibration {
     let refs = Calibration::load(&dir.join("camera.toml")).unwrap().references;
     let mut src = FrameSource::open_video(&dir.join("video.avi")).unwrap();
     let frame = src.next_frame().unwrap().unwrap();
-    let dets = swarmrig::vision::TagDetector::new(&swarmrig::config::DetectorSettings::default())
+    let dets = swarmrig::vision::TagDetector::new(&swarmrig::vision::DetectorSettings::default())
         .unwrap()
         .detect(&frame.gray)
         .unwrap();
@@ -204,7 +204,7 @@ fn roi_tracking_sees_what_full_frame_detection_sees() {
     let full = check_accuracy_in(
         &dir,
         calib,
-        swarmrig::config::DetectorSettings {
+        swarmrig::vision::DetectorSettings {
             roi_tracking: false,
             ..Default::default()
         },

@@ -3,7 +3,7 @@
 //! disappearing mid-run (which also exits non-zero). The real binary replays
 //! at real-time pacing in dry-run mode; its stdout is the robots' record.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::io::Read;

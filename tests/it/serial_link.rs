@@ -3,7 +3,7 @@
 //! battery, reconnects, no stale commands after a stall, garbled replies,
 //! and stop on shutdown.
 
-mod common;
+use crate::common;
 
 use std::io::{Read, Write};
 use std::os::fd::{FromRawFd, OwnedFd};

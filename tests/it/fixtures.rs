@@ -2,15 +2,15 @@
 //! what it claims: every visible tag is detected where OpenCV projects it,
 //! and no hidden tag is.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 
 use serde::Deserialize;
 use swarmrig::camera::{Calibration, ReferenceMarker};
-use swarmrig::config::DetectorSettings;
 use swarmrig::fixture::{read_truth, Scenario, TruthRow};
 use swarmrig::frames::FrameSource;
+use swarmrig::vision::DetectorSettings;
 use swarmrig::vision::TagDetector;
 
 #[derive(Deserialize)]

@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 use swarmrig::camera::Calibration;
 use swarmrig::fixture::Scenario;
 
-mod common;
+use crate::common;
 
 /// Ground truth: per frame time, every robot's (name, x, y).
 fn read_truth(path: &std::path::Path) -> BTreeMap<u64, Vec<(String, f64, f64)>> {

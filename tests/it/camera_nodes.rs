@@ -8,7 +8,7 @@
 //! node is killed mid-run: exactly the robots only it could see are stopped
 //! as lost, the others keep being driven.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};

@@ -1,7 +1,7 @@
 //! Bad lab configs are rejected by `swarmrig check-config` with exit code 2,
 //! naming the file, line, column and field path. One case per kind of error.
 
-mod common;
+use crate::common;
 
 use common::{stderr, swarmrig, write};
 

@@ -3,7 +3,7 @@
 //! checks pass, refuses with exit 2 and a report when they do not, and
 //! starts anyway with `--force`. The camera is the bundled fixture's video.
 
-mod common;
+use crate::common;
 
 use common::{stderr, stdout};
 

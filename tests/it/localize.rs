@@ -1,6 +1,6 @@
 //! `swarmrig localize` over the default fixture.
 
-mod common;
+use crate::common;
 
 use common::{stderr, stdout, swarmrig};
 

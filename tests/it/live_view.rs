@@ -5,10 +5,10 @@
 //! a click on the arena moves the chosen team's goal, and the e-stop button
 //! puts stop commands for every robot in the dry-run output.
 //!
-//! `SWARMRIG_SCREENSHOT=docs/img/live-view.png cargo test --test live_view`
+//! `SWARMRIG_SCREENSHOT=docs/img/live-view.png cargo test --test it live_view::`
 //! also saves a screenshot of the page.
 
-mod common;
+use crate::common;
 
 use std::io::{BufRead, BufReader, Read};
 use std::net::TcpStream;

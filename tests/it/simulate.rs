@@ -1,7 +1,7 @@
 //! `swarmrig simulate` through the real binary: JSON shape, determinism,
 //! segregation on small cases, and exit code 2 for impossible parameters.
 
-mod common;
+use crate::common;
 
 use common::{stderr, stdout, swarmrig};
 

@@ -15,7 +15,11 @@ use opencv::imgproc;
 use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
 
-use crate::config::CameraSource;
+mod pace;
+mod source;
+
+pub use pace::{Pace, Pacer};
+pub use source::{resolve, CameraSection, CameraSettings, CameraSource, SourceValue};
 
 /// A decoded frame.
 #[derive(Debug)]

@@ -4,7 +4,7 @@
 //! OpenCV files; `calibrate floor` accepts what it writes, and without
 //! intrinsics falls back to a homography with a warning.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -78,7 +78,7 @@ fn recovers_the_rendered_camera_and_reports_every_view() {
     // Distortion: the same viewing rays within 2 px (about 4 mm on the
     // floor from 1.6 m) to 5 % of the image edges, within 3 px at the very
     // corners, where no board reached. (The localisation accuracy through
-    // these intrinsics is checked in tests/localize_truth.rs.)
+    // these intrinsics is checked in tests/it/localize_truth.rs.)
     let inner = [
         [64.0, 36.0],
         [1215.0, 36.0],

@@ -1,7 +1,7 @@
 //! The virtual rig's loop with ideal sensing: the controller, drive and
 //! safety path of a session (`ControlLoop`) driving the `sim` link's robots,
 //! with tracks taken straight from the simulator's true poses on virtual
-//! time. The rendered, localised version is `tests/virtual_rig.rs`; this one
+//! time. The rendered, localised version is `tests/it/virtual_rig.rs`; this one
 //! isolates control from vision (a failure here is not the camera's) and is
 //! fast enough to cover several actuation-noise seeds.
 
@@ -9,8 +9,9 @@ use std::time::Duration;
 
 use rand::SeedableRng;
 use rand_distr::Distribution;
-use swarmrig::config::{self, CameraSource, Overrides, Settings};
+use swarmrig::config::{self, Overrides, Settings};
 use swarmrig::fixture::Scenario;
+use swarmrig::frames::CameraSource;
 use swarmrig::geometry::{Pose2, Vec2};
 use swarmrig::link::sim::SimLink;
 use swarmrig::link::{Link, Outgoing};
@@ -18,7 +19,7 @@ use swarmrig::rig::{Judge, RigReport, VirtualRig};
 use swarmrig::runtime::control_loop::ControlLoop;
 use swarmrig::vision::Track;
 
-mod common;
+use crate::common;
 
 /// Run `settings`' virtual rig for `seconds` of virtual time, sensing the
 /// true poses at the scenario's frame rate with `noise` metres of seeded

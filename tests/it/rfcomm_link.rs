@@ -2,13 +2,13 @@
 //! Bluetooth adapter and a paired robot, so the test is ignored by default:
 //!
 //! ```sh
-//! SWARMRIG_RFCOMM=10:00:E8:AD:77:31,1,hci0 cargo test --test rfcomm_link -- --ignored
+//! SWARMRIG_RFCOMM=10:00:E8:AD:77:31,1,hci0 cargo test --test it rfcomm_link:: -- --ignored
 //! ```
 //!
-//! It shares the protocol and manager code that `tests/serial_link.rs`
+//! It shares the protocol and manager code that `tests/it/serial_link.rs`
 //! checks against a simulated firmware.
 
-mod common;
+use crate::common;
 
 use std::sync::Arc;
 use std::time::Duration;

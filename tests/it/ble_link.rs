@@ -8,7 +8,7 @@
 //! One test in this binary: `DBUS_SYSTEM_BUS_ADDRESS` is set for the whole
 //! process before any D-Bus connection exists.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::{Child, Command as Proc, Stdio};

@@ -1,7 +1,7 @@
 //! `swarmrig calibrate floor` on the default fixture: it recovers a pose
 //! whose localisation meets the accuracy targets, and refuses bad references.
 
-mod common;
+use crate::common;
 
 use common::{stderr, stdout, swarmrig, write};
 

@@ -6,7 +6,7 @@
 //! the overlap included; no robot jumps at the seam; and when one camera
 //! goes silent only the robot that camera alone saw disappears.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -28,7 +28,7 @@ fn view_frames(dir: &std::path::Path, camera: usize) -> Vec<CameraFrame> {
     let k = calib.intrinsics.unwrap();
     let half_diagonal = 0.5 * (calib.image_width as f64).hypot(calib.image_height as f64);
     let robot_tags: Vec<u32> = settings.robots.iter().map(|r| r.tag).collect();
-    let mut vision = Vision::new(&settings, calib, &cal_path).unwrap();
+    let mut vision = Vision::new(&settings.vision(), calib, &cal_path).unwrap();
     let mut src = FrameSource::open_video(&dir.join("video.avi")).unwrap();
     let mut frames = Vec::new();
     while let Some(f) = src.next_frame().unwrap() {
@@ -118,7 +118,7 @@ fn two_overlapping_cameras_fuse_into_one_floor_frame_without_seams() {
         "fused: median {median:.2} mm, p95 {p95:.2} mm, heading median {head:.2} deg, worst jump {:.2} mm, {both} robot-frames in the overlap",
         worst_jump * 1000.0
     );
-    // The single-camera targets (tests/localize_truth.rs).
+    // The single-camera targets (tests/it/localize_truth.rs).
     assert!(median <= 3.0, "median {median} mm");
     assert!(p95 <= 8.0, "p95 {p95} mm");
     assert!(head <= 1.5, "heading median {head} deg");

@@ -1,7 +1,7 @@
 //! The walking skeleton end to end: the real binary replays the default
 //! fixture in dry-run mode.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 

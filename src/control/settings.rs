@@ -1,0 +1,312 @@
+//! The controller stage's settings: the `[controller]` section of a lab file, the
+//! lab-scale defaults of the swarm controllers, and `params` applied on top.
+//!
+//! A new controller adds a [`ControllerKind`] variant (its name in [`ControllerKind::NAMES`])
+//! and, if it has parameters, a [`SwarmParams`] variant with its lab-scale defaults in
+//! [`ControllerSection::validate`]; [`super::build`] constructs it.
+
+use std::time::Duration;
+
+use serde::Deserialize;
+
+use super::{apf::ApfParams, hierarchical::HierParams, vo::VoParams};
+use crate::checks::Problems;
+
+/// Which controller drives the robots.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ControllerKind {
+    /// Straight to the team goal (the walking skeleton's controller).
+    GoToGoal,
+    /// Virtual Group Velocity Obstacle.
+    Vgvo,
+    /// Reciprocal Velocity Obstacle.
+    Rvo,
+    /// Attractive/repulsive potential field.
+    Apf,
+    /// Hierarchical abstraction.
+    Hierarchical,
+}
+
+impl ControllerKind {
+    /// Every controller with its config spelling.
+    pub const NAMES: [(&'static str, ControllerKind); 5] = [
+        ("go-to-goal", ControllerKind::GoToGoal),
+        ("vgvo", ControllerKind::Vgvo),
+        ("rvo", ControllerKind::Rvo),
+        ("apf", ControllerKind::Apf),
+        ("hierarchical", ControllerKind::Hierarchical),
+    ];
+
+    /// Config spelling.
+    pub fn as_str(self) -> &'static str {
+        Self::NAMES
+            .iter()
+            .find(|(_, k)| *k == self)
+            .map(|(n, _)| *n)
+            .unwrap_or("?")
+    }
+}
+
+impl std::str::FromStr for ControllerKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::NAMES
+            .iter()
+            .find(|(n, _)| *n == s)
+            .map(|(_, k)| *k)
+            .ok_or_else(|| {
+                let names: Vec<_> = Self::NAMES.iter().map(|(n, _)| *n).collect();
+                format!("unknown controller `{s}`; expected {}", names.join(", "))
+            })
+    }
+}
+
+/// Validated parameters of a swarm controller.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SwarmParams {
+    /// VGVO or RVO.
+    Vo(VoParams),
+    /// APF.
+    Apf(ApfParams),
+    /// Hierarchical abstraction.
+    Hierarchical(HierParams),
+}
+
+/// `[controller]`, validated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControllerSettings {
+    /// Controller.
+    pub kind: ControllerKind,
+    /// Control ticks per second.
+    pub rate_hz: f64,
+    /// Largest commanded speed, m/s.
+    pub max_speed: f64,
+    /// Largest commanded acceleration, m/s².
+    pub max_accel: f64,
+    /// Proportional gain towards the goal, 1/s.
+    pub gain: f64,
+    /// Virtual sensing radius, metres.
+    pub sensing_radius: f64,
+    /// Parameters of a swarm controller (`None` for go-to-goal).
+    pub swarm: Option<SwarmParams>,
+}
+
+impl ControllerSettings {
+    /// The control period.
+    pub fn period(&self) -> Duration {
+        Duration::from_secs_f64(1.0 / self.rate_hz)
+    }
+}
+
+/// `[controller]` as written, every field defaulted.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerSection {
+    /// Controller name.
+    pub kind: String,
+    /// Control ticks per second.
+    pub rate_hz: f64,
+    /// Largest commanded speed, m/s.
+    pub max_speed: f64,
+    /// Largest commanded acceleration, m/s².
+    pub max_accel: f64,
+    /// Proportional gain towards the goal, 1/s.
+    pub gain: f64,
+    /// Virtual sensing radius, metres.
+    pub sensing_radius: f64,
+    /// Parameters of the swarm controllers (docs/controllers.md), by name.
+    pub params: serde_json::Map<String, serde_json::Value>,
+}
+
+impl Default for ControllerSection {
+    fn default() -> Self {
+        Self {
+            kind: ControllerKind::GoToGoal.as_str().into(),
+            rate_hz: 20.0,
+            max_speed: 0.08,
+            max_accel: 0.3,
+            gain: 1.0,
+            sensing_radius: 0.5,
+            params: Default::default(),
+        }
+    }
+}
+
+impl ControllerSection {
+    /// Check every field; a swarm controller's parameters are its lab-scale
+    /// defaults with `params` on top.
+    pub fn validate(&self, p: &mut Problems) -> ControllerSettings {
+        let kind = self.kind.parse().unwrap_or_else(|e| {
+            p.add("kind", e);
+            ControllerKind::GoToGoal
+        });
+        p.positive("rate_hz", self.rate_hz);
+        if self.rate_hz > 1000.0 {
+            p.add("rate_hz", "above 1000 Hz is not a control rate");
+        }
+        p.positive("max_speed", self.max_speed);
+        p.positive("max_accel", self.max_accel);
+        p.positive("gain", self.gain);
+        p.positive("sensing_radius", self.sensing_radius);
+        let swarm = self.swarm_params(kind, p);
+        ControllerSettings {
+            kind,
+            rate_hz: self.rate_hz,
+            max_speed: self.max_speed,
+            max_accel: self.max_accel,
+            gain: self.gain,
+            sensing_radius: self.sensing_radius,
+            swarm,
+        }
+    }
+
+    /// Lab-scale defaults of the swarm controllers (distances scaled from the
+    /// simulations' 0.5 m robots to e-pucks), then `params` on top.
+    fn swarm_params(&self, kind: ControllerKind, p: &mut Problems) -> Option<SwarmParams> {
+        let vo = |base: VoParams| VoParams {
+            max_speed: self.max_speed,
+            pref_speed: self.max_speed,
+            max_accel: self.max_accel,
+            sensing_radius: self.sensing_radius,
+            fade_distance: 0.1,
+            horizon: 5.0,
+            ..base
+        };
+        let out = match kind {
+            ControllerKind::GoToGoal => {
+                if let Some(k) = self.params.keys().next() {
+                    p.add(&format!("params.{k}"), "go-to-goal takes no params");
+                }
+                return None;
+            }
+            ControllerKind::Vgvo => apply_params(vo(VoParams::vgvo()), &self.params).map(SwarmParams::Vo),
+            ControllerKind::Rvo => apply_params(vo(VoParams::rvo()), &self.params).map(SwarmParams::Vo),
+            ControllerKind::Apf => apply_params(
+                ApfParams {
+                    attract_distance: 0.1,
+                    influence: 0.05,
+                    repel_gain: 0.0005,
+                    sensing_radius: self.sensing_radius,
+                    max_speed: self.max_speed,
+                    max_accel: self.max_accel,
+                    ..Default::default()
+                },
+                &self.params,
+            )
+            .map(SwarmParams::Apf),
+            ControllerKind::Hierarchical => apply_params(
+                HierParams {
+                    team_speed: 0.75 * self.max_speed,
+                    clearance: 0.07,
+                    lookahead: 5.0,
+                    shape_gain: self.max_speed,
+                    max_speed: self.max_speed,
+                    max_accel: self.max_accel,
+                    sensing_radius: self.sensing_radius,
+                    ..Default::default()
+                },
+                &self.params,
+            )
+            .map(SwarmParams::Hierarchical),
+        };
+        match out {
+            Ok(params) => {
+                if let SwarmParams::Vo(v) = &params {
+                    if let Err(e) = v.check() {
+                        p.add("params", e);
+                    }
+                }
+                Some(params)
+            }
+            Err(e) => {
+                p.add(&e.field(), e.message);
+                None
+            }
+        }
+    }
+}
+
+/// A parameter override that does not fit its parameter struct.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ParamError {
+    /// The parameter, if one is to blame.
+    pub name: Option<String>,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl ParamError {
+    /// The field path below the controller section: `params.NAME`, or `params`.
+    pub fn field(&self) -> String {
+        match &self.name {
+            Some(n) => format!("params.{n}"),
+            None => "params".into(),
+        }
+    }
+}
+
+/// Override fields of a parameter struct by name through its serde form; an
+/// unknown name is refused with the known ones listed.
+pub fn apply_params<T: serde::Serialize + serde::de::DeserializeOwned>(
+    base: T,
+    overrides: &serde_json::Map<String, serde_json::Value>,
+) -> Result<T, ParamError> {
+    let plain = |message: String| ParamError { name: None, message };
+    let mut value = serde_json::to_value(&base).map_err(|e| plain(e.to_string()))?;
+    let obj = value
+        .as_object_mut()
+        .ok_or_else(|| plain("parameters are not a table".into()))?;
+    let known: Vec<String> = obj.keys().cloned().collect();
+    for (k, v) in overrides {
+        if !obj.contains_key(k) {
+            return Err(ParamError {
+                name: Some(k.clone()),
+                message: format!("unknown parameter; known: {}", known.join(", ")),
+            });
+        }
+        obj.insert(k.clone(), v.clone());
+    }
+    serde_json::from_value(value).map_err(|e| plain(e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kinds_round_trip_and_unknown_ones_list_the_choices() {
+        for (name, kind) in ControllerKind::NAMES {
+            assert_eq!(name.parse::<ControllerKind>(), Ok(kind));
+            assert_eq!(kind.as_str(), name);
+        }
+        let e = "vgv0".parse::<ControllerKind>().unwrap_err();
+        assert!(
+            e.contains("unknown controller `vgv0`") && e.contains("hierarchical"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn params_override_lab_defaults_and_unknown_names_are_refused() {
+        let mut section = ControllerSection {
+            kind: "vgvo".into(),
+            ..Default::default()
+        };
+        section.params.insert("omega".into(), serde_json::json!(5.0));
+        section.params.insert("max_neighbours".into(), serde_json::json!(8));
+        let mut p = Problems::new();
+        let s = section.validate(&mut p);
+        assert!(p.is_empty(), "{:?}", p.into_vec());
+        let Some(SwarmParams::Vo(vo)) = s.swarm else {
+            panic!("VO params")
+        };
+        assert_eq!((vo.omega, vo.max_neighbours, vo.max_speed), (5.0, Some(8), 0.08));
+
+        section.params.insert("omgea".into(), serde_json::json!(5.0));
+        let mut p = Problems::new();
+        section.validate(&mut p);
+        let found = p.into_vec();
+        assert_eq!(found[0].field, "params.omgea");
+        assert!(found[0].message.starts_with("unknown parameter; known: "));
+    }
+}

@@ -1,0 +1,310 @@
+//! The link stage's settings: `[links]` (shared by every robot), each robot's
+//! `link` table, and `[sim]` (the simulated robots behind `sim` links).
+//!
+//! A new link kind adds a [`LinkKind`] and a [`LinkSpec`] variant, the fields it needs to
+//! [`LinkSection`] and their check to [`LinkSection::validate`], and its connector to
+//! `link::manager` (or its own `Link`).
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use serde::Deserialize;
+
+use super::sim::SimParams;
+use super::{LinkKind, LinkSpec, MacAddress, Protocol, NUS_RX_CHARACTERISTIC};
+use crate::checks::Problems;
+
+/// Most active classic-Bluetooth links one adapter holds (one piconet).
+pub const MAX_LINKS_PER_ADAPTER: usize = 7;
+
+/// `[links]`, validated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinkSettings {
+    /// Every robot forced onto this kind, if set.
+    pub force: Option<LinkKind>,
+    /// Connect timeout.
+    pub connect_timeout: Duration,
+    /// Write timeout.
+    pub write_timeout: Duration,
+    /// Read timeout.
+    pub read_timeout: Duration,
+    /// Commands older than this are not sent after a reconnect.
+    pub staleness: Duration,
+}
+
+/// `[links]` as written, every field defaulted.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinksSection {
+    /// Force every robot onto one link kind (for example `dry-run`).
+    pub force: Option<String>,
+    /// Connect timeout, ms.
+    pub connect_timeout_ms: u64,
+    /// Write timeout, ms.
+    pub write_timeout_ms: u64,
+    /// Read timeout, ms.
+    pub read_timeout_ms: u64,
+    /// Commands older than this are not sent after a reconnect, ms.
+    pub staleness_ms: u64,
+}
+
+impl Default for LinksSection {
+    fn default() -> Self {
+        Self {
+            force: None,
+            connect_timeout_ms: 5000,
+            write_timeout_ms: 200,
+            read_timeout_ms: 500,
+            staleness_ms: 100,
+        }
+    }
+}
+
+impl LinkSettings {
+    /// The link manager's timing from these settings.
+    pub fn timing(&self) -> super::manager::Timing {
+        super::manager::Timing {
+            connect: self.connect_timeout,
+            write: self.write_timeout,
+            read: self.read_timeout,
+            staleness: self.staleness,
+            ..Default::default()
+        }
+    }
+}
+
+impl LinksSection {
+    /// Check every field.
+    pub fn validate(&self, p: &mut Problems) -> LinkSettings {
+        let force = self
+            .force
+            .as_deref()
+            .and_then(|k| k.parse::<LinkKind>().map_err(|e| p.add("force", e)).ok());
+        LinkSettings {
+            force,
+            connect_timeout: p.positive_ms("connect_timeout_ms", self.connect_timeout_ms),
+            write_timeout: p.positive_ms("write_timeout_ms", self.write_timeout_ms),
+            read_timeout: p.positive_ms("read_timeout_ms", self.read_timeout_ms),
+            staleness: p.positive_ms("staleness_ms", self.staleness_ms),
+        }
+    }
+}
+
+/// One robot's `link` table as written: the fields of every kind, each optional.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinkSection {
+    /// Link kind.
+    pub kind: String,
+    /// Serial device path (`serial`).
+    pub path: Option<String>,
+    /// Baud rate (`serial`).
+    pub baud: Option<u32>,
+    /// Bluetooth MAC address (`rfcomm`, optionally `ble`).
+    pub address: Option<String>,
+    /// RFCOMM channel (`rfcomm`).
+    pub channel: Option<u8>,
+    /// Advertised name (`ble`).
+    pub name: Option<String>,
+    /// GATT characteristic UUID to write (`ble`).
+    pub characteristic: Option<String>,
+    /// Wire protocol: `epuck1-ascii`, `epuck1-binary`, `epuck2`, `nus-line`.
+    pub protocol: Option<String>,
+}
+
+impl Default for LinkSection {
+    fn default() -> Self {
+        Self {
+            kind: LinkKind::DryRun.as_str().into(),
+            path: None,
+            baud: None,
+            address: None,
+            channel: None,
+            name: None,
+            characteristic: None,
+            protocol: None,
+        }
+    }
+}
+
+impl LinkSection {
+    /// Check the table of robot `robot`, whose classic-Bluetooth links go through
+    /// `adapter` (default `hci0`); a broken table validates to a dry-run link.
+    pub fn validate(&self, robot: &str, adapter: Option<&str>, p: &mut Problems) -> LinkSpec {
+        let kind = match self.kind.parse::<LinkKind>() {
+            Ok(k) => k,
+            Err(e) => {
+                p.add("kind", format!("robot `{robot}`: {e}"));
+                return LinkSpec::DryRun;
+            }
+        };
+        let protocol = match &self.protocol {
+            None => Protocol::default_for(kind),
+            Some(s) => s.parse::<Protocol>().unwrap_or_else(|e| {
+                p.add("protocol", format!("robot `{robot}`: {e}"));
+                Protocol::default_for(kind)
+            }),
+        };
+        let mut mac = |field: &str, value: &str| -> Option<MacAddress> {
+            value
+                .parse::<MacAddress>()
+                .map_err(|e| p.add(field, format!("robot `{robot}`: {e}")))
+                .ok()
+        };
+        match kind {
+            LinkKind::DryRun => LinkSpec::DryRun,
+            LinkKind::Sim => LinkSpec::Sim,
+            LinkKind::Serial => match &self.path {
+                Some(path) if !path.trim().is_empty() => LinkSpec::Serial {
+                    path: PathBuf::from(path),
+                    baud: self.baud.unwrap_or(115_200),
+                    protocol,
+                },
+                _ => {
+                    p.add(
+                        "path",
+                        format!("robot `{robot}`: a serial link needs `path`, e.g. /dev/rfcomm0"),
+                    );
+                    LinkSpec::DryRun
+                }
+            },
+            LinkKind::Rfcomm => {
+                let address = match &self.address {
+                    Some(a) => mac("address", a),
+                    None => {
+                        p.add("address", format!("robot `{robot}`: an rfcomm link needs `address`"));
+                        None
+                    }
+                };
+                match address {
+                    Some(address) => LinkSpec::Rfcomm {
+                        address,
+                        channel: self.channel.unwrap_or(1),
+                        adapter: adapter.unwrap_or("hci0").to_string(),
+                        protocol,
+                    },
+                    None => LinkSpec::DryRun,
+                }
+            }
+            LinkKind::Ble => {
+                let address = self.address.as_deref().and_then(|a| mac("address", a));
+                if self.name.is_none() && self.address.is_none() {
+                    p.add("name", format!("robot `{robot}`: a ble link needs `name` or `address`"));
+                }
+                LinkSpec::Ble {
+                    name: self.name.clone(),
+                    address,
+                    characteristic: self
+                        .characteristic
+                        .clone()
+                        .unwrap_or_else(|| NUS_RX_CHARACTERISTIC.to_string()),
+                    protocol,
+                }
+            }
+        }
+    }
+}
+
+impl LinkSpec {
+    /// The classic-Bluetooth adapter whose piconet this link occupies, if any:
+    /// an RFCOMM socket always, a serial tty when bound through a named adapter.
+    pub fn classic_adapter(&self, robot_adapter: Option<&str>) -> Option<String> {
+        match (self, robot_adapter) {
+            (LinkSpec::Rfcomm { adapter, .. }, _) => Some(adapter.clone()),
+            (LinkSpec::Serial { .. }, Some(adapter)) => Some(adapter.to_string()),
+            _ => None,
+        }
+    }
+}
+
+/// `[sim]` as written: the simulated robots behind `sim` links.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimSection {
+    /// Delay from hand-off to the wheels turning, ms.
+    pub latency_ms: u64,
+    /// Relative standard deviation of each wheel's speed.
+    pub noise: f64,
+    /// Seed of the noise.
+    pub seed: u64,
+}
+
+impl Default for SimSection {
+    fn default() -> Self {
+        let d = SimParams::default();
+        Self {
+            latency_ms: d.latency.as_millis() as u64,
+            noise: d.noise,
+            seed: d.seed,
+        }
+    }
+}
+
+impl SimSection {
+    /// Check every field.
+    pub fn validate(&self, p: &mut Problems) -> SimParams {
+        p.in_range("noise", self.noise, 0.0, 0.5);
+        SimParams {
+            latency: Duration::from_millis(self.latency_ms),
+            noise: self.noise,
+            seed: self.seed,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fields(p: Problems) -> Vec<String> {
+        p.into_vec().into_iter().map(|f| f.field).collect()
+    }
+
+    #[test]
+    fn each_kind_names_what_it_lacks() {
+        let mut p = Problems::new();
+        let only = |kind: &str| LinkSection {
+            kind: kind.into(),
+            ..Default::default()
+        };
+        assert_eq!(only("serial").validate("r", None, &mut p), LinkSpec::DryRun);
+        assert_eq!(only("rfcomm").validate("r", None, &mut p), LinkSpec::DryRun);
+        assert_eq!(only("pigeon").validate("r", None, &mut p), LinkSpec::DryRun);
+        assert!(matches!(
+            only("ble").validate("r", None, &mut p),
+            LinkSpec::Ble { name: None, .. }
+        ));
+        assert_eq!(fields(p), ["path", "address", "kind", "name"]);
+    }
+
+    #[test]
+    fn rfcomm_takes_the_robot_adapter_and_occupies_it() {
+        let section = LinkSection {
+            kind: "rfcomm".into(),
+            address: Some("10:00:e8:ad:77:31".into()),
+            ..Default::default()
+        };
+        let mut p = Problems::new();
+        let spec = section.validate("r", Some("hci1"), &mut p);
+        assert!(p.is_empty());
+        assert_eq!(spec.classic_adapter(None).as_deref(), Some("hci1"));
+        assert_eq!(LinkSpec::Sim.classic_adapter(Some("hci0")), None);
+    }
+
+    #[test]
+    fn timeouts_and_noise_are_bounded() {
+        let mut p = Problems::new();
+        LinksSection {
+            read_timeout_ms: 0,
+            force: Some("teleport".into()),
+            ..Default::default()
+        }
+        .validate(&mut p);
+        SimSection {
+            noise: f64::NAN,
+            ..Default::default()
+        }
+        .validate(&mut p);
+        assert_eq!(fields(p), ["force", "read_timeout_ms", "noise"]);
+    }
+}

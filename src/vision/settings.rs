@@ -1,0 +1,199 @@
+//! The vision stage's settings: the `[detector]` section of a lab file, and what
+//! [`super::Vision`] needs to know about the robots' markers.
+
+use std::time::Duration;
+
+use serde::Deserialize;
+
+use crate::checks::Problems;
+
+/// `[detector]` as written: AprilTag settings, every field defaulted.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DetectorSection {
+    /// Tag family name.
+    pub family: String,
+    /// AprilTag `quad_decimate`.
+    pub quad_decimate: f64,
+    /// AprilTag `quad_sigma`.
+    pub quad_sigma: f64,
+    /// AprilTag `refine_edges`.
+    pub refine_edges: bool,
+    /// Worker threads.
+    pub threads: u32,
+    /// Bits the decoder may correct.
+    pub bits_corrected: u32,
+    /// Largest accepted Hamming distance.
+    pub max_hamming: u32,
+    /// Smallest accepted decision margin.
+    pub min_decision_margin: f64,
+    /// Detect in windows around the predicted markers between full sweeps.
+    pub roi_tracking: bool,
+    /// Full-frame sweep every this many frames.
+    pub full_sweep_every: u32,
+    /// Run the sweeps on their own thread.
+    pub sweep_in_background: bool,
+}
+
+impl Default for DetectorSection {
+    fn default() -> Self {
+        let d = DetectorSettings::default();
+        Self {
+            family: d.family,
+            quad_decimate: d.quad_decimate as f64,
+            quad_sigma: d.quad_sigma as f64,
+            refine_edges: d.refine_edges,
+            threads: d.threads as u32,
+            bits_corrected: d.bits_corrected as u32,
+            max_hamming: d.max_hamming,
+            min_decision_margin: d.min_decision_margin as f64,
+            roi_tracking: d.roi_tracking,
+            full_sweep_every: d.full_sweep_every,
+            sweep_in_background: d.sweep_in_background,
+        }
+    }
+}
+
+impl DetectorSection {
+    /// Check every field; the result is usable (clamped) even when problems were found.
+    pub fn validate(&self, p: &mut Problems) -> DetectorSettings {
+        if super::detect::family_size(&self.family).is_none() {
+            p.add("family", format!("unknown tag family `{}`", self.family));
+        }
+        if !(self.quad_decimate.is_finite() && self.quad_decimate >= 1.0) {
+            p.add("quad_decimate", "must be 1 or more");
+        }
+        p.non_negative("quad_sigma", self.quad_sigma);
+        if self.threads == 0 || self.threads > 64 {
+            p.add("threads", "must be between 1 and 64");
+        }
+        if self.bits_corrected > 3 {
+            p.add("bits_corrected", "must be between 0 and 3");
+        }
+        if self.max_hamming > self.bits_corrected {
+            p.add("max_hamming", "cannot exceed detector.bits_corrected");
+        }
+        p.non_negative("min_decision_margin", self.min_decision_margin);
+        if self.full_sweep_every == 0 {
+            p.add("full_sweep_every", "must be at least 1");
+        }
+        DetectorSettings {
+            family: self.family.clone(),
+            quad_decimate: self.quad_decimate as f32,
+            quad_sigma: self.quad_sigma as f32,
+            refine_edges: self.refine_edges,
+            threads: self.threads.clamp(1, 64) as u8,
+            bits_corrected: self.bits_corrected.min(3) as usize,
+            max_hamming: self.max_hamming,
+            min_decision_margin: self.min_decision_margin as f32,
+            roi_tracking: self.roi_tracking,
+            full_sweep_every: self.full_sweep_every.max(1),
+            sweep_in_background: self.sweep_in_background,
+        }
+    }
+}
+
+/// `[detector]`, validated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DetectorSettings {
+    /// Tag family name, e.g. `tag36h11`.
+    pub family: String,
+    /// AprilTag `quad_decimate`.
+    pub quad_decimate: f32,
+    /// AprilTag `quad_sigma`.
+    pub quad_sigma: f32,
+    /// AprilTag `refine_edges`.
+    pub refine_edges: bool,
+    /// Worker threads.
+    pub threads: u8,
+    /// Bits the decoder may correct.
+    pub bits_corrected: usize,
+    /// Largest accepted Hamming distance.
+    pub max_hamming: u32,
+    /// Smallest accepted decision margin.
+    pub min_decision_margin: f32,
+    /// Detect in windows around the predicted markers between full sweeps.
+    pub roi_tracking: bool,
+    /// Full-frame sweep every this many frames (every 3 while a robot is missing).
+    pub full_sweep_every: u32,
+    /// Run the sweeps on their own thread, off the frames' critical path
+    /// (a sweep's tags join the next frame's windows).
+    pub sweep_in_background: bool,
+}
+
+impl Default for DetectorSettings {
+    fn default() -> Self {
+        Self {
+            family: "tag36h11".into(),
+            quad_decimate: 1.0,
+            quad_sigma: 0.0,
+            refine_edges: false,
+            threads: 2,
+            bits_corrected: 2,
+            max_hamming: 1,
+            min_decision_margin: 20.0,
+            roi_tracking: true,
+            full_sweep_every: 15,
+            sweep_in_background: true,
+        }
+    }
+}
+
+/// One robot's marker, as the vision stage localises and tracks it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotMarker {
+    /// Tag id.
+    pub tag: u32,
+    /// Height of the marker above the floor, metres.
+    pub height: f64,
+    /// Robot heading minus marker +x direction, radians.
+    pub heading_offset: f64,
+}
+
+/// Everything [`super::Vision::new`] is built from, besides the calibration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VisionSettings {
+    /// The detector.
+    pub detector: DetectorSettings,
+    /// The robots' markers, in configuration order (one track each).
+    pub markers: Vec<RobotMarker>,
+    /// A robot unseen for longer is lost.
+    pub loss_timeout: Duration,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate_to_the_default_settings() {
+        let mut p = Problems::new();
+        assert_eq!(DetectorSection::default().validate(&mut p), DetectorSettings::default());
+        assert!(p.is_empty());
+    }
+
+    #[test]
+    fn each_bad_field_is_named() {
+        let section = DetectorSection {
+            family: "tag99".into(),
+            quad_decimate: f64::NAN,
+            threads: 0,
+            max_hamming: 3,
+            full_sweep_every: 0,
+            ..Default::default()
+        };
+        let mut p = Problems::new();
+        p.scoped("detector", |p| section.validate(p));
+        let fields: Vec<_> = p.into_vec().into_iter().map(|f| f.field).collect();
+        assert_eq!(
+            fields,
+            [
+                "detector.family",
+                "detector.quad_decimate",
+                "detector.threads",
+                "detector.max_hamming",
+                "detector.full_sweep_every"
+            ]
+        );
+    }
+}

@@ -1,0 +1,26 @@
+//! The integration tests: one test binary, one module per area, helpers in
+//! [`common`]. Each module drives the real binary or the real pipeline over
+//! fixtures; unit tests stay beside the code in `src/`.
+
+mod common;
+
+mod architecture;
+mod ble_link;
+mod calibrate;
+mod calibrate_intrinsics;
+mod camera_nodes;
+mod closed_loop;
+mod config_errors;
+mod fixtures;
+mod live_view;
+mod localize;
+mod localize_truth;
+mod record;
+mod replay;
+mod rfcomm_link;
+mod serial_link;
+mod shutdown;
+mod simulate;
+mod startup;
+mod two_cameras;
+mod virtual_rig;
