@@ -7,6 +7,6 @@ fuzz_target!(|data: &[u8]| {
     let mut c = AsciiCodec::new(LineEnding::Cr);
     let split = data.first().map_or(1, |b| usize::from(*b % 16) + 1);
     for chunk in data.chunks(split) {
-        let _ = c.decode(chunk);
+        let _ = c.decode(chunk, &[]);
     }
 });

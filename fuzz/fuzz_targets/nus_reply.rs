@@ -5,5 +5,5 @@ use swarmrig::link::protocol::{AsciiCodec, Codec, LineEnding};
 
 fuzz_target!(|data: &[u8]| {
     let mut c = AsciiCodec::new(LineEnding::Lf);
-    let _ = c.decode(data);
+    let _ = c.decode(data, &[]);
 });

@@ -9,6 +9,7 @@ mod camera_node;
 mod check_config;
 mod detect;
 mod fixture;
+mod guardian;
 mod localize;
 mod replay;
 mod report;
@@ -48,6 +49,9 @@ pub enum Command {
     /// Fixture tools: render synthetic footage with ground truth.
     #[command(subcommand)]
     Fixture(fixture::Command),
+    /// The guardian process a session starts to stop its robots if the server dies.
+    #[command(hide = true)]
+    Guardian(guardian::Args),
     /// Floor poses of every robot in every frame of a video.
     Localize(localize::Args),
     /// Replay recorded footage (or a recording's poses) through the pipeline.
@@ -101,6 +105,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::CheckConfig(a) => check_config::run(a),
         Command::Detect(a) => detect::run(a),
         Command::Fixture(c) => fixture::run(c),
+        Command::Guardian(a) => guardian::run(a),
         Command::Localize(a) => localize::run(a),
         Command::Replay(a) => replay::run(a),
         Command::Report(a) => report::run(a),
@@ -139,4 +144,9 @@ pub fn exit_code(err: &anyhow::Error) -> u8 {
         }
     }
     1
+}
+
+/// The controllers `--controller` takes (their names in `control::ControllerKind`).
+fn controller_names() -> clap::builder::PossibleValuesParser {
+    clap::builder::PossibleValuesParser::new(crate::control::ControllerKind::NAMES.iter().map(|(n, _)| *n))
 }

@@ -36,8 +36,8 @@ pub struct Args {
     /// Drive simulated robots.
     #[arg(long)]
     pub sim: bool,
-    /// Controller, overriding `controller.kind` (go-to-goal, vgvo, rvo, apf, hierarchical).
-    #[arg(long)]
+    /// Controller, overriding `controller.kind`.
+    #[arg(long, value_parser = super::controller_names())]
     pub controller: Option<String>,
     /// Recording.
     #[command(flatten)]

@@ -19,8 +19,8 @@ pub struct Args {
     /// Print commands instead of transmitting them.
     #[arg(long)]
     pub dry_run: bool,
-    /// Controller, overriding `controller.kind` (go-to-goal, vgvo, rvo, apf, hierarchical).
-    #[arg(long)]
+    /// Controller, overriding `controller.kind`.
+    #[arg(long, value_parser = super::controller_names())]
     pub controller: Option<String>,
     /// Start at once even when the start-up checks (every robot visible,
     /// every link connected) fail; without it robots are held stopped until

@@ -125,6 +125,30 @@ async fn start_view(
     Ok(server)
 }
 
+/// Whatever ends this process, stop the robots: the guardian process holds
+/// every serial and RFCOMM link (`link::guardian`), and a panic anywhere has it
+/// stop them all, then aborts (a panicking task must not leave the session
+/// running on without it).
+fn guard_robots(settings: &Settings) -> Result<()> {
+    use crate::link::guardian::Guardian;
+    use crate::link::LinkKind;
+    let hardware = (0..settings.robots.len())
+        .any(|i| matches!(settings.effective_link(i).kind(), LinkKind::Serial | LinkKind::Rfcomm));
+    if hardware {
+        Guardian::start().map_err(|e| anyhow::anyhow!("cannot start the guardian process: {e}"))?;
+    }
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        default(info);
+        if let Some(g) = Guardian::current() {
+            eprintln!("panic: every robot is being stopped");
+            g.stop_all();
+        }
+        std::process::abort();
+    }));
+    Ok(())
+}
+
 fn run_recorded(
     settings: Settings,
     mut opts: SessionOptions,
@@ -143,6 +167,7 @@ fn run_recorded(
             Some(v) => Some(start_view(&settings, v, &controls, &mut opts).await?),
             None => None,
         };
+        guard_robots(&settings)?;
         let sink = dry_run::stdout_sink();
         let mut links = runtime::open_links(&settings, &sink, rig.as_ref().map(|r| r.world())).await?;
         if std::io::IsTerminal::is_terminal(&std::io::stdin()) {

@@ -381,7 +381,7 @@ pub fn run(cmd: Command) -> Result<()> {
 /// ([`crate::control::apply_params`]); unknown names and bad values are bad
 /// input naming the valid names.
 pub fn apply_params<T: Serialize + serde::de::DeserializeOwned>(base: T, overrides: &[String]) -> Result<T, BadInput> {
-    let mut table = serde_json::Map::new();
+    let mut table = Vec::new();
     for o in overrides {
         let (k, v) = o
             .split_once('=')
@@ -390,10 +390,20 @@ pub fn apply_params<T: Serialize + serde::de::DeserializeOwned>(base: T, overrid
             "none" | "null" => serde_json::Value::Null,
             t => serde_json::from_str(t).unwrap_or_else(|_| serde_json::Value::String(t.to_string())),
         };
-        table.insert(k.trim().replace('-', "_"), parsed);
+        table.push((k.trim().replace('-', "_"), parsed));
     }
     crate::control::apply_params(base, &table).map_err(|e| match e.name {
-        Some(name) => BadInput(format!("--param {name}: {}", e.message)),
+        Some(name) => {
+            let given = overrides.iter().find(|o| {
+                o.split_once('=')
+                    .is_some_and(|(k, _)| k.trim().replace('-', "_") == name)
+            });
+            BadInput(format!(
+                "--param {}: `{name}`: {}",
+                given.map_or(name.as_str(), |g| g.as_str()),
+                e.message
+            ))
+        }
         None => BadInput(format!("--param: {}", e.message)),
     })
 }

@@ -258,8 +258,8 @@ pub fn parse(text: &str, path: &Path, overrides: &Overrides) -> Result<Settings,
 pub fn roster(text: &str) -> Result<crate::record::report::Roster, String> {
     #[derive(serde::Deserialize)]
     struct Named {
-        name: String,
-        team: Option<String>,
+        name: Option<toml::Value>,
+        team: Option<toml::Value>,
     }
     #[derive(serde::Deserialize)]
     struct Lists {
@@ -269,11 +269,12 @@ pub fn roster(text: &str) -> Result<crate::record::report::Roster, String> {
         robots: Vec<Named>,
     }
     let lists: Lists = toml::from_str(text).map_err(|e| e.message().to_string())?;
-    let teams = lists.teams.into_iter().map(|t| t.name).collect();
+    let text_of = |v: Option<toml::Value>| v.and_then(|v| v.as_str().map(String::from));
+    let teams = lists.teams.into_iter().filter_map(|t| text_of(t.name)).collect();
     let robots: Vec<(String, String)> = lists
         .robots
         .into_iter()
-        .filter_map(|r| Some((r.name, r.team?)))
+        .filter_map(|r| Some((text_of(r.name)?, text_of(r.team)?)))
         .collect();
     crate::record::report::Roster::new(teams, &robots)
 }

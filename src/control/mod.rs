@@ -75,17 +75,43 @@ pub trait Controller: Send {
 
 /// Build the configured controller for robots of the given body radii.
 pub fn build(settings: &ControllerSettings, radii: &[f64], seed: u64) -> Box<dyn Controller> {
+    use ControllerKind as K;
+    // By kind, so that a new controller does not compile until it is built here.
     let swarm: Box<dyn swarm::SwarmController> = match (settings.kind, settings.swarm) {
-        (ControllerKind::GoToGoal, _) | (_, None) => return Box::new(GoToGoal::new(settings, radii.len())),
-        (_, Some(SwarmParams::Vo(params))) => Box::new(swarm::Sampled { params, seed }),
-        (_, Some(SwarmParams::Apf(params))) => Box::new(apf::Apf { params }),
-        (_, Some(SwarmParams::Hierarchical(params))) => Box::new(hierarchical::Hierarchical::new(params, seed)),
+        (K::GoToGoal, _) => return Box::new(GoToGoal::new(settings, radii.len())),
+        (K::Vgvo | K::Rvo, Some(SwarmParams::Vo(params))) => Box::new(swarm::Sampled { params, seed }),
+        (K::Apf, Some(SwarmParams::Apf(params))) => Box::new(apf::Apf { params }),
+        (K::Hierarchical, Some(SwarmParams::Hierarchical(params))) => {
+            Box::new(hierarchical::Hierarchical::new(params, seed))
+        }
+        // Validation gives every swarm controller its own parameters; anything
+        // else is a bug, and the robots are held rather than driven by another controller.
+        (K::Vgvo | K::Rvo | K::Apf | K::Hierarchical, _) => {
+            tracing::error!(
+                controller = settings.kind.as_str(),
+                "controller without its parameters: robots held"
+            );
+            return Box::new(Held);
+        }
     };
     Box::new(SwarmAdapter {
         inner: swarm,
         radii: radii.to_vec(),
         step: 0,
     })
+}
+
+/// Holds every robot (no velocity): what runs when a controller cannot be built.
+struct Held;
+
+impl Controller for Held {
+    fn name(&self) -> &'static str {
+        "held"
+    }
+
+    fn step(&mut self, world: &World<'_>, _dt: f64) -> Vec<Vec2> {
+        vec![Vec2::zeros(); world.robots.len()]
+    }
 }
 
 /// Runs a swarm controller on the tracked world: every robot is an obstacle

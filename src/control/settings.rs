@@ -29,7 +29,7 @@ pub enum ControllerKind {
 
 impl ControllerKind {
     /// Every controller with its config spelling.
-    pub const NAMES: [(&'static str, ControllerKind); 5] = [
+    pub const NAMES: &'static [(&'static str, ControllerKind)] = &[
         ("go-to-goal", ControllerKind::GoToGoal),
         ("vgvo", ControllerKind::Vgvo),
         ("rvo", ControllerKind::Rvo),
@@ -114,8 +114,9 @@ pub struct ControllerSection {
     pub gain: f64,
     /// Virtual sensing radius, metres.
     pub sensing_radius: f64,
-    /// Parameters of the swarm controllers (docs/controllers.md), by name.
-    pub params: serde_json::Map<String, serde_json::Value>,
+    /// Parameters of the swarm controllers (docs/controllers.md), by name, in file order.
+    #[serde(deserialize_with = "in_order")]
+    pub params: Vec<(String, serde_json::Value)>,
 }
 
 impl Default for ControllerSection {
@@ -148,7 +149,11 @@ impl ControllerSection {
         p.positive("max_accel", self.max_accel);
         p.positive("gain", self.gain);
         p.positive("sensing_radius", self.sensing_radius);
-        let swarm = self.swarm_params(kind, p);
+        let base_ok = [self.max_speed, self.max_accel, self.sensing_radius]
+            .iter()
+            .all(|v| v.is_finite() && *v > 0.0);
+        // Parameters built on broken base values would only repeat their problems.
+        let swarm = if base_ok { self.swarm_params(kind, p) } else { None };
         ControllerSettings {
             kind,
             rate_hz: self.rate_hz,
@@ -174,8 +179,15 @@ impl ControllerSection {
         };
         let out = match kind {
             ControllerKind::GoToGoal => {
-                if let Some(k) = self.params.keys().next() {
+                if let Some((k, _)) = self.params.first() {
                     p.add(&format!("params.{k}"), "go-to-goal takes no params");
+                }
+                return None;
+            }
+            _ if self.params.iter().any(|(_, v)| v.is_null()) => {
+                // A lab file has no null: a NaN or an infinity becomes one (JSON cannot hold them).
+                for (k, _) in self.params.iter().filter(|(_, v)| v.is_null()) {
+                    p.add(&format!("params.{k}"), "must be a finite number");
                 }
                 return None;
             }
@@ -249,7 +261,7 @@ impl ParamError {
 /// unknown name is refused with the known ones listed.
 pub fn apply_params<T: serde::Serialize + serde::de::DeserializeOwned>(
     base: T,
-    overrides: &serde_json::Map<String, serde_json::Value>,
+    overrides: &[(String, serde_json::Value)],
 ) -> Result<T, ParamError> {
     let plain = |message: String| ParamError { name: None, message };
     let mut value = serde_json::to_value(&base).map_err(|e| plain(e.to_string()))?;
@@ -264,9 +276,29 @@ pub fn apply_params<T: serde::Serialize + serde::de::DeserializeOwned>(
                 message: format!("unknown parameter; known: {}", known.join(", ")),
             });
         }
+
         obj.insert(k.clone(), v.clone());
     }
     serde_json::from_value(value).map_err(|e| plain(e.to_string()))
+}
+
+/// A table's entries in the order written.
+fn in_order<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<(String, serde_json::Value)>, D::Error> {
+    struct Entries;
+    impl<'de> serde::de::Visitor<'de> for Entries {
+        type Value = Vec<(String, serde_json::Value)>;
+        fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str("a table of parameters")
+        }
+        fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+            let mut out = Vec::new();
+            while let Some(entry) = map.next_entry()? {
+                out.push(entry);
+            }
+            Ok(out)
+        }
+    }
+    d.deserialize_map(Entries)
 }
 
 #[cfg(test)]
@@ -275,7 +307,7 @@ mod tests {
 
     #[test]
     fn kinds_round_trip_and_unknown_ones_list_the_choices() {
-        for (name, kind) in ControllerKind::NAMES {
+        for &(name, kind) in ControllerKind::NAMES {
             assert_eq!(name.parse::<ControllerKind>(), Ok(kind));
             assert_eq!(kind.as_str(), name);
         }
@@ -292,8 +324,8 @@ mod tests {
             kind: "vgvo".into(),
             ..Default::default()
         };
-        section.params.insert("omega".into(), serde_json::json!(5.0));
-        section.params.insert("max_neighbours".into(), serde_json::json!(8));
+        section.params.push(("omega".into(), serde_json::json!(5.0)));
+        section.params.push(("max_neighbours".into(), serde_json::json!(8)));
         let mut p = Problems::new();
         let s = section.validate(&mut p);
         assert!(p.is_empty(), "{:?}", p.into_vec());
@@ -302,11 +334,21 @@ mod tests {
         };
         assert_eq!((vo.omega, vo.max_neighbours, vo.max_speed), (5.0, Some(8), 0.08));
 
-        section.params.insert("omgea".into(), serde_json::json!(5.0));
+        section.params.push(("omgea".into(), serde_json::json!(5.0)));
         let mut p = Problems::new();
         section.validate(&mut p);
         let found = p.into_vec();
         assert_eq!(found[0].field, "params.omgea");
         assert!(found[0].message.starts_with("unknown parameter; known: "));
+        // NaN arrives as null: named, not "invalid type".
+        section.params.retain(|(k, _)| k != "omgea");
+        section.params.push(("alpha".into(), serde_json::Value::Null));
+        let mut p = Problems::new();
+        section.validate(&mut p);
+        let found = p.into_vec();
+        assert_eq!(
+            (found[0].field.as_str(), found[0].message.as_str()),
+            ("params.alpha", "must be a finite number")
+        );
     }
 }

@@ -42,16 +42,41 @@ impl ModelKind {
                 steps_per_rev: 1000.0,
                 max_steps_per_s: 1000,
                 body_radius: 0.035,
+                kind: ModelKind::Epuck1,
             },
-            // gctronic/epuck_driver_cpp; e-puck2 motors.h limit.
+            // The same 41 mm wheels as the e-puck1 (EPFL's e-puck2 course code: a
+            // 13 cm wheel perimeter, a 5.35 cm axle); e-puck2 motors.h limit.
             ModelKind::Epuck2 => RobotModel {
-                wheel_radius: 0.020,
-                axle_length: 0.053,
+                wheel_radius: 0.13 / (2.0 * PI),
+                axle_length: 0.0535,
                 steps_per_rev: 1000.0,
                 max_steps_per_s: 1100,
                 body_radius: 0.035,
+                kind: ModelKind::Epuck2,
             },
         }
+    }
+}
+
+impl ModelKind {
+    /// The wheel speed (steps/s) the firmware really runs for a commanded
+    /// `steps`: clamped to the limit, then quantised by the step timer.
+    ///
+    /// - e-puck1 (`e_motors.c`): one step every ⌊10000/|v|⌋ × 0.1 ms, so 600–625
+    ///   all run at 625 and 950 runs at 1000;
+    /// - e-puck2 (`motors.c`): two microsteps per step on a 100 kHz timer, a step
+    ///   every 2·⌊50000/|v|⌋ × 10 µs.
+    pub fn realised_steps(self, steps: i32) -> f64 {
+        let limit = self.geometry().max_steps_per_s;
+        let v = steps.clamp(-limit, limit);
+        if v == 0 {
+            return 0.0;
+        }
+        let period = match self {
+            ModelKind::Epuck1 => (10_000 / v.abs()) as f64 * 1e-4,
+            ModelKind::Epuck2 => 2.0 * (50_000 / v.abs()) as f64 * 1e-5,
+        };
+        (1.0 / period).copysign(v as f64)
     }
 }
 
@@ -68,6 +93,8 @@ pub struct RobotModel {
     pub max_steps_per_s: i32,
     /// Body radius, metres.
     pub body_radius: f64,
+    /// The hardware, whose firmware quantises wheel speeds ([`ModelKind::realised_steps`]).
+    pub kind: ModelKind,
 }
 
 /// A unicycle command and the wheel speeds that realise it.
@@ -178,5 +205,23 @@ mod tests {
         assert_eq!(c.left, c.right);
         assert!((c.v - 0.1).abs() < m.metres_per_step());
         assert_eq!(m.wheels(f64::NAN, 0.0), WheelCommand::STOP);
+    }
+}
+
+#[cfg(test)]
+mod quantisation_tests {
+    use super::*;
+
+    #[test]
+    fn the_firmware_step_timers_quantise_speeds() {
+        let e1 = |v| ModelKind::Epuck1.realised_steps(v);
+        assert_eq!(e1(0), 0.0);
+        assert!((e1(600) - 625.0).abs() < 1e-9 && (e1(625) - 625.0).abs() < 1e-9);
+        assert!((e1(950) - 1000.0).abs() < 1e-9);
+        assert!((e1(-2000) + 1000.0).abs() < 1e-9, "clamped to the limit");
+        assert!((e1(100) - 100.0).abs() < 1e-9);
+        let e2 = |v| ModelKind::Epuck2.realised_steps(v);
+        assert!((e2(1100) - 50_000.0 / 45.0).abs() < 1e-9);
+        assert!((e2(-1500) + 50_000.0 / 45.0).abs() < 1e-9);
     }
 }

@@ -50,12 +50,14 @@ pub enum SourceValue {
     Index(i64),
     /// A path, URL or `virtual:SCENARIO`.
     Text(String),
+    /// Something else (its type), refused by [`SourceValue::classify`] with the other problems.
+    Other(&'static str),
 }
 
 impl<'de> Deserialize<'de> for SourceValue {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         struct Visitor;
-        impl serde::de::Visitor<'_> for Visitor {
+        impl<'de> serde::de::Visitor<'de> for Visitor {
             type Value = SourceValue;
             fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
                 f.write_str("a device index or a path/URL string")
@@ -68,6 +70,23 @@ impl<'de> Deserialize<'de> for SourceValue {
             }
             fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<SourceValue, E> {
                 Ok(SourceValue::Text(v.to_string()))
+            }
+            fn visit_f64<E: serde::de::Error>(self, _: f64) -> Result<SourceValue, E> {
+                Ok(SourceValue::Other("float"))
+            }
+            fn visit_bool<E: serde::de::Error>(self, _: bool) -> Result<SourceValue, E> {
+                Ok(SourceValue::Other("boolean"))
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<SourceValue, A::Error> {
+                while map
+                    .next_entry::<serde::de::IgnoredAny, serde::de::IgnoredAny>()?
+                    .is_some()
+                {}
+                Ok(SourceValue::Other("table"))
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<SourceValue, A::Error> {
+                while seq.next_element::<serde::de::IgnoredAny>()?.is_some() {}
+                Ok(SourceValue::Other("array"))
             }
         }
         d.deserialize_any(Visitor)
@@ -93,6 +112,7 @@ impl SourceValue {
         match self {
             SourceValue::Index(i) if (0..=i32::MAX as i64).contains(i) => Ok(CameraSource::Device(*i as i32)),
             SourceValue::Index(i) => Err(format!("device index must be 0 or more, got {i}")),
+            SourceValue::Other(kind) => Err(format!("expected a device index or a path/URL string, got {kind}")),
             SourceValue::Text(s) if s.trim().is_empty() => Err("must not be empty".into()),
             SourceValue::Text(s) => Ok(if let Some(scenario) = s.strip_prefix("virtual:") {
                 CameraSource::Virtual(resolve(base, scenario))
@@ -198,6 +218,8 @@ mod tests {
         assert_eq!(text("shots/"), Ok(CameraSource::Images("/lab/shots/".into())));
         assert_eq!(text("run.avi"), Ok(CameraSource::Video("/lab/run.avi".into())));
         assert!(text(" ").is_err());
+        let err = SourceValue::Other("float").classify(base).unwrap_err();
+        assert_eq!(err, "expected a device index or a path/URL string, got float");
     }
 
     #[test]

@@ -26,6 +26,8 @@ pub struct BleConnector {
     pub characteristic: uuid::Uuid,
     /// How long to scan before giving up (keep it below the connect timeout).
     pub scan: Duration,
+    /// The local adapter to use (`hci1`); the first one when not named.
+    pub adapter: Option<String>,
 }
 
 struct BleTransport {
@@ -115,13 +117,35 @@ impl BleConnector {
 impl Connector for BleConnector {
     async fn connect(&self) -> std::io::Result<Box<dyn Transport>> {
         let manager = Manager::new().await.map_err(err)?;
-        let central = manager
-            .adapters()
-            .await
-            .map_err(err)?
-            .into_iter()
-            .next()
-            .ok_or_else(|| std::io::Error::new(std::io::ErrorKind::NotFound, "no Bluetooth adapter"))?;
+        let mut central = None;
+        let mut names = Vec::new();
+        for a in manager.adapters().await.map_err(err)? {
+            let Some(want) = self.adapter.as_deref() else {
+                central = Some(a);
+                break;
+            };
+            // BlueZ describes an adapter as `hci0 (…)`.
+            let info = a.adapter_info().await.map_err(err)?;
+            let name = info.split_whitespace().next().unwrap_or_default().to_string();
+            if want == name {
+                central = Some(a);
+                break;
+            }
+            names.push(name);
+        }
+        let central = central.ok_or_else(|| {
+            let wanted = self.adapter.as_deref().map_or("no Bluetooth adapter".to_string(), |a| {
+                format!(
+                    "no Bluetooth adapter `{a}` (found: {})",
+                    if names.is_empty() {
+                        "none".into()
+                    } else {
+                        names.join(", ")
+                    }
+                )
+            });
+            std::io::Error::new(std::io::ErrorKind::NotFound, wanted)
+        })?;
         let peripheral = self.find(&central).await?;
         if !peripheral.is_connected().await.map_err(err)? {
             peripheral.connect().await.map_err(err)?;

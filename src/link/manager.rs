@@ -5,10 +5,20 @@
 //!   the command in a `watch` channel and returns at once; the robot's task
 //!   takes the newest value when it is ready, so a slow link skips stale
 //!   commands instead of queueing them.
-//! - **Timeouts.** Every connect, write and read has its own.
-//! - **Reconnects** with exponential back-off and jitter. After a reconnect
-//!   the newest command is sent only if it is younger than the staleness
-//!   limit; otherwise the robot is sent stop.
+//! - **Pipelined.** A command is written when it comes, whether or not the
+//!   previous one was answered yet; which reply answers which command is
+//!   [`super::exchange::Exchanges`]' business, so a late reply never
+//!   acknowledges a newer command.
+//! - **Timeouts.** Every connect and write has its own; the robot's silence
+//!   with answers owed is judged per read-timeout window (the first answer of
+//!   a connection may take the first-answer time). One silent window is a
+//!   failed exchange: the newest command is written again at once. Only
+//!   `max_failures` failed exchanges in a row tear the connection down.
+//! - **Reconnects** with exponential back-off and jitter; the back-off grows
+//!   across connections that fail soon after connecting and resets only after a
+//!   connection has stayed healthy for `healthy_after`. After a reconnect the
+//!   newest command is sent only if it is younger than the staleness limit;
+//!   otherwise the robot is sent stop.
 //! - **Isolation.** Each robot has its own task: one that never connects or
 //!   keeps dropping does not delay the others.
 //! - **Status** per robot ([`LinkStatus`]) in a `watch` channel, for the
@@ -21,7 +31,8 @@ use rand::Rng;
 use tokio::sync::watch;
 use tokio::time::{timeout, Instant};
 
-use super::protocol::{Codec, Reply, Wire};
+use super::exchange::{Event, Exchanges};
+use super::protocol::{Battery, Codec, Reply, Wire};
 use super::{Command, Link, LinkError, Outgoing};
 use crate::drive::WheelCommand;
 
@@ -37,6 +48,11 @@ pub trait Transport: Send {
     async fn write_all(&mut self, bytes: &[u8]) -> std::io::Result<()>;
     /// Read what is available (at least one byte); `Ok(0)` when closed.
     async fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize>;
+    /// The descriptor behind it, for the guardian ([`super::guardian`]); `None`
+    /// when the connection is not a descriptor of this process (BLE).
+    fn raw_fd(&self) -> Option<std::os::fd::RawFd> {
+        None
+    }
 }
 
 /// A transport over any async byte stream (a tty, an RFCOMM socket):
@@ -44,7 +60,9 @@ pub trait Transport: Send {
 pub struct StreamTransport<S>(pub S);
 
 #[async_trait::async_trait]
-impl<S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send> Transport for StreamTransport<S> {
+impl<S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send + std::os::fd::AsRawFd> Transport
+    for StreamTransport<S>
+{
     async fn write_all(&mut self, bytes: &[u8]) -> std::io::Result<()> {
         use tokio::io::AsyncWriteExt;
         self.0.write_all(bytes).await?;
@@ -54,6 +72,10 @@ impl<S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send> Transport f
     async fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         use tokio::io::AsyncReadExt;
         self.0.read(buf).await
+    }
+
+    fn raw_fd(&self) -> Option<std::os::fd::RawFd> {
+        Some(self.0.as_raw_fd())
     }
 }
 
@@ -73,8 +95,15 @@ pub struct Timing {
     pub connect: Duration,
     /// Per write.
     pub write: Duration,
-    /// Per read (waiting for an acknowledgement).
+    /// Silence tolerated while answers are owed; one such window is a failed exchange.
     pub read: Duration,
+    /// Silence tolerated before the first answer of a connection (a tty bound
+    /// with `rfcomm bind` opens at once and pages the robot on the first write).
+    pub first_answer: Duration,
+    /// Failed exchanges in a row that tear a connection down.
+    pub max_failures: u32,
+    /// A connection answered for this long resets the reconnect back-off.
+    pub healthy_after: Duration,
     /// After a reconnect, a command older than this is replaced by stop.
     pub staleness: Duration,
     /// First reconnect delay; doubles up to `backoff_max`, with ±50 % jitter.
@@ -91,6 +120,9 @@ impl Default for Timing {
             connect: Duration::from_secs(5),
             write: Duration::from_millis(200),
             read: Duration::from_millis(500),
+            first_answer: Duration::from_secs(5),
+            max_failures: 3,
+            healthy_after: Duration::from_secs(5),
             staleness: Duration::from_millis(100),
             backoff_min: Duration::from_millis(100),
             backoff_max: Duration::from_secs(5),
@@ -116,8 +148,14 @@ pub struct LinkStatus {
     pub written: u64,
     /// Commands acknowledged.
     pub acked: u64,
-    /// Writes or reads that timed out.
+    /// Sequence number of the newest command acknowledged.
+    pub acked_seq: u64,
+    /// Failed exchanges: a read-timeout window of silence with answers owed, or a write that timed out.
     pub timeouts: u64,
+    /// Commands the robot never answered (a later one was answered first).
+    pub lost: u64,
+    /// Valid replies that answered no waiting command.
+    pub unowned: u64,
     /// Transport errors (write or read failed, connection closed).
     pub io_errors: u64,
     /// Replies that were not valid.
@@ -129,8 +167,12 @@ pub struct LinkStatus {
     pub last_ack: Option<Instant>,
     /// Round-trip time of the last acknowledged command.
     pub rtt: Option<Duration>,
-    /// Battery as the firmware reports it.
+    /// Battery as the firmware reports it: the raw reading.
     pub battery: Option<u32>,
+    /// The firmware's battery percentage (unclamped), where it gives one.
+    pub battery_percent: Option<i16>,
+    /// Older e-puck1 boards report only a flag: whether it says low.
+    pub battery_low: Option<bool>,
     /// Sequence number of the last command written (see [`ManagedLink::flush`]).
     pub written_seq: u64,
     /// The last error, for reports.
@@ -151,7 +193,9 @@ pub struct ManagedLink {
     tx: watch::Sender<Slot>,
     status: watch::Receiver<LinkStatus>,
     seq: u64,
-    flush_timeout: Duration,
+    timing: Timing,
+    /// The protocol answers a stop (so delivering one means its answer came).
+    answers_stop: bool,
     task: Option<tokio::task::JoinHandle<()>>,
 }
 
@@ -168,10 +212,11 @@ impl ManagedLink {
             target: connector.describe(),
             ..Default::default()
         });
+        let answers_stop = codec.expects_reply(&Wire::Stop);
         let worker = Worker {
             robot: robot.to_string(),
             connector,
-            codec,
+            exchanges: Exchanges::new(codec, timing.read, timing.first_answer),
             timing,
             rx,
             status: status_tx,
@@ -183,7 +228,8 @@ impl ManagedLink {
             tx,
             status,
             seq: 0,
-            flush_timeout: timing.write + timing.read,
+            timing,
+            answers_stop,
             task: Some(task),
         }
     }
@@ -232,11 +278,24 @@ impl Link for ManagedLink {
         Ok(())
     }
 
-    /// Wait until the newest command was written, within the write and read timeouts.
+    /// Wait until the newest command is delivered: answered, where the
+    /// protocol answers it, or written. The deadline is the link's own, long
+    /// enough for a failing connection to be noticed (`max_failures` silent
+    /// windows) and replaced (a connect attempt) before the command goes out:
+    /// a healthy link returns as soon as the answer comes.
     async fn flush(&mut self) -> Result<(), LinkError> {
         let seq = self.seq;
-        let limit = self.flush_timeout;
-        if self.wait_status(limit, |s| s.written_seq >= seq).await {
+        let t = self.timing;
+        let limit = t.write + t.read * (t.max_failures + 1) + t.connect;
+        let answers = self.answers_stop;
+        let delivered = move |s: &LinkStatus| {
+            if answers {
+                s.acked_seq >= seq
+            } else {
+                s.written_seq >= seq
+            }
+        };
+        if self.wait_status(limit, delivered).await {
             Ok(())
         } else {
             Err(LinkError::Timeout {
@@ -262,7 +321,7 @@ pub fn wire_of(command: &Command) -> Wire {
 struct Worker {
     robot: String,
     connector: Arc<dyn Connector>,
-    codec: Box<dyn Codec>,
+    exchanges: Exchanges,
     timing: Timing,
     rx: watch::Receiver<Slot>,
     status: watch::Sender<LinkStatus>,
@@ -275,6 +334,13 @@ enum Ended {
     Closed,
     /// The transport failed: reconnect.
     Failed,
+}
+
+/// What woke the connection's loop.
+enum Wake {
+    Command(Result<(), watch::error::RecvError>),
+    Read(std::io::Result<usize>),
+    Silence,
 }
 
 impl Worker {
@@ -303,14 +369,29 @@ impl Worker {
                     continue;
                 }
             };
-            delay = self.timing.backoff_min;
             self.update(|s| {
                 s.connected = true;
                 s.connects += 1;
             });
             tracing::info!(robot = %self.robot, target = %self.connector.describe(), "link connected");
+            let opened = Instant::now();
+            // The guardian gets a duplicate of the connection, to stop the
+            // robot if this process ends without doing so itself.
+            let guardian = super::guardian::Guardian::current().zip(transport.raw_fd());
+            if let Some((g, fd)) = guardian {
+                g.register(&self.robot, fd, &self.exchanges.stop_bytes());
+            }
             let ended = self.serve(transport).await;
+            if let Some((g, _)) = guardian {
+                g.release(&self.robot);
+            }
             self.update(|s| s.connected = false);
+            // Only a connection that stayed up and answered resets the back-off:
+            // one that drops right after connecting must not reconnect in a tight loop.
+            let answered = self.status.borrow().last_ack.is_some_and(|a| a >= opened);
+            if answered && opened.elapsed() >= self.timing.healthy_after {
+                delay = self.timing.backoff_min;
+            }
             match ended {
                 Ended::Closed => return,
                 Ended::Failed => {
@@ -345,7 +426,12 @@ impl Worker {
                 }
                 // A new command arrived; it stays marked as changed for serve().
                 self.rx.mark_changed();
-                tokio::time::sleep(wait).await;
+                // A stop is worth a connect attempt at once (the session may be
+                // ending); anything else waits out the back-off.
+                let stopping = matches!(self.rx.borrow().command, Some(Command::Stop(_)));
+                if !stopping {
+                    tokio::time::sleep(wait).await;
+                }
                 true
             }
         }
@@ -353,6 +439,12 @@ impl Worker {
 
     /// Serve one connection until it fails or the control loop closes.
     async fn serve(&mut self, mut t: Box<dyn Transport>) -> Ended {
+        self.exchanges.connected();
+        if let Some(greeting) = self.exchanges.greeting() {
+            if !self.write(&mut *t, &greeting).await {
+                return Ended::Failed;
+            }
+        }
         // First, the command waiting (if any), replaced by stop when stale.
         let first = *self.rx.borrow_and_update();
         if let Some(cmd) = first.command {
@@ -363,100 +455,141 @@ impl Worker {
             } else {
                 cmd
             };
-            if !self.exchange(&mut *t, &wire_of(&cmd), first.seq).await || !self.battery(&mut *t).await {
+            if !self.command(&mut *t, &cmd, first.seq).await {
                 return Ended::Failed;
             }
         }
+        let mut buf = [0u8; 256];
         loop {
-            if self.rx.changed().await.is_err() {
-                return Ended::Closed;
-            }
-            let slot = *self.rx.borrow_and_update();
-            let Some(cmd) = slot.command else { continue };
-            if !self.exchange(&mut *t, &wire_of(&cmd), slot.seq).await || !self.battery(&mut *t).await {
-                return Ended::Failed;
+            let deadline = self.exchanges.deadline();
+            let wake = tokio::select! {
+                biased;
+                r = self.rx.changed() => Wake::Command(r),
+                r = t.read(&mut buf) => Wake::Read(r),
+                _ = sleep_until(deadline) => Wake::Silence,
+            };
+            match wake {
+                Wake::Command(Err(_)) => return Ended::Closed,
+                Wake::Command(Ok(())) => {
+                    let slot = *self.rx.borrow_and_update();
+                    if let Some(cmd) = slot.command {
+                        if !self.command(&mut *t, &cmd, slot.seq).await {
+                            return Ended::Failed;
+                        }
+                    }
+                }
+                Wake::Read(Ok(0)) => {
+                    self.io_error("connection closed by the robot".into());
+                    return Ended::Failed;
+                }
+                Wake::Read(Ok(n)) => self.received(&buf[..n]),
+                Wake::Read(Err(e)) => {
+                    self.io_error(format!("read failed: {e}"));
+                    return Ended::Failed;
+                }
+                Wake::Silence => {
+                    let failures = self.exchanges.fail(Instant::now());
+                    self.timed_out(format!(
+                        "no answer within {:?} ({failures} of {} failed exchanges)",
+                        self.timing.read, self.timing.max_failures
+                    ));
+                    if failures >= self.timing.max_failures {
+                        return Ended::Failed;
+                    }
+                    // The robot may have missed it: the newest command again, first.
+                    let slot = *self.rx.borrow_and_update();
+                    if let Some(cmd) = slot.command {
+                        if !self.command(&mut *t, &cmd, slot.seq).await {
+                            return Ended::Failed;
+                        }
+                    }
+                }
             }
         }
     }
 
-    /// After a command: ask for the battery when it is due (and the protocol
-    /// can); false when the connection must be re-established.
-    async fn battery(&mut self, t: &mut dyn Transport) -> bool {
+    /// Write a command (and the battery query after it, when due); false when
+    /// the connection must be re-established.
+    async fn command(&mut self, t: &mut dyn Transport, cmd: &Command, seq: u64) -> bool {
+        if !self.send(t, wire_of(cmd), seq).await {
+            return false;
+        }
         let due = self
             .last_battery
             .is_none_or(|b| b.elapsed() >= self.timing.battery_every);
-        if !(due && self.codec.expects_reply(&Wire::Battery)) {
-            return true;
+        // Only where the robot answers it (a NUS robot written without response does not).
+        if due && self.exchanges.answers(&Wire::Battery) {
+            self.last_battery = Some(Instant::now());
+            return self.send(t, Wire::Battery, 0).await;
         }
-        self.last_battery = Some(Instant::now());
-        self.exchange(t, &Wire::Battery, 0).await
+        true
     }
 
-    /// Write one command and wait for its acknowledgement; false when the
-    /// connection must be re-established.
-    async fn exchange(&mut self, t: &mut dyn Transport, wire: &Wire, seq: u64) -> bool {
-        let bytes = self.codec.encode(wire);
-        let started = Instant::now();
-        match timeout(self.timing.write, t.write_all(&bytes)).await {
-            Ok(Ok(())) => {}
-            Ok(Err(e)) => {
-                self.io_error(format!("write failed: {e}"));
-                return false;
-            }
-            Err(_) => {
-                self.timed_out(format!("write timed out after {:?}", self.timing.write));
-                return false;
-            }
+    async fn send(&mut self, t: &mut dyn Transport, wire: Wire, seq: u64) -> bool {
+        let (bytes, lost) = self.exchanges.send(wire, seq, Instant::now());
+        if lost > 0 {
+            self.update(|s| s.lost += lost as u64);
+        }
+        if !self.write(t, &bytes).await {
+            return false;
         }
         self.update(|s| {
             s.written += u64::from(seq > 0);
             s.written_seq = s.written_seq.max(seq);
         });
-        if !self.codec.expects_reply(wire) {
-            return true;
-        }
-        let deadline = started + self.timing.read;
-        let mut buf = [0u8; 256];
-        loop {
-            let n = match tokio::time::timeout_at(deadline, t.read(&mut buf)).await {
-                Ok(Ok(0)) => {
-                    self.io_error("connection closed by the robot".into());
-                    return false;
-                }
-                Ok(Ok(n)) => n,
-                Ok(Err(e)) => {
-                    self.io_error(format!("read failed: {e}"));
-                    return false;
-                }
-                Err(_) => {
-                    self.timed_out(format!("no acknowledgement within {:?}", self.timing.read));
-                    return false;
-                }
-            };
-            let mut acked = false;
-            for reply in self.codec.decode(&buf[..n]) {
-                match reply {
-                    Reply::Malformed(why) => {
-                        tracing::warn!(robot = %self.robot, reply = %why, "malformed reply");
-                        self.update(|s| s.malformed += 1);
-                    }
-                    Reply::Battery(v) => {
-                        self.update(|s| s.battery = Some(v));
-                        acked |= matches!(wire, Wire::Battery);
-                    }
-                    r if r.acknowledges(wire) => acked = true,
-                    // A late answer to an earlier command: not this one's.
-                    _ => {}
-                }
+        true
+    }
+
+    async fn write(&mut self, t: &mut dyn Transport, bytes: &[u8]) -> bool {
+        match timeout(self.timing.write, t.write_all(bytes)).await {
+            Ok(Ok(())) => true,
+            Ok(Err(e)) => {
+                self.io_error(format!("write failed: {e}"));
+                false
             }
-            if acked {
-                let rtt = started.elapsed();
-                self.update(|s| {
-                    s.acked += u64::from(seq > 0);
-                    s.last_ack = Some(Instant::now());
-                    s.rtt = Some(rtt);
-                });
-                return true;
+            Err(_) => {
+                self.timed_out(format!("write timed out after {:?}", self.timing.write));
+                false
+            }
+        }
+    }
+
+    fn received(&mut self, bytes: &[u8]) {
+        for event in self.exchanges.receive(bytes, Instant::now()) {
+            match event {
+                Event::Answered { seq, reply, rtt, .. } => {
+                    if let Reply::Battery(b) = reply {
+                        self.update(|s| match b {
+                            Battery::Reading { raw, percent } => {
+                                s.battery = Some(raw);
+                                s.battery_percent = percent;
+                            }
+                            Battery::Flag { ok } => s.battery_low = Some(!ok),
+                        });
+                    }
+                    self.update(|s| {
+                        if seq > 0 {
+                            s.acked += 1;
+                            s.acked_seq = s.acked_seq.max(seq);
+                        }
+                        s.last_ack = Some(Instant::now());
+                        s.rtt = Some(rtt);
+                    });
+                }
+                Event::Lost(n) => self.update(|s| s.lost += n as u64),
+                Event::Malformed(why) => {
+                    let first = self.status.borrow().malformed == 0;
+                    if first {
+                        tracing::warn!(robot = %self.robot, reply = %why, "malformed reply (counted from here on)");
+                    } else {
+                        tracing::debug!(robot = %self.robot, reply = %why, "malformed reply");
+                    }
+                    self.update(|s| s.malformed += 1);
+                }
+                Event::Unowned(r) => {
+                    tracing::debug!(robot = %self.robot, reply = ?r, "reply that answers no waiting command");
+                    self.update(|s| s.unowned += 1);
+                }
             }
         }
     }
@@ -475,5 +608,13 @@ impl Worker {
             s.timeouts += 1;
             s.last_error = Some(e);
         });
+    }
+}
+
+/// Sleep until `deadline`; never, without one.
+async fn sleep_until(deadline: Option<Instant>) {
+    match deadline {
+        Some(d) => tokio::time::sleep_until(d).await,
+        None => std::future::pending().await,
     }
 }

@@ -7,6 +7,8 @@
 
 pub mod ble;
 pub mod dry_run;
+pub mod exchange;
+pub mod guardian;
 pub mod manager;
 mod open;
 pub mod protocol;
@@ -16,7 +18,7 @@ mod settings;
 pub mod sim;
 mod spec;
 
-pub use open::{spawn_managed, OpenError};
+pub use open::{open, InProcess, OpenError, Opened};
 pub use settings::{LinkSection, LinkSettings, LinksSection, SimSection, MAX_LINKS_PER_ADAPTER};
 pub use spec::{LinkKind, LinkSpec, MacAddress, Protocol, NUS_RX_CHARACTERISTIC};
 

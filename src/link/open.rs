@@ -32,11 +32,30 @@ pub enum OpenError {
     },
 }
 
-/// Start robot `robot`'s managed link when `spec` is a hardware kind (it
-/// connects in the background); `None` for the in-process kinds.
-pub fn spawn_managed(spec: LinkSpec, robot: &str, timing: Timing) -> Result<Option<ManagedLink>, OpenError> {
+/// The link kinds that run inside the server and need the session's own
+/// resources (the dry-run sink, the simulated world).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InProcess {
+    /// Print instead of transmitting.
+    DryRun,
+    /// A robot of the session's simulated world.
+    Sim,
+}
+
+/// What a robot's link became.
+pub enum Opened {
+    /// A hardware link, connecting in the background.
+    Managed(Box<ManagedLink>),
+    /// An in-process kind, for the session to build.
+    InProcess(InProcess),
+}
+
+/// Start robot `robot`'s link: a managed link for a hardware kind (it
+/// connects in the background), or which in-process kind to build.
+pub fn open(spec: LinkSpec, robot: &str, timing: Timing) -> Result<Opened, OpenError> {
     let (connector, protocol): (Arc<dyn Connector>, _) = match spec {
-        LinkSpec::DryRun | LinkSpec::Sim => return Ok(None),
+        LinkSpec::DryRun => return Ok(Opened::InProcess(InProcess::DryRun)),
+        LinkSpec::Sim => return Ok(Opened::InProcess(InProcess::Sim)),
         LinkSpec::Serial { path, baud, protocol } => {
             if !path.exists() {
                 return Err(OpenError::MissingDevice {
@@ -63,6 +82,7 @@ pub fn spawn_managed(spec: LinkSpec, robot: &str, timing: Timing) -> Result<Opti
             name,
             address,
             characteristic,
+            adapter,
             protocol,
         } => {
             let uuid = characteristic.parse().map_err(|_| OpenError::BadCharacteristic {
@@ -74,14 +94,15 @@ pub fn spawn_managed(spec: LinkSpec, robot: &str, timing: Timing) -> Result<Opti
                 address,
                 characteristic: uuid,
                 scan: timing.connect.mul_f64(0.8),
+                adapter,
             };
             (Arc::new(connector), protocol)
         }
     };
-    Ok(Some(ManagedLink::spawn(
+    Ok(Opened::Managed(Box::new(ManagedLink::spawn(
         robot,
         connector,
         super::protocol::codec(protocol),
         timing,
-    )))
+    ))))
 }

@@ -179,7 +179,12 @@ impl LinkSection {
                 match address {
                     Some(address) => LinkSpec::Rfcomm {
                         address,
-                        channel: self.channel.unwrap_or(1),
+                        // e-puck2: the ESP32's RFCOMM channel 2 ("UART") reaches the
+                        // main processor (channel 1 is its GDB server); e-puck1: 1.
+                        channel: self.channel.unwrap_or(match protocol {
+                            Protocol::Epuck2 => 2,
+                            _ => 1,
+                        }),
                         adapter: adapter.unwrap_or("hci0").to_string(),
                         protocol,
                     },
@@ -198,6 +203,7 @@ impl LinkSection {
                         .characteristic
                         .clone()
                         .unwrap_or_else(|| NUS_RX_CHARACTERISTIC.to_string()),
+                    adapter: adapter.map(String::from),
                     protocol,
                 }
             }
@@ -207,11 +213,22 @@ impl LinkSection {
 
 impl LinkSpec {
     /// The classic-Bluetooth adapter whose piconet this link occupies, if any:
-    /// an RFCOMM socket always, a serial tty when bound through a named adapter.
+    /// an RFCOMM socket always; a serial tty bound with `rfcomm bind`
+    /// (`/dev/rfcommN`) or through a named adapter, on that adapter (`hci0`
+    /// unless named). A USB cable occupies none.
     pub fn classic_adapter(&self, robot_adapter: Option<&str>) -> Option<String> {
-        match (self, robot_adapter) {
-            (LinkSpec::Rfcomm { adapter, .. }, _) => Some(adapter.clone()),
-            (LinkSpec::Serial { .. }, Some(adapter)) => Some(adapter.to_string()),
+        match self {
+            LinkSpec::Rfcomm { adapter, .. } => Some(adapter.clone()),
+            LinkSpec::Serial { path, .. } => {
+                let bound = path
+                    .file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with("rfcomm"));
+                match robot_adapter {
+                    Some(a) => Some(a.to_string()),
+                    None if bound => Some("hci0".to_string()),
+                    None => None,
+                }
+            }
             _ => None,
         }
     }
@@ -288,7 +305,28 @@ mod tests {
         let spec = section.validate("r", Some("hci1"), &mut p);
         assert!(p.is_empty());
         assert_eq!(spec.classic_adapter(None).as_deref(), Some("hci1"));
+        assert!(matches!(spec, LinkSpec::Rfcomm { channel: 1, .. }));
+        let e2 = LinkSection {
+            protocol: Some("epuck2".into()),
+            ..section.clone()
+        };
+        let spec = e2.validate("r", None, &mut p);
+        assert!(
+            matches!(spec, LinkSpec::Rfcomm { channel: 2, .. }),
+            "e-puck2's UART channel: {spec:?}"
+        );
         assert_eq!(LinkSpec::Sim.classic_adapter(Some("hci0")), None);
+        let serial = |path: &str| LinkSpec::Serial {
+            path: path.into(),
+            baud: 115_200,
+            protocol: Protocol::Epuck1Ascii,
+        };
+        assert_eq!(serial("/dev/rfcomm3").classic_adapter(None).as_deref(), Some("hci0"));
+        assert_eq!(
+            serial("/dev/rfcomm3").classic_adapter(Some("hci1")).as_deref(),
+            Some("hci1")
+        );
+        assert_eq!(serial("/dev/ttyUSB0").classic_adapter(None), None, "a cable");
     }
 
     #[test]

@@ -42,7 +42,7 @@ impl Default for SimParams {
 pub struct SimRobot {
     /// True pose.
     pub pose: Pose2,
-    /// Wheel speeds now, steps/s (after limit and noise).
+    /// Wheel speeds now, steps/s (after the firmware's limit and quantisation, and noise).
     pub wheels: (f64, f64),
     /// Geometry and limits.
     pub model: RobotModel,
@@ -133,11 +133,10 @@ impl SimWorld {
             (1.0, 1.0)
         };
         let r = &mut self.robots[i];
-        let limit = f64::from(r.model.max_steps_per_s);
-        r.wheels = (
-            (f64::from(left) * kl).clamp(-limit, limit),
-            (f64::from(right) * kr).clamp(-limit, limit),
-        );
+        // The firmware clamps and quantises the commanded speed; the wheel then
+        // runs that speed with the motor's error.
+        let kind = r.model.kind;
+        r.wheels = (kind.realised_steps(left) * kl, kind.realised_steps(right) * kr);
     }
 
     fn drive(&mut self, i: usize, dt: f64) {
@@ -250,9 +249,10 @@ mod tests {
     fn a_circle_of_known_radius_closes_and_limits_hold() {
         let mut w = world(0.0, 0);
         let m = w.robots()[0].model;
-        // R = L/2 · (r + l)/(r − l) with l = 300, r = 600 → R = 1.5 L.
-        w.command(0, Duration::ZERO, 300, 600);
-        let v = 450.0 * m.metres_per_step();
+        // R = L/2 · (r + l)/(r − l) with l = 250, r = 500 → R = 1.5 L (both
+        // speeds the e-puck1 step timer runs exactly).
+        w.command(0, Duration::ZERO, 250, 500);
+        let v = 375.0 * m.metres_per_step();
         let radius = 1.5 * m.axle_length;
         let period = 2.0 * std::f64::consts::PI * radius / v;
         w.advance_to(Duration::from_secs_f64(period));
@@ -264,6 +264,10 @@ mod tests {
         w.command(0, w.time(), 5000, -5000);
         w.advance_to(w.time() + Duration::from_millis(1));
         assert_eq!(w.robots()[0].wheels, (1000.0, -1000.0));
+        // The firmware's step timer: 600 steps/s run at 625.
+        w.command(0, w.time(), 600, -600);
+        w.advance_to(w.time() + Duration::from_millis(1));
+        assert_eq!(w.robots()[0].wheels, (625.0, -625.0));
     }
 
     #[test]

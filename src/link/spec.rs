@@ -162,6 +162,8 @@ pub enum LinkSpec {
         address: Option<MacAddress>,
         /// Characteristic UUID to write.
         characteristic: String,
+        /// Local adapter, if named (`robots[i].adapter`).
+        adapter: Option<String>,
         /// Protocol.
         protocol: Protocol,
     },

@@ -65,13 +65,14 @@ impl CameraHealth {
 
     /// The index of camera `name` in `[[cameras]]`.
     fn index_of(&self, name: &str) -> Option<usize> {
-        self.0.lock().ok()?.iter().position(|c| c.name == name)
+        let all = self.0.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        all.iter().position(|c| c.name == name)
     }
 
     /// The name of camera `i`.
     fn name_of(&self, i: usize) -> String {
-        let name = self.0.lock().ok().and_then(|c| c.get(i).map(|c| c.name.clone()));
-        name.unwrap_or_else(|| "?".into())
+        let all = self.0.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        all.get(i).map_or_else(|| "?".into(), |c| c.name.clone())
     }
 
     fn update(&self, camera: usize, f: impl FnOnce(&mut CameraSummary)) {

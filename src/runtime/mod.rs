@@ -16,7 +16,7 @@ pub use shutdown::{Shutdown, ShutdownController, ShutdownKind};
 pub use summary::Summary;
 
 use crate::config::Settings;
-use crate::link::{dry_run, Link, LinkSpec};
+use crate::link::{dry_run, InProcess, Link, Opened};
 
 /// Why a session could not start or had to stop.
 #[derive(Debug, thiserror::Error)]
@@ -103,19 +103,22 @@ pub async fn open_links(
     let mut links: Vec<Box<dyn Link>> = Vec::with_capacity(settings.robots.len());
     let mut managed = Vec::new();
     for (i, robot) in settings.robots.iter().enumerate() {
-        let spec = settings.effective_link(i);
-        if let Some(l) = crate::link::spawn_managed(spec.clone(), &robot.name, timing)? {
-            managed.push(l.status());
-            links.push(Box::new(l));
-        } else if spec == LinkSpec::Sim {
-            let w = world.get_or_insert_with(|| {
-                let models: Vec<_> = settings.robots.iter().map(|r| r.model.geometry()).collect();
-                let poses = vec![crate::geometry::Pose2::default(); models.len()];
-                crate::link::sim::SimWorld::new(&models, &poses, settings.sim).shared()
-            });
-            links.push(Box::new(crate::link::sim::SimLink::new(&robot.name, i, w.clone())));
-        } else {
-            links.push(Box::new(dry_run::DryRunLink::new(&robot.name, sink.clone())));
+        match crate::link::open(settings.effective_link(i), &robot.name, timing)? {
+            Opened::Managed(l) => {
+                managed.push(l.status());
+                links.push(l);
+            }
+            Opened::InProcess(InProcess::DryRun) => {
+                links.push(Box::new(dry_run::DryRunLink::new(&robot.name, sink.clone())));
+            }
+            Opened::InProcess(InProcess::Sim) => {
+                let w = world.get_or_insert_with(|| {
+                    let models: Vec<_> = settings.robots.iter().map(|r| r.model.geometry()).collect();
+                    let poses = vec![crate::geometry::Pose2::default(); models.len()];
+                    crate::link::sim::SimWorld::new(&models, &poses, settings.sim).shared()
+                });
+                links.push(Box::new(crate::link::sim::SimLink::new(&robot.name, i, w.clone())));
+            }
         }
     }
     if !managed.is_empty() {

@@ -47,8 +47,6 @@ pub enum Speed {
 pub struct SessionOptions {
     /// Pacing.
     pub speed: Speed,
-    /// Bound on waiting for links to flush at shutdown.
-    pub flush_timeout: Duration,
     /// The operator's controls (terminal, live view): e-stop, pause, goals.
     pub operator: Option<OperatorInputs>,
     /// Where the live view's snapshots go.
@@ -133,7 +131,6 @@ impl Default for SessionOptions {
     fn default() -> Self {
         Self {
             speed: Speed::Max,
-            flush_timeout: Duration::from_secs(1),
             operator: None,
             view: None,
             startup: None,
@@ -174,6 +171,31 @@ async fn tick_and_send(
     send_all(links, books, tick.t, &tick.commands).await;
     books.record_links(tick.t, links);
     books.summary.ticks += 1;
+    if fault::panic_due(books.summary.ticks) {
+        panic!("injected fault (SWARMRIG_FAULT) at tick {}", books.summary.ticks);
+    }
+}
+
+/// Fault injection for the safety tests: `SWARMRIG_FAULT=panic-at-tick:N`
+/// panics the control task at tick N, to show that a panic stops every robot.
+mod fault {
+    use std::sync::OnceLock;
+
+    fn panic_tick() -> Option<u64> {
+        static TICK: OnceLock<Option<u64>> = OnceLock::new();
+        *TICK.get_or_init(|| {
+            std::env::var("SWARMRIG_FAULT")
+                .ok()?
+                .strip_prefix("panic-at-tick:")?
+                .parse()
+                .ok()
+        })
+    }
+
+    /// Whether the injected panic is due at `tick`.
+    pub(super) fn panic_due(tick: u64) -> bool {
+        panic_tick() == Some(tick)
+    }
 }
 
 /// Report failed start-up checks and the error that ends the session.
@@ -375,17 +397,25 @@ pub async fn run_session(
     // Every exit path: stop every robot first.
     let stops = vec![Command::Stop(ended_by); links.len()];
     send_all(links, &mut books, next_tick, &stops).await;
+    // Then wait for each stop to be delivered, all links at once, each within
+    // its own deadline (a link that is reconnecting delivers it on connecting).
+    let mut final_stops = vec![None; links.len()];
     if shutdown.poll() != Some(ShutdownKind::Immediate) {
-        let flush = async {
-            for link in links.iter_mut() {
-                if let Err(e) = link.flush().await {
-                    tracing::error!(robot = link.robot(), error = %e, "flush failed");
-                }
+        let delivered = futures_util::future::join_all(links.iter_mut().map(|link| async move {
+            let managed = link.status().is_some();
+            let outcome = link.flush().await;
+            if let Err(e) = &outcome {
+                tracing::error!(robot = link.robot(), error = %e, "final stop not delivered");
             }
-        };
+            managed.then(|| match (outcome, link.status()) {
+                (Ok(()), Some(s)) if s.acked_seq >= s.written_seq => "acknowledged",
+                (Ok(()), _) => "written",
+                (Err(_), _) => "not delivered",
+            })
+        }));
         tokio::select! {
-            _ = tokio::time::timeout(opts.flush_timeout, flush) => {}
-            _ = shutdown.recv() => { tracing::warn!("flush skipped by second signal"); }
+            outcomes = delivered => final_stops = outcomes,
+            _ = shutdown.recv() => { tracing::warn!("waiting for the final stops skipped by second signal"); }
         }
     }
     // The feeding thread sees the closed channel at its next frame and ends;
@@ -403,6 +433,7 @@ pub async fn run_session(
         if let (Some(status), Some(robot)) = (link.status(), settings.robots.get(i)) {
             if let Some(r) = summary.robots.get_mut(&robot.name) {
                 r.link = Some(status);
+                r.final_stop = final_stops[i].map(String::from);
             }
         }
     }

@@ -107,11 +107,27 @@ impl ShutdownController {
 }
 
 /// Forward SIGINT/SIGTERM: the first as graceful, later ones as immediate.
+///
+/// The handlers are installed before this returns (it must be called within
+/// a tokio runtime), so a signal that comes at once is not lost to the
+/// default action.
 pub fn spawn_signal_listener(trigger: broadcast::Sender<ShutdownKind>) {
+    use tokio::signal::unix::{signal, SignalKind};
+    let streams = (signal(SignalKind::interrupt()), signal(SignalKind::terminate()));
+    let (mut int, mut term) = match streams {
+        (Ok(int), Ok(term)) => (int, term),
+        (Err(e), _) | (_, Err(e)) => {
+            tracing::error!(error = %e, "cannot listen for SIGINT/SIGTERM");
+            return;
+        }
+    };
     tokio::spawn(async move {
         let mut count = 0u32;
         loop {
-            wait_for_signal().await;
+            tokio::select! {
+                _ = int.recv() => {}
+                _ = term.recv() => {}
+            }
             count += 1;
             let kind = if count == 1 {
                 tracing::warn!("signal received: stopping robots and shutting down (repeat to skip waiting)");
@@ -123,28 +139,6 @@ pub fn spawn_signal_listener(trigger: broadcast::Sender<ShutdownKind>) {
             let _ = trigger.send(kind);
         }
     });
-}
-
-async fn wait_for_signal() {
-    #[cfg(unix)]
-    {
-        use tokio::signal::unix::{signal, SignalKind};
-        match signal(SignalKind::terminate()) {
-            Ok(mut term) => {
-                tokio::select! {
-                    _ = tokio::signal::ctrl_c() => {}
-                    _ = term.recv() => {}
-                }
-            }
-            Err(_) => {
-                let _ = tokio::signal::ctrl_c().await;
-            }
-        }
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = tokio::signal::ctrl_c().await;
-    }
 }
 
 #[cfg(test)]

@@ -55,6 +55,10 @@ pub struct RobotSummary {
     /// The link's status at the end (managed hardware links only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub link: Option<crate::link::manager::LinkStatus>,
+    /// How the final stop went (managed hardware links only): `acknowledged`,
+    /// `written` (a protocol without answers), or `not delivered`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_stop: Option<String>,
 }
 
 /// What a session did.
@@ -126,7 +130,7 @@ impl fmt::Display for Summary {
             if let Some(l) = &r.link {
                 writeln!(
                     f,
-                    "  link {name}: {} {}, {} written, {} acked, {} timeouts, {} errors, {} malformed, {} reconnects{}{}",
+                    "  link {name}: {} {}, {} written, {} acked, {} timeouts, {} errors, {} malformed, {} reconnects{}{}; final stop {}",
                     l.target,
                     if l.connected { "connected" } else { "not connected" },
                     l.written,
@@ -136,7 +140,14 @@ impl fmt::Display for Summary {
                     l.malformed,
                     l.connects.saturating_sub(1),
                     l.rtt.map_or(String::new(), |r| format!(", rtt {:.1} ms", r.as_secs_f64() * 1e3)),
-                    l.battery.map_or(String::new(), |b| format!(", battery {b}")),
+                    match (l.battery, l.battery_percent, l.battery_low) {
+                        (Some(b), Some(p), _) => format!(", battery {b} ({p}%)"),
+                        (Some(b), None, _) => format!(", battery {b}"),
+                        (None, _, Some(true)) => ", battery LOW".to_string(),
+                        (None, _, Some(false)) => ", battery ok".to_string(),
+                        _ => String::new(),
+                    },
+                    r.final_stop.as_deref().unwrap_or("not sent"),
                 )?;
             }
         }

@@ -5,8 +5,10 @@
 //! a disconnect it is reconnected and written again. The bytes are read back
 //! from the mock's record of `WriteValue` calls.
 //!
-//! One test in this binary: `DBUS_SYSTEM_BUS_ADDRESS` is set for the whole
-//! process before any D-Bus connection exists.
+//! `DBUS_SYSTEM_BUS_ADDRESS` must be set for the whole process before any
+//! D-Bus connection exists, and the integration tests share one process, so
+//! the test runs itself again as a child process of the test binary that runs
+//! only its ignored half, with the variable set from the start.
 
 use crate::common;
 
@@ -82,6 +84,28 @@ fn wait_until(what: &str, limit: Duration, mut f: impl FnMut() -> bool) {
 
 #[test]
 fn ble_link_writes_nus_lines_and_survives_a_disconnect() {
+    let out = Proc::new(std::env::current_exe().unwrap())
+        .args([
+            "ble_link::in_its_own_process",
+            "--exact",
+            "--ignored",
+            "--nocapture",
+            "--test-threads=1",
+        ])
+        .env("SWARMRIG_BLE_CHILD", "1")
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && text.contains("1 passed"), "{text}");
+}
+
+#[test]
+#[ignore = "run by ble_link_writes_nus_lines_and_survives_a_disconnect, in a process of its own"]
+fn in_its_own_process() {
+    if std::env::var_os("SWARMRIG_BLE_CHILD").is_none() {
+        eprintln!("skipped: runs only as the child of ble_link_writes_nus_lines_and_survives_a_disconnect");
+        return;
+    }
     assert!(
         Path::new("/usr/bin/dbus-daemon").exists()
             && Proc::new("/usr/bin/python3")
@@ -102,7 +126,7 @@ fn ble_link_writes_nus_lines_and_survives_a_disconnect() {
     wait_until("the private bus", Duration::from_secs(10), || {
         dir.path().join("bus").exists()
     });
-    // SAFETY (edition 2021: safe): the only test in this binary, before any D-Bus use.
+    // SAFETY (edition 2021: safe): the only test of this child process, before any D-Bus use.
     std::env::set_var("DBUS_SYSTEM_BUS_ADDRESS", &address);
     let template = swarmrig_root().join("tests/ble/bluez_nus.py");
     let log = dir.path().join("mock.log");
@@ -139,6 +163,7 @@ fn ble_link_writes_nus_lines_and_survives_a_disconnect() {
             address: None,
             characteristic: swarmrig::link::NUS_RX_CHARACTERISTIC.parse().unwrap(),
             scan: Duration::from_secs(4),
+            adapter: None,
         });
         let timing = Timing {
             connect: Duration::from_secs(5),
@@ -157,7 +182,8 @@ fn ble_link_writes_nus_lines_and_survives_a_disconnect() {
         );
         link.send(drive(465, -463)).await.unwrap();
         link.flush().await.unwrap();
-        assert_eq!(writes(&address), ["D,465,-463\n"]);
+        // The command timeout the robot must apply, then the command.
+        assert_eq!(writes(&address), ["W,500\n", "D,465,-463\n"]);
 
         // The robot drops the connection; the next command finds it gone,
         // the link reconnects and writes the newest command.
@@ -174,10 +200,12 @@ fn ble_link_writes_nus_lines_and_survives_a_disconnect() {
         link.send(stop(StopReason::Shutdown)).await.unwrap();
         link.flush().await.unwrap();
         let w = writes(&address);
-        assert_eq!(w.first().map(String::as_str), Some("D,465,-463\n"));
+        assert_eq!(w[..2], ["W,500\n", "D,465,-463\n"]);
         assert_eq!(&w[w.len() - 2..], ["D,3,4\n", "S\n"], "{w:?}");
-        // In between: `D,1,2` if it was still fresh at the reconnect, or stop if stale.
-        assert!(matches!(w.len(), 3 | 4), "{w:?}");
+        // In between: the timeout again on reconnecting, then `D,1,2` if it was
+        // still fresh at the reconnect, or stop if stale.
+        assert_eq!(w[2], "W,500\n", "{w:?}");
+        assert!(matches!(w.len(), 5 | 6), "{w:?}");
         let s = link.status().borrow().clone();
         assert!(s.io_errors >= 1 && s.connects >= 2, "{s:?}");
         link.close().await;
@@ -188,6 +216,7 @@ fn ble_link_writes_nus_lines_and_survives_a_disconnect() {
             address: None,
             characteristic: swarmrig::link::NUS_RX_CHARACTERISTIC.parse().unwrap(),
             scan: Duration::from_millis(500),
+            adapter: Some("hci0".into()),
         };
         let e = swarmrig::link::manager::Connector::connect(&missing)
             .await

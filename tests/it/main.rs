@@ -3,6 +3,7 @@
 //! fixtures; unit tests stay beside the code in `src/`.
 
 mod common;
+mod pty_robot;
 
 mod architecture;
 mod ble_link;
@@ -12,6 +13,7 @@ mod camera_nodes;
 mod closed_loop;
 mod config_errors;
 mod fixtures;
+mod guardian;
 mod live_view;
 mod localize;
 mod localize_truth;

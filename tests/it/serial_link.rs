@@ -1,136 +1,33 @@
 //! The `serial` link and its manager against a simulated e-puck firmware on
 //! the other end of a pseudo-terminal: exact bytes, acknowledgements,
 //! battery, reconnects, no stale commands after a stall, garbled replies,
-//! and stop on shutdown.
+//! late, cut and stray answers, floods, and stop on shutdown. The robot's
+//! answers are the published firmware's (see `pty_robot`).
 
 use crate::common;
+use crate::pty_robot::{Mode, SimRobot};
 
-use std::io::{Read, Write};
-use std::os::fd::{FromRawFd, OwnedFd};
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
+use std::path::Path;
+use std::sync::Arc;
 use std::time::Duration;
 
 use common::{drive, stop};
 use swarmrig::link::manager::{LinkStatus, ManagedLink, Timing};
-use swarmrig::link::protocol::{codec, firmware::Firmware};
+use swarmrig::link::protocol::codec;
+use swarmrig::link::protocol::firmware::{Board, Firmware};
 use swarmrig::link::serial::SerialConnector;
 use swarmrig::link::{Link, Protocol, StopReason};
 
-/// How the simulated robot behaves.
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Mode {
-    Normal,
-    /// Reads but never answers.
-    Stall,
-    /// Answers with garbage.
-    Garble,
-}
-
-/// A simulated e-puck on the master side of a pty whose slave is reached
-/// through a symlink (so a "dropped" robot can come back at the same path).
-struct SimRobot {
-    mode: Arc<Mutex<Mode>>,
-    received: Arc<Mutex<Vec<u8>>>,
-    stop: Arc<AtomicBool>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-fn openpty() -> (std::fs::File, PathBuf) {
-    let (mut master, mut slave) = (0, 0);
-    // SAFETY: openpty fills two fds; we own them from here on.
-    let rc = unsafe {
-        libc::openpty(
-            &mut master,
-            &mut slave,
-            std::ptr::null_mut(),
-            std::ptr::null(),
-            std::ptr::null(),
-        )
-    };
-    assert_eq!(rc, 0, "openpty");
-    let path = std::fs::read_link(format!("/proc/self/fd/{slave}")).unwrap();
-    // SAFETY: fds from openpty, owned once.
-    let (master, slave) = unsafe { (std::fs::File::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
-    // Raw mode on the slave, so the line discipline passes bytes through.
-    // SAFETY: termios calls on a valid fd.
-    unsafe {
-        use std::os::fd::AsRawFd;
-        let mut t: libc::termios = std::mem::zeroed();
-        libc::tcgetattr(slave.as_raw_fd(), &mut t);
-        libc::cfmakeraw(&mut t);
-        libc::tcsetattr(slave.as_raw_fd(), libc::TCSANOW, &t);
-        let flags = libc::fcntl(master.as_raw_fd(), libc::F_GETFL);
-        libc::fcntl(master.as_raw_fd(), libc::F_SETFL, flags | libc::O_NONBLOCK);
-    }
-    // Keep the slave open until the link opens it, so the master never sees EIO first.
-    std::mem::forget(slave);
-    (master, path)
-}
-
-impl SimRobot {
-    fn start(link_path: &Path, protocol: Protocol) -> Self {
-        let (mut master, slave) = openpty();
-        let _ = std::fs::remove_file(link_path);
-        std::os::unix::fs::symlink(&slave, link_path).unwrap();
-        let mode = Arc::new(Mutex::new(Mode::Normal));
-        let received = Arc::new(Mutex::new(Vec::new()));
-        let stop = Arc::new(AtomicBool::new(false));
-        let (m, r, s) = (mode.clone(), received.clone(), stop.clone());
-        let thread = std::thread::spawn(move || {
-            let mut fw = Firmware::new(protocol);
-            let mut buf = [0u8; 256];
-            while !s.load(Ordering::Relaxed) {
-                match master.read(&mut buf) {
-                    Ok(n) if n > 0 => {
-                        r.lock().unwrap().extend_from_slice(&buf[..n]);
-                        let answer = fw.feed(&buf[..n]);
-                        let reply = match *m.lock().unwrap() {
-                            Mode::Normal => answer,
-                            Mode::Stall => Vec::new(),
-                            Mode::Garble => b"#?!\x07garbled\r\n".to_vec(),
-                        };
-                        let _ = master.write_all(&reply);
-                    }
-                    _ => std::thread::sleep(Duration::from_millis(1)),
-                }
-            }
-            // Dropping the master hangs the line up.
-        });
-        Self {
-            mode,
-            received,
-            stop,
-            thread: Some(thread),
-        }
-    }
-
-    fn set(&self, mode: Mode) {
-        *self.mode.lock().unwrap() = mode;
-    }
-
-    fn received(&self) -> Vec<u8> {
-        self.received.lock().unwrap().clone()
-    }
-
-    fn take(&self) -> Vec<u8> {
-        std::mem::take(&mut *self.received.lock().unwrap())
-    }
-
-    /// Hang up: the link sees the line drop.
-    fn hang_up(mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        self.thread.take().unwrap().join().unwrap();
-    }
-}
-
 fn timing() -> Timing {
     Timing {
-        // Generous against a loaded CI machine; the stall tests wait them out.
+        // The production read window and failure count; the rest generous
+        // against a loaded CI machine.
         connect: Duration::from_secs(1),
+        first_answer: Duration::from_secs(1),
         write: Duration::from_secs(1),
-        read: Duration::from_secs(1),
+        read: Duration::from_millis(500),
+        max_failures: 3,
+        healthy_after: Duration::from_secs(5),
         staleness: Duration::from_millis(100),
         backoff_min: Duration::from_millis(50),
         backoff_max: Duration::from_millis(200),
@@ -139,11 +36,15 @@ fn timing() -> Timing {
 }
 
 fn link(path: &Path, protocol: Protocol) -> ManagedLink {
+    link_with(path, protocol, timing())
+}
+
+fn link_with(path: &Path, protocol: Protocol, timing: Timing) -> ManagedLink {
     let connector = Arc::new(SerialConnector {
         path: path.to_path_buf(),
         baud: 115_200,
     });
-    ManagedLink::spawn("epuck-01", connector, codec(protocol), timing())
+    ManagedLink::spawn("epuck-01", connector, codec(protocol), timing)
 }
 
 async fn wait(link: &mut ManagedLink, what: &str, pred: impl Fn(&LinkStatus) -> bool) {
@@ -163,13 +64,31 @@ async fn ascii_commands_are_written_exactly_and_acknowledged() {
     // The first command, then the battery query that follows it.
     assert_eq!(robot.received(), b"D,465,-463\rb\r");
     let s = l.status().borrow().clone();
-    assert_eq!(s.battery, Some(3812));
+    // e-puck1 rev 1.3 (Asercom.c): `b,2400 (67%)`.
+    assert_eq!((s.battery, s.battery_percent), (Some(2400), Some(67)));
     assert!(s.rtt.is_some() && s.malformed == 0 && s.timeouts == 0, "{s:?}");
-    // Stop on shutdown, flushed.
+    // Stop on shutdown, acknowledged.
     l.send(stop(StopReason::Shutdown)).await.unwrap();
     l.flush().await.unwrap();
-    wait(&mut l, "stop ack", |s| s.acked == 2).await;
+    wait(&mut l, "stop ack", |s| s.acked == 2 && s.acked_seq == 2).await;
     assert!(robot.received().ends_with(b"S\r"));
+    l.close().await;
+    robot.hang_up();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_older_e_puck1_reports_its_battery_flag() {
+    // Asercom.c on boards before rev 1.3: `b,<BATT_LOW>` (1: above 3.4 V).
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("rfcomm-old");
+    let mut fw = Firmware::new(Protocol::Epuck1Ascii).with_board(Board::Epuck1Old);
+    fw.battery_ok = false;
+    let robot = SimRobot::start_with(&path, fw, Duration::ZERO);
+    let mut l = link(&path, Protocol::Epuck1Ascii);
+    l.send(drive(1, 1)).await.unwrap();
+    wait(&mut l, "the flag", |s| s.battery_low.is_some()).await;
+    let s = l.status().borrow().clone();
+    assert_eq!((s.battery_low, s.battery, s.malformed), (Some(true), None, 0), "{s:?}");
     l.close().await;
     robot.hang_up();
 }
@@ -182,15 +101,17 @@ async fn binary_protocol_bytes_and_speed_echo() {
     let mut l = link(&path, Protocol::Epuck1Binary);
     wait(&mut l, "connect", |s| s.connected).await;
     l.send(drive(465, -463)).await.unwrap();
-    wait(&mut l, "ack", |s| s.acked == 1).await;
-    let got = robot.take();
-    assert_eq!(&got[..7], [0xBC, 0xD1, 0x01, 0x31, 0xFE, 0xBB, 0x00]);
+    wait(&mut l, "ack and battery", |s| s.acked == 1 && s.battery.is_some()).await;
+    // −'D' and −'E' in one chain, then −'b' (Asercom2.c binary mode).
+    assert_eq!(robot.take(), [0xBC, 0xD1, 0x01, 0x31, 0xFE, 0xBB, 0x00, 0x9E, 0x00]);
+    let s = l.status().borrow().clone();
+    assert_eq!((s.battery, s.malformed, s.timeouts), (Some(2400), 0, 0), "{s:?}");
     l.close().await;
     robot.hang_up();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn after_a_stall_no_stale_command_is_sent() {
+async fn a_stalled_robot_is_reconnected_and_then_sent_stop_not_a_stale_command() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("rfcomm2");
     let robot = SimRobot::start(&path, Protocol::Epuck1Ascii);
@@ -200,25 +121,106 @@ async fn after_a_stall_no_stale_command_is_sent() {
     wait(&mut l, "first ack and battery", |s| s.acked == 1 && s.battery.is_some()).await;
     robot.take();
     robot.set(Mode::Stall);
-    // Many commands while the robot is stalled: one is written (the newest
-    // when the link task looked), the rest replace each other in the slot.
-    for k in 2..=50 {
+    // Commands keep going out while the robot is silent (it may be hearing
+    // them); after three silent windows the link is torn down.
+    for k in 2..=10 {
         l.send(drive(k, k)).await.unwrap();
-        tokio::task::yield_now().await;
+        tokio::time::sleep(Duration::from_millis(20)).await;
     }
-    wait(&mut l, "read timeout", |s| s.timeouts >= 1).await;
+    wait(&mut l, "three failed exchanges", |s| s.timeouts >= 3).await;
+    let during = String::from_utf8(robot.take()).unwrap();
+    assert!(during.matches("D,").count() >= 9, "every command written: {during:?}");
     robot.set(Mode::Normal);
-    // Reconnected, the newest command (50) is older than the staleness
+    // Reconnected, the newest command (10) is older than the staleness
     // limit, so stop goes out instead.
     wait(&mut l, "reconnect", |s| s.connects >= 2 && s.stale_replaced >= 1).await;
-    wait(&mut l, "stop written", |s| s.acked >= 2).await;
-    let text = String::from_utf8(robot.received()).unwrap();
-    assert_eq!(text.matches("D,").count(), 1, "one command during the stall: {text:?}");
-    assert!(text.ends_with("\rS\r"), "after the reconnect only stop: {text:?}");
+    wait(&mut l, "stop acknowledged", |s| s.acked >= 2).await;
+    let after = String::from_utf8(robot.take()).unwrap();
+    assert!(after.ends_with("S\r") && !after.contains("D,10,10\rD"), "{after:?}");
     // A fresh command afterwards goes through at once.
     l.send(drive(7, 8)).await.unwrap();
     wait(&mut l, "fresh ack", |s| s.acked >= 3).await;
     assert!(String::from_utf8(robot.received()).unwrap().ends_with("D,7,8\r"));
+    l.close().await;
+    robot.hang_up();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_reply_700_ms_late_neither_reconnects_nor_holds_commands_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("rfcomm-late");
+    let robot = SimRobot::start(&path, Protocol::Epuck1Ascii);
+    let mut l = link(&path, Protocol::Epuck1Ascii);
+    wait(&mut l, "connect", |s| s.connected).await;
+    // 2 s of commands at 20 Hz; one answer 0.5 s in leaves 700 ms late.
+    for k in 0..40 {
+        if k == 10 {
+            robot.set(Mode::DelayNext(Duration::from_millis(700)));
+        }
+        l.send(drive(k, -k)).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    wait(&mut l, "every command answered", |s| s.acked_seq == 40).await;
+    let s = l.status().borrow().clone();
+    assert_eq!(s.connects, 1, "no reconnect: {s:?}");
+    assert!(s.timeouts <= 1, "at most the one silent window: {s:?}");
+    assert_eq!(
+        (s.lost, s.unowned, s.malformed),
+        (0, 0, 0),
+        "each late answer went to its own command: {s:?}"
+    );
+    let gap = robot.longest_gap();
+    assert!(
+        gap <= Duration::from_millis(300),
+        "the robot went {gap:?} without a command"
+    );
+    l.close().await;
+    robot.hang_up();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_first_answer_may_take_the_connect_time() {
+    // A tty bound with `rfcomm bind` opens at once and pages the robot on
+    // the first write: here the first answer leaves 2 s late.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("rfcomm-paging");
+    let robot = SimRobot::start_with(&path, Firmware::new(Protocol::Epuck1Ascii), Duration::from_secs(2));
+    let timing = Timing {
+        connect: Duration::from_secs(3),
+        first_answer: Duration::from_secs(3),
+        ..timing()
+    };
+    let mut l = link_with(&path, Protocol::Epuck1Ascii, timing);
+    l.send(drive(3, 3)).await.unwrap();
+    wait(&mut l, "the first answer", |s| s.acked == 1).await;
+    let s = l.status().borrow().clone();
+    assert_eq!((s.connects, s.timeouts), (1, 0), "{s:?}");
+    l.close().await;
+    robot.hang_up();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn binary_acknowledgements_recover_within_one_exchange() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("rfcomm-stray");
+    let robot = SimRobot::start(&path, Protocol::Epuck2);
+    let mut l = link(&path, Protocol::Epuck2);
+    l.send(drive(100, 100)).await.unwrap();
+    wait(&mut l, "first ack", |s| s.acked == 1 && s.battery.is_some()).await;
+    // A stray byte before an answer: that answer still acknowledges its command.
+    robot.set(Mode::StrayByte);
+    l.send(drive(200, 200)).await.unwrap();
+    wait(&mut l, "ack after the stray byte", |s| s.acked_seq == 2).await;
+    // An answer cut short: its command is given up when the next one's answer comes.
+    robot.set(Mode::CutNext);
+    l.send(drive(300, 300)).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    l.send(drive(400, 400)).await.unwrap();
+    wait(&mut l, "ack of the next exchange", |s| s.acked_seq == 4).await;
+    let s = l.status().borrow().clone();
+    assert_eq!(s.connects, 1, "{s:?}");
+    assert!(s.malformed >= 1, "the stray byte was counted: {s:?}");
+    assert!(s.acked >= 3, "{s:?}");
     l.close().await;
     robot.hang_up();
 }
@@ -233,7 +235,6 @@ async fn a_dropped_robot_is_reconnected_with_back_off() {
     l.send(drive(10, 10)).await.unwrap();
     wait(&mut l, "ack", |s| s.acked == 1).await;
     robot.hang_up();
-    // The next command finds the line down.
     l.send(drive(11, 11)).await.unwrap();
     wait(&mut l, "drop noticed", |s| {
         !s.connected && s.io_errors + s.timeouts >= 1
@@ -252,10 +253,6 @@ async fn a_dropped_robot_is_reconnected_with_back_off() {
     wait(&mut l, "ack after reconnect", |s| s.acked >= 3).await;
     let text = String::from_utf8(robot.received()).unwrap();
     assert_eq!(text, "S\rD,12,13\r");
-    assert!(
-        !text.contains("D,11,11"),
-        "the command sent while down is stale: {text:?}"
-    );
     l.close().await;
     robot.hang_up();
 }
@@ -271,11 +268,39 @@ async fn garbled_replies_are_counted_not_fatal() {
     l.send(drive(5, 5)).await.unwrap();
     wait(&mut l, "malformed counted", |s| s.malformed >= 1 && s.timeouts >= 1).await;
     robot.set(Mode::Normal);
-    wait(&mut l, "reconnect", |s| s.connects >= 2).await;
-    l.send(drive(6, 6)).await.unwrap();
+    // The command is written again after the silent window, and answered.
     wait(&mut l, "ack", |s| s.acked >= 1).await;
     l.close().await;
     robot.hang_up();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_flooding_robot_costs_bounded_memory_and_never_slows_the_others() {
+    let dir = tempfile::tempdir().unwrap();
+    let (noisy_path, good_path) = (dir.path().join("rfcomm-flood"), dir.path().join("rfcomm-good"));
+    let noisy = SimRobot::start(&noisy_path, Protocol::Epuck1Ascii);
+    noisy.set(Mode::Flood);
+    let good = SimRobot::start(&good_path, Protocol::Epuck1Ascii);
+    let mut flooded = link(&noisy_path, Protocol::Epuck1Ascii);
+    let mut live = link(&good_path, Protocol::Epuck1Ascii);
+    for k in 0..20 {
+        flooded.send(drive(k, k)).await.unwrap();
+        live.send(drive(k, k)).await.unwrap();
+        wait(&mut live, "ack", |s| s.acked >= (k + 1) as u64).await;
+    }
+    // An endless line is reported (once per line) and dropped as it comes;
+    // the flooded link never takes garbage for an answer and, silent in
+    // effect, is torn down and reconnected, sending stop first.
+    wait(&mut flooded, "the flood noticed", |s| {
+        s.malformed >= 1 && s.timeouts >= 1
+    })
+    .await;
+    let f = flooded.status().borrow().clone();
+    assert_eq!(f.acked, 0, "{f:?}");
+    flooded.close().await;
+    live.close().await;
+    noisy.hang_up();
+    good.hang_up();
 }
 
 #[test]
@@ -319,13 +344,23 @@ fn a_replay_drives_a_serial_robot_and_leaves_it_stopped() {
     let text = String::from_utf8(robot.received()).unwrap();
     let drives = text.matches("D,").count();
     assert!(drives >= 10, "the robot was driven: {text:?}");
-    assert!(text.ends_with("S\r"), "and stopped at the end of input: {text:?}");
+    // (A battery query may follow the last command.)
+    let last = text.trim_end_matches("b\r");
+    assert!(last.ends_with("S\r"), "and stopped at the end of input: {text:?}");
     // The summary reports the link.
     let stdout = String::from_utf8_lossy(&out.stdout);
     let summary: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
     let link = &summary["robots"]["epuck-01"]["link"];
     assert!(link["acked"].as_u64().unwrap() >= drives as u64, "{link}");
     assert_eq!(link["malformed"], 0, "{link}");
+    // The firmware's battery form (`b,2400 (67%)`) is understood: the link
+    // held for the whole session, one connection, no failed exchange.
+    assert_eq!(
+        (link["connects"].as_u64(), link["timeouts"].as_u64()),
+        (Some(1), Some(0)),
+        "{link}"
+    );
+    assert_eq!(link["battery_percent"], 67, "{link}");
     // The recording's /links channel follows the serial link: connected,
     // then its counts as they change; the dry-run robots have none.
     let (topics, complete) = common::read_mcap(&std::fs::read(&recording).unwrap(), false);

@@ -2,16 +2,20 @@
 //! replies mean. Pure code, no I/O; decoders take whatever bytes arrived
 //! (any split, any garbage) and never panic or grow without bound.
 //!
-//! | protocol | command | reply |
+//! | protocol | command | reply (as the published firmware sends it) |
 //! |---|---|---|
-//! | `epuck1-ascii` | `D,<l>,<r>\r`, `S\r`, `b\r` | `d`, `s`, `b,<raw>` lines |
-//! | `epuck1-binary` | `0xBC l:i16le r:i16le` (−'D'), then `0xBB` (−'E', read speeds), chain ends `0x00` | 4 bytes: the speeds now set |
-//! | `epuck2` | advanced sercom v2: the same binary −'D' / −'E' chain, speeds up to ±1100 | 4 bytes: the speeds |
-//! | `nus-line` | `D,<l>,<r>\n`, `S\n`, `B\n` over the Nordic UART RX characteristic | notifications `d`, `s`, `b,<mV>` (optional) |
+//! | `epuck1-ascii` | `D,<l>,<r>\r`, `S\r`, `b\r` | `d\r\n`, `s\r\n`, `b,<raw> (<pct>%)\r\n` (e-puck1 rev 1.3, e-puck2) or `b,<0\|1>\r\n` (older e-puck1) |
+//! | `epuck1-binary` | `0xBC l:i16le r:i16le` (−'D'), then `0xBB` (−'E', read speeds), chain ends `0x00`; battery `0x9E 0x00` (−'b') | −'E': 4 bytes, the speeds now set; −'b': 2 bytes, the raw reading (LE), or the flag then 0 on older e-puck1 |
+//! | `epuck2` | advanced sercom v2: the same binary chains, speeds up to ±1100 | the same |
+//! | `nus-line` | `W,<ms>\n` (command timeout), `D,<l>,<r>\n`, `S\n`, `B\n` over the Nordic UART RX characteristic | notifications `d`, `s`, `b,<mV>` (optional) |
 //!
 //! Set-commands of the binary protocol are not acknowledged by the
 //! firmware, so each speed command is chained with a speed read, whose
 //! answer is the acknowledgement (and proof that the robot applied it).
+//! The binary replies carry no framing: the decoder is told which replies
+//! it is waiting for (their lengths and, for speeds, their content), and
+//! after bytes that fit none it looks for the next reply that fits, so a
+//! stray or missing byte costs at most the exchange it falls in.
 
 pub mod ascii;
 pub mod binary;
@@ -38,6 +42,37 @@ pub enum Wire {
     Battery,
 }
 
+/// A battery report, in the form the firmware gives it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Battery {
+    /// A reading: the raw ADC value (e-puck1 rev 1.3, e-puck2) or millivolts
+    /// (NUS robots), with the firmware's percentage when it gives one.
+    Reading {
+        /// Raw value.
+        raw: u32,
+        /// Charge, per cent, as the firmware computed it (unclamped: above 100
+        /// while charging, negative when flat).
+        percent: Option<i16>,
+    },
+    /// Older e-puck1 boards report only a flag: `true` is above 3.4 V.
+    Flag {
+        /// Not low.
+        ok: bool,
+    },
+}
+
+impl std::fmt::Display for Battery {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Battery::Reading { raw, percent: Some(p) } => write!(f, "{raw} ({p}%)"),
+            Battery::Reading { raw, percent: None } => write!(f, "{raw}"),
+            Battery::Flag { ok: true } => f.write_str("ok"),
+            Battery::Flag { ok: false } => f.write_str("low"),
+        }
+    }
+}
+
 /// A decoded reply.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Reply {
@@ -52,8 +87,8 @@ pub enum Reply {
         /// Right, steps/s.
         right: i16,
     },
-    /// Battery level as the firmware reports it (raw ADC for e-puck1, mV for NUS).
-    Battery(u32),
+    /// Battery level as the firmware reports it.
+    Battery(Battery),
     /// Bytes that are not a valid reply; counted and logged by the link.
     Malformed(String),
 }
@@ -77,15 +112,30 @@ pub trait Codec: Send {
     fn encode(&self, wire: &Wire) -> Vec<u8>;
     /// Whether the robot answers `wire` (so a missing answer is an error).
     fn expects_reply(&self, wire: &Wire) -> bool;
-    /// Feed received bytes; complete replies come out.
-    fn decode(&mut self, bytes: &[u8]) -> Vec<Reply>;
+    /// Feed received bytes; complete replies come out. `expected` lists the
+    /// commands still waiting for an answer, oldest first (a protocol without
+    /// framing needs it to cut the bytes into replies; a line protocol does not).
+    fn decode(&mut self, bytes: &[u8], expected: &[Wire]) -> Vec<Reply>;
+    /// Forget partial input (a new connection, or the replies waited for were given up).
+    fn resync(&mut self);
+    /// Bytes to send once on every new connection (a command timeout the
+    /// robot applies), if the protocol has any.
+    fn greeting(&self) -> Option<Vec<u8>> {
+        None
+    }
 }
+
+/// The command timeout announced to NUS robots on every connection: a robot
+/// that hears no command for this long stops its wheels (a requirement of the
+/// NUS line protocol's robot firmware; docs/lab-guide.md). At the 20 Hz control
+/// rate that is 10 commands missed in a row.
+pub const NUS_COMMAND_TIMEOUT_MS: u32 = 500;
 
 /// The codec of a configured protocol.
 pub fn codec(protocol: Protocol) -> Box<dyn Codec> {
     match protocol {
         Protocol::Epuck1Ascii => Box::new(AsciiCodec::new(LineEnding::Cr)),
-        Protocol::NusLine => Box::new(AsciiCodec::new(LineEnding::Lf)),
+        Protocol::NusLine => Box::new(AsciiCodec::new(LineEnding::Lf).with_command_timeout(NUS_COMMAND_TIMEOUT_MS)),
         Protocol::Epuck1Binary | Protocol::Epuck2 => Box::new(BinaryCodec::new()),
     }
 }
@@ -94,10 +144,20 @@ pub fn codec(protocol: Protocol) -> Box<dyn Codec> {
 mod tests {
     use super::*;
 
-    /// Round trip through a codec and a firmware-side parser: the robot
-    /// receives exactly what was meant, at any chunking of the replies.
-    pub(super) fn chunked(codec: &mut dyn Codec, bytes: &[u8], chunk: usize) -> Vec<Reply> {
-        bytes.chunks(chunk.max(1)).flat_map(|c| codec.decode(c)).collect()
+    /// Decode `bytes` in chunks of `chunk`, waiting for `expected` (each
+    /// reply decoded takes its command off the front).
+    pub(super) fn chunked(codec: &mut dyn Codec, bytes: &[u8], chunk: usize, expected: &[Wire]) -> Vec<Reply> {
+        let mut waiting = expected.to_vec();
+        let mut out = Vec::new();
+        for c in bytes.chunks(chunk.max(1)) {
+            for r in codec.decode(c, &waiting) {
+                if let Some(i) = waiting.iter().position(|w| r.acknowledges(w)) {
+                    waiting.drain(..=i);
+                }
+                out.push(r);
+            }
+        }
+        out
     }
 
     #[test]
