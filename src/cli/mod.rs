@@ -16,6 +16,7 @@ mod report;
 mod run;
 mod session;
 mod simulate;
+mod stop;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
@@ -63,6 +64,8 @@ pub enum Command {
     /// Simulate the dissertation's experiments.
     #[command(subcommand)]
     Simulate(simulate::Command),
+    /// Open every robot's link and send it stop (after a crash of the server).
+    Stop(stop::Args),
 }
 
 /// Output format of reports.
@@ -111,6 +114,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Report(a) => report::run(a),
         Command::Run(a) => run::run(a),
         Command::Simulate(c) => simulate::run(c),
+        Command::Stop(a) => stop::run(a),
     }
 }
 

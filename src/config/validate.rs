@@ -109,7 +109,14 @@ fn compose(mut raw: RawConfig, overrides: &Overrides, base: &Path, path: &Path, 
     let detector = p.scoped("detector", |p| raw.detector.validate(p));
     let teams = validate_teams(&raw, &arena, p);
     let robots = validate_robots(&raw, &teams, p);
-    let controller = p.scoped("controller", |p| raw.controller.validate(p));
+    // The controllers' defaults are scaled from the simulations' robots to the
+    // lab's: its largest planning radius and its top speed.
+    let radius = robots
+        .iter()
+        .map(|r| crate::control::planning_radius(r.model.geometry().body_radius, raw.safety.min_separation))
+        .fold(crate::drive::ModelKind::Epuck1.geometry().body_radius, f64::max);
+    let scale = crate::control::LabScale::of(radius, raw.controller.max_speed);
+    let controller = p.scoped("controller", |p| raw.controller.validate(scale, p));
     let drive = p.scoped("drive", |p| raw.drive.validate(p));
     let mut links = p.scoped("links", |p| raw.links.validate(p));
     if overrides.force_link.is_some() {

@@ -21,7 +21,20 @@ pub mod swarm;
 pub mod vo;
 
 use crate::geometry::{Pose2, Vec2};
-pub use settings::{apply_params, ControllerKind, ControllerSection, ControllerSettings, ParamError, SwarmParams};
+pub use settings::{
+    apply_params, ControllerKind, ControllerSection, ControllerSettings, LabScale, ParamError, SwarmParams,
+};
+
+/// How much further apart than the safety separation the controller plans
+/// to keep robots, per robot (metres).
+pub const SEPARATION_MARGIN: f64 = 0.01;
+
+/// The radius a controller plans a robot with: its body, or half the safety
+/// separation plus [`SEPARATION_MARGIN`], whichever is larger (so the
+/// separation stop stays a backstop).
+pub fn planning_radius(body_radius: f64, min_separation: f64) -> f64 {
+    body_radius.max(0.5 * min_separation + SEPARATION_MARGIN)
+}
 
 /// One robot as the controller sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -71,6 +84,12 @@ pub trait Controller: Send {
     fn name(&self) -> &'static str;
     /// Desired velocity per robot (zero for inactive robots).
     fn step(&mut self, world: &World<'_>, dt: f64) -> Vec<Vec2>;
+    /// The acceleration the last step planned for robot `robot` (its new
+    /// velocity against the one it started from), where the controller has
+    /// one: dynamic feedback linearisation feeds it forward.
+    fn acceleration(&self, _robot: usize) -> Option<Vec2> {
+        None
+    }
 }
 
 /// Build the configured controller for robots of the given body radii.
@@ -98,6 +117,7 @@ pub fn build(settings: &ControllerSettings, radii: &[f64], seed: u64) -> Box<dyn
         inner: swarm,
         radii: radii.to_vec(),
         step: 0,
+        accel: Vec::new(),
     })
 }
 
@@ -120,6 +140,8 @@ pub struct SwarmAdapter {
     inner: Box<dyn swarm::SwarmController>,
     radii: Vec<f64>,
     step: u64,
+    /// Each robot's planned acceleration in the last step.
+    accel: Vec<Vec2>,
 }
 
 impl Controller for SwarmAdapter {
@@ -141,7 +163,7 @@ impl Controller for SwarmAdapter {
         };
         let v = self.inner.velocities(&state, dt, self.step);
         self.step += 1;
-        world
+        let out: Vec<Vec2> = world
             .robots
             .iter()
             .zip(v)
@@ -152,7 +174,17 @@ impl Controller for SwarmAdapter {
                     v
                 }
             })
-            .collect()
+            .collect();
+        self.accel = out
+            .iter()
+            .zip(&state.v)
+            .map(|(new, now)| if dt > 0.0 { (new - now) / dt } else { Vec2::zeros() })
+            .collect();
+        out
+    }
+
+    fn acceleration(&self, robot: usize) -> Option<Vec2> {
+        self.accel.get(robot).copied()
     }
 }
 
@@ -164,6 +196,7 @@ pub struct GoToGoal {
     max_speed: f64,
     max_accel: f64,
     last: Vec<Vec2>,
+    accel: Vec<Vec2>,
 }
 
 impl GoToGoal {
@@ -174,6 +207,7 @@ impl GoToGoal {
             max_speed: s.max_speed,
             max_accel: s.max_accel,
             last: vec![Vec2::zeros(); robots],
+            accel: vec![Vec2::zeros(); robots],
         }
     }
 }
@@ -211,8 +245,17 @@ impl Controller for GoToGoal {
                 last + clamp_norm(wanted - last, self.max_accel * dt)
             })
             .collect();
+        self.accel = out
+            .iter()
+            .zip(&self.last)
+            .map(|(new, old)| if dt > 0.0 { (new - old) / dt } else { Vec2::zeros() })
+            .collect();
         self.last.clone_from(&out);
         out
+    }
+
+    fn acceleration(&self, robot: usize) -> Option<Vec2> {
+        self.accel.get(robot).copied()
     }
 }
 

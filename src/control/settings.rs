@@ -98,6 +98,42 @@ impl ControllerSettings {
     }
 }
 
+/// How the lab compares with the dissertation's simulations, whose robots
+/// have radius 0.5 m and a top speed of 1 m/s: lengths scale by `length`,
+/// speeds by `speed`, times by `length / speed`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LabScale {
+    /// The lab's planning radius / 0.5 m.
+    pub length: f64,
+    /// The lab's top speed / 1 m/s.
+    pub speed: f64,
+}
+
+impl LabScale {
+    /// The simulations' own scale.
+    pub const SIMULATION: LabScale = LabScale {
+        length: 1.0,
+        speed: 1.0,
+    };
+    /// The simulations' robot radius, metres.
+    pub const SIM_RADIUS: f64 = 0.5;
+    /// The simulations' top speed, m/s.
+    pub const SIM_SPEED: f64 = 1.0;
+
+    /// The scale of robots planned with `radius` driving at most `max_speed`.
+    pub fn of(radius: f64, max_speed: f64) -> Self {
+        Self {
+            length: radius / Self::SIM_RADIUS,
+            speed: max_speed / Self::SIM_SPEED,
+        }
+    }
+
+    /// Seconds in the lab for `t` seconds of the simulations.
+    pub fn time(&self, t: f64) -> f64 {
+        t * self.length / self.speed
+    }
+}
+
 /// `[controller]` as written, every field defaulted.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -134,9 +170,9 @@ impl Default for ControllerSection {
 }
 
 impl ControllerSection {
-    /// Check every field; a swarm controller's parameters are its lab-scale
-    /// defaults with `params` on top.
-    pub fn validate(&self, p: &mut Problems) -> ControllerSettings {
+    /// Check every field; a swarm controller's parameters are its defaults
+    /// scaled to the lab (`scale`) with `params` on top.
+    pub fn validate(&self, scale: LabScale, p: &mut Problems) -> ControllerSettings {
         let kind = self.kind.parse().unwrap_or_else(|e| {
             p.add("kind", e);
             ControllerKind::GoToGoal
@@ -153,7 +189,12 @@ impl ControllerSection {
             .iter()
             .all(|v| v.is_finite() && *v > 0.0);
         // Parameters built on broken base values would only repeat their problems.
-        let swarm = if base_ok { self.swarm_params(kind, p) } else { None };
+        let scale_ok = scale.length.is_finite() && scale.length > 0.0 && scale.speed.is_finite() && scale.speed > 0.0;
+        let swarm = if base_ok && scale_ok {
+            self.swarm_params(kind, scale, p)
+        } else {
+            None
+        };
         ControllerSettings {
             kind,
             rate_hz: self.rate_hz,
@@ -165,16 +206,21 @@ impl ControllerSection {
         }
     }
 
-    /// Lab-scale defaults of the swarm controllers (distances scaled from the
-    /// simulations' 0.5 m robots to e-pucks), then `params` on top.
-    fn swarm_params(&self, kind: ControllerKind, p: &mut Problems) -> Option<SwarmParams> {
+    /// The swarm controllers' defaults at the lab's scale, then `params` on
+    /// top. VGVO and RVO are scaled consistently from the dissertation's
+    /// values (docs/controllers.md, "In the lab"): lengths (`fade_distance`,
+    /// and `omega`, the length that weighs ω/T against a speed) by
+    /// `scale.length`, times (`horizon`) by `length / speed`; the speeds,
+    /// acceleration and sensing radius are the section's own.
+    fn swarm_params(&self, kind: ControllerKind, scale: LabScale, p: &mut Problems) -> Option<SwarmParams> {
         let vo = |base: VoParams| VoParams {
             max_speed: self.max_speed,
             pref_speed: self.max_speed,
             max_accel: self.max_accel,
             sensing_radius: self.sensing_radius,
-            fade_distance: 0.1,
-            horizon: 5.0,
+            fade_distance: base.fade_distance * scale.length,
+            omega: base.omega * scale.length,
+            horizon: scale.time(base.horizon),
             ..base
         };
         let out = match kind {
@@ -327,16 +373,21 @@ mod tests {
         section.params.push(("omega".into(), serde_json::json!(5.0)));
         section.params.push(("max_neighbours".into(), serde_json::json!(8)));
         let mut p = Problems::new();
-        let s = section.validate(&mut p);
+        let scale = LabScale::of(0.0625, 0.08);
+        let s = section.validate(scale, &mut p);
         assert!(p.is_empty(), "{:?}", p.into_vec());
         let Some(SwarmParams::Vo(vo)) = s.swarm else {
             panic!("VO params")
         };
         assert_eq!((vo.omega, vo.max_neighbours, vo.max_speed), (5.0, Some(8), 0.08));
+        // Not overridden: scaled from the simulations' values.
+        let base = VoParams::vgvo();
+        assert!((vo.fade_distance - base.fade_distance * 0.125).abs() < 1e-12);
+        assert!((vo.horizon - base.horizon * 0.125 / 0.08).abs() < 1e-12);
 
         section.params.push(("omgea".into(), serde_json::json!(5.0)));
         let mut p = Problems::new();
-        section.validate(&mut p);
+        section.validate(scale, &mut p);
         let found = p.into_vec();
         assert_eq!(found[0].field, "params.omgea");
         assert!(found[0].message.starts_with("unknown parameter; known: "));
@@ -344,7 +395,7 @@ mod tests {
         section.params.retain(|(k, _)| k != "omgea");
         section.params.push(("alpha".into(), serde_json::Value::Null));
         let mut p = Problems::new();
-        section.validate(&mut p);
+        section.validate(scale, &mut p);
         let found = p.into_vec();
         assert_eq!(
             (found[0].field.as_str(), found[0].message.as_str()),

@@ -6,7 +6,16 @@
 //!   `v = cosθ ẋ + sinθ ẏ`, `ω = (−sinθ ẋ + cosθ ẏ)/l`;
 //! - **dynamic feedback linearisation** (De Luca, Oriolo, Vendittelli 2000):
 //!   an extra state ξ = v per robot, `ξ̇ = u₁cosθ + u₂sinθ`,
-//!   `ω = (u₂cosθ − u₁sinθ)/ξ`, with `u = a_d + k_d (v_d − ṗ)`.
+//!   `ω = (u₂cosθ − u₁sinθ)/ξ`, with `u = a_d + k_d (v_d − ṗ)`. The
+//!   feed-forward `a_d` is the controller's own planned acceleration where it
+//!   has one ([`DriveInput::acceleration`]), otherwise the change of `v_d`
+//!   between ticks. The references are velocities (the controllers replan
+//!   every tick from where the robot is), so there is no position gain.
+//!
+//! The wheels saturate (both scaled alike, keeping the curvature), and ξ then
+//! follows the speed the wheels really realise: integrating ξ from the
+//! commanded speed would wind it up beyond what the robot can do, and it would
+//! overshoot when the desired speed falls again.
 //!
 //! Singularity policy of the DFL (ξ = 0):
 //! - a desired speed below `xi_min` means *stop*: ξ is reset to 0;
@@ -16,7 +25,11 @@
 //! - with the desired velocity more than 60° off the heading the robot turns
 //!   in place (v = 0, ω proportional to the heading error) until it is within
 //!   that cone, then re-initialises as above;
-//! - while moving, ξ never drops below `xi_min` (the floor), so ω stays bounded.
+//! - while moving, ξ never drops below `xi_min` (the floor), so ω stays bounded;
+//! - where the sampled law would overshoot (k_d·dt·|v_d| > ξ: low ξ against
+//!   the desired speed), ω turns the robot at most half-way to the desired
+//!   direction per tick (|ω| ≤ ½ |error| / dt); otherwise the continuous law
+//!   at the control rate chatters between the wheel limits.
 
 mod model;
 mod settings;
@@ -29,6 +42,11 @@ pub use settings::{DriveSection, DriveSettings, Mapping};
 pub const START_CONE: f64 = std::f64::consts::FRAC_PI_3;
 /// Gain of the turn-in-place heading controller, 1/s.
 pub const TURN_GAIN: f64 = 3.0;
+/// The share of the heading error DFL may turn in one tick, beyond the
+/// desired direction's own turn rate (|ω − ω_ref| ≤ share · |error| / dt).
+pub const TURN_SHARE: f64 = 0.5;
+/// Smoothing of the desired direction's turn rate per tick (exponential average).
+pub const REF_SMOOTHING: f64 = 0.1;
 
 /// Static offset-point mapping.
 pub fn offset_point(theta: f64, vel: Vec2, l: f64) -> (f64, f64) {
@@ -43,15 +61,39 @@ pub struct DflState {
     pub xi: f64,
     /// The previous desired velocity, for the feed-forward acceleration.
     pub last_vd: Option<Vec2>,
+    /// ξ̇ of the last step while moving (to integrate ξ from the realised speed).
+    pub xi_dot: Option<f64>,
+    /// The desired direction's turn rate, smoothed, rad/s.
+    pub turn_rate: f64,
 }
 
-/// One step of dynamic feedback linearisation; returns (v, ω).
-pub fn dfl_step(state: &mut DflState, pose: Pose2, vd: Vec2, dt: f64, s: &DriveSettings) -> (f64, f64) {
-    let ad = match state.last_vd {
-        Some(prev) if dt > 0.0 => (vd - prev) / dt,
-        _ => Vec2::zeros(),
+/// One step of dynamic feedback linearisation towards `vd` (with the
+/// planned acceleration `ad`, if known); returns (v, ω). ξ is integrated from
+/// the commanded v; [`Drive::step`] re-integrates it from the realised one.
+pub fn dfl_step(
+    state: &mut DflState,
+    pose: Pose2,
+    vd: Vec2,
+    ad: Option<Vec2>,
+    dt: f64,
+    s: &DriveSettings,
+) -> (f64, f64) {
+    let ad = ad
+        .filter(|a| a.x.is_finite() && a.y.is_finite())
+        .unwrap_or(match state.last_vd {
+            Some(prev) if dt > 0.0 => (vd - prev) / dt,
+            _ => Vec2::zeros(),
+        });
+    // How fast the desired direction itself turns, averaged over ticks (a
+    // steady turn persists, a replanning controller's jitter averages out).
+    let turn = match state.last_vd {
+        Some(prev) if dt > 0.0 && prev.norm() >= s.xi_min => wrap_angle(vd.y.atan2(vd.x) - prev.y.atan2(prev.x)) / dt,
+        _ => 0.0,
     };
+    state.turn_rate += REF_SMOOTHING * (turn - state.turn_rate);
+    let w_ref = state.turn_rate;
     state.last_vd = Some(vd);
+    state.xi_dot = None;
     let speed = vd.norm();
     if speed < s.xi_min {
         state.xi = 0.0;
@@ -69,9 +111,17 @@ pub fn dfl_step(state: &mut DflState, pose: Pose2, vd: Vec2, dt: f64, s: &DriveS
     let u = ad + (vd - pdot) * s.kd;
     let (sin, cos) = pose.theta.sin_cos();
     let w = (u.y * cos - u.x * sin) / state.xi;
+    // Sampled at the control rate, the law overshoots when k_d·dt·|v_d|/ξ > 1
+    // (the heading error is corrected by more than itself in one tick, and at
+    // low ξ the heading chatters between the wheel limits). There, turn
+    // towards the desired direction by at most a share of the error per tick.
+    let err = wrap_angle(vd.y.atan2(vd.x) - pose.theta);
+    let w_max = TURN_SHARE * err.abs() / dt.max(1e-6);
+    let w = w.clamp(w_ref - w_max, w_ref + w_max);
     let xi_dot = u.x * cos + u.y * sin;
     let v = state.xi;
     state.xi = (state.xi + xi_dot * dt).max(s.xi_min);
+    state.xi_dot = Some(xi_dot);
     (v, w)
 }
 
@@ -82,6 +132,8 @@ pub struct DriveInput {
     pub pose: Pose2,
     /// Desired planar velocity of the robot, m/s.
     pub velocity: Vec2,
+    /// The controller's planned acceleration, m/s², where it has one.
+    pub acceleration: Option<Vec2>,
 }
 
 /// The drive stage: one state per robot, stepped every control tick.
@@ -113,9 +165,24 @@ impl Drive {
         let s = &self.settings;
         let (v, w) = match s.mapping {
             Mapping::OffsetPoint => offset_point(input.pose.theta, input.velocity, s.offset),
-            Mapping::Dfl => dfl_step(&mut self.dfl[robot], input.pose, input.velocity, dt, s),
+            Mapping::Dfl => dfl_step(
+                &mut self.dfl[robot],
+                input.pose,
+                input.velocity,
+                input.acceleration,
+                dt,
+                s,
+            ),
         };
-        self.models[robot].wheels(v, w)
+        let cmd = self.models[robot].wheels(v, w);
+        let st = &mut self.dfl[robot];
+        if let (Mapping::Dfl, Some(xi_dot)) = (s.mapping, st.xi_dot) {
+            // No wind-up: ξ goes on from the speed the saturated wheels
+            // realise, and never beyond what they can.
+            let top = self.models[robot].max_speed();
+            st.xi = (cmd.v + xi_dot * dt).clamp(s.xi_min, top.max(s.xi_min));
+        }
+        cmd
     }
 }
 
@@ -127,7 +194,6 @@ mod tests {
         DriveSettings {
             mapping,
             offset: 0.03,
-            kp: 4.0,
             kd: 4.0,
             xi_min: 0.005,
         }
@@ -161,7 +227,7 @@ mod tests {
         let mut st = DflState::default();
         let mut p = Pose2::new(0.0, 0.0, 0.0);
         for _ in 0..100 {
-            let (v, w) = dfl_step(&mut st, p, Vec2::new(0.1, 0.0), 0.05, &s);
+            let (v, w) = dfl_step(&mut st, p, Vec2::new(0.1, 0.0), None, 0.05, &s);
             p = integrate(p, v, w, 0.05);
         }
         assert!((p.x - 0.5).abs() < 0.01, "{p:?}");
@@ -173,10 +239,10 @@ mod tests {
         let s = settings(Mapping::Dfl);
         let mut st = DflState::default();
         let p = Pose2::new(0.0, 0.0, 0.0);
-        let (v, w) = dfl_step(&mut st, p, Vec2::new(-0.1, 0.0), 0.05, &s);
+        let (v, w) = dfl_step(&mut st, p, Vec2::new(-0.1, 0.0), None, 0.05, &s);
         assert_eq!(v, 0.0);
         assert!(w.abs() > 1.0);
-        let (v, w) = dfl_step(&mut st, p, Vec2::new(0.0, 0.0), 0.05, &s);
+        let (v, w) = dfl_step(&mut st, p, Vec2::new(0.0, 0.0), None, 0.05, &s);
         assert_eq!((v, w), (0.0, 0.0));
     }
 
@@ -193,7 +259,7 @@ mod tests {
         for k in 0..2000 {
             let phi = p.y.atan2(p.x);
             let vd = Vec2::new(-phi.sin(), phi.cos()) * speed;
-            let (v, w) = dfl_step(&mut st, p, vd, dt, &s);
+            let (v, w) = dfl_step(&mut st, p, vd, None, dt, &s);
             p = integrate(p, v, w, dt);
             if k > 200 {
                 worst = worst.max((p.position().norm() - r).abs());
@@ -202,5 +268,46 @@ mod tests {
         }
         assert!(worst < 0.005, "radial error {worst}");
         assert!((last_w - speed / r).abs() < 0.05, "{last_w}");
+    }
+
+    #[test]
+    fn dfl_does_not_wind_up_when_the_wheels_saturate() {
+        // Ask for 0.5 m/s, four times what an e-puck can do, then for 0.05 m/s.
+        let model = ModelKind::Epuck1.geometry();
+        let mut d = Drive::new(settings(Mapping::Dfl), vec![model]);
+        let mut p = Pose2::new(0.0, 0.0, 0.0);
+        let input = |p, v| DriveInput {
+            pose: p,
+            velocity: Vec2::new(v, 0.0),
+            acceleration: None,
+        };
+        for _ in 0..100 {
+            let c = d.step(0, input(p, 0.5), 0.05);
+            p = integrate(p, c.v, c.w, 0.05);
+        }
+        assert!(d.dfl[0].xi <= model.max_speed() * 1.2, "ξ wound up to {}", d.dfl[0].xi);
+        // Slowing down follows at once: within 10 ticks the robot is near 0.05 m/s.
+        let mut v = 0.0;
+        for _ in 0..10 {
+            let c = d.step(0, input(p, 0.05), 0.05);
+            p = integrate(p, c.v, c.w, 0.05);
+            v = c.v;
+        }
+        assert!((v - 0.05).abs() < 0.01, "still at {v} m/s");
+    }
+
+    #[test]
+    fn the_controller_s_acceleration_is_fed_forward() {
+        let s = settings(Mapping::Dfl);
+        let p = Pose2::new(0.0, 0.0, 0.0);
+        let (mut a, mut b) = (DflState::default(), DflState::default());
+        // Both moving at 0.05 m/s along x.
+        for st in [&mut a, &mut b] {
+            dfl_step(st, p, Vec2::new(0.05, 0.0), None, 0.05, &s);
+        }
+        // The same desired velocity, but one knows the controller plans to speed up.
+        dfl_step(&mut a, p, Vec2::new(0.05, 0.0), Some(Vec2::new(0.2, 0.0)), 0.05, &s);
+        dfl_step(&mut b, p, Vec2::new(0.05, 0.0), None, 0.05, &s);
+        assert!(a.xi > b.xi, "{} vs {}", a.xi, b.xi);
     }
 }

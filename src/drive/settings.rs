@@ -42,9 +42,7 @@ pub struct DriveSection {
     pub mapping: String,
     /// Offset of the controlled point ahead of the axle, metres.
     pub offset: f64,
-    /// DFL position gain.
-    pub kp: f64,
-    /// DFL velocity gain.
+    /// DFL velocity gain, 1/s.
     pub kd: f64,
     /// DFL floor on ξ, m/s.
     pub xi_min: f64,
@@ -55,7 +53,6 @@ impl Default for DriveSection {
         Self {
             mapping: Mapping::OffsetPoint.as_str().into(),
             offset: 0.03,
-            kp: 4.0,
             kd: 4.0,
             xi_min: 0.01,
         }
@@ -70,13 +67,11 @@ impl DriveSection {
             Mapping::OffsetPoint
         });
         p.positive("offset", self.offset);
-        p.positive("kp", self.kp);
         p.positive("kd", self.kd);
         p.positive("xi_min", self.xi_min);
         DriveSettings {
             mapping,
             offset: self.offset,
-            kp: self.kp,
             kd: self.kd,
             xi_min: self.xi_min,
         }
@@ -90,9 +85,7 @@ pub struct DriveSettings {
     pub mapping: Mapping,
     /// Offset of the controlled point ahead of the axle, metres.
     pub offset: f64,
-    /// DFL position gain.
-    pub kp: f64,
-    /// DFL velocity gain.
+    /// DFL velocity gain, 1/s.
     pub kd: f64,
     /// DFL floor on ξ, m/s.
     pub xi_min: f64,

@@ -44,6 +44,8 @@ pub enum StopReason {
     Lost,
     /// The camera stopped delivering frames.
     CameraStall,
+    /// No frame yet: the session has not seen the robots.
+    WaitingForCamera,
     /// The robot left the arena.
     OutOfArena,
     /// Two robots came too close.
@@ -71,6 +73,7 @@ impl StopReason {
             StopReason::AtGoal => "at-goal",
             StopReason::Lost => "lost",
             StopReason::CameraStall => "camera-stall",
+            StopReason::WaitingForCamera => "waiting-for-camera",
             StopReason::OutOfArena => "out-of-arena",
             StopReason::Separation => "separation",
             StopReason::EndOfInput => "end-of-input",
@@ -103,6 +106,15 @@ pub enum LinkError {
         robot: String,
         /// The timeout.
         timeout: Duration,
+    },
+    /// A command was not delivered (answered, or written where the protocol
+    /// has no answers) within the link's deadline.
+    #[error("robot {robot}: not delivered within {within:?}")]
+    NotDelivered {
+        /// Robot name.
+        robot: String,
+        /// The deadline.
+        within: Duration,
     },
     /// An I/O error on the underlying transport.
     #[error("robot {robot}: {source}")]

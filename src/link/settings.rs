@@ -30,6 +30,10 @@ pub struct LinkSettings {
     pub read_timeout: Duration,
     /// Commands older than this are not sent after a reconnect.
     pub staleness: Duration,
+    /// Failed exchanges in a row (read windows of silence) that make a link reconnect.
+    pub max_failed_exchanges: u32,
+    /// A connection answered for this long resets the reconnect back-off.
+    pub healthy_after: Duration,
 }
 
 /// `[links]` as written, every field defaulted.
@@ -46,6 +50,10 @@ pub struct LinksSection {
     pub read_timeout_ms: u64,
     /// Commands older than this are not sent after a reconnect, ms.
     pub staleness_ms: u64,
+    /// Failed exchanges in a row that make a link reconnect.
+    pub max_failed_exchanges: u32,
+    /// A connection answered for this long resets the reconnect back-off, ms.
+    pub healthy_after_ms: u64,
 }
 
 impl Default for LinksSection {
@@ -56,6 +64,8 @@ impl Default for LinksSection {
             write_timeout_ms: 200,
             read_timeout_ms: 500,
             staleness_ms: 100,
+            max_failed_exchanges: 3,
+            healthy_after_ms: 5000,
         }
     }
 }
@@ -65,8 +75,12 @@ impl LinkSettings {
     pub fn timing(&self) -> super::manager::Timing {
         super::manager::Timing {
             connect: self.connect_timeout,
+            // A tty bound with `rfcomm bind` pages the robot on the first write.
+            first_answer: self.connect_timeout,
             write: self.write_timeout,
             read: self.read_timeout,
+            max_failures: self.max_failed_exchanges,
+            healthy_after: self.healthy_after,
             staleness: self.staleness,
             ..Default::default()
         }
@@ -86,6 +100,13 @@ impl LinksSection {
             write_timeout: p.positive_ms("write_timeout_ms", self.write_timeout_ms),
             read_timeout: p.positive_ms("read_timeout_ms", self.read_timeout_ms),
             staleness: p.positive_ms("staleness_ms", self.staleness_ms),
+            max_failed_exchanges: {
+                if !(1..=20).contains(&self.max_failed_exchanges) {
+                    p.add("max_failed_exchanges", "must be between 1 and 20");
+                }
+                self.max_failed_exchanges.clamp(1, 20)
+            },
+            healthy_after: p.positive_ms("healthy_after_ms", self.healthy_after_ms),
         }
     }
 }

@@ -20,10 +20,6 @@ pub struct TickOutput {
     pub commands: Vec<Command>,
 }
 
-/// How much further apart than `safety.min_separation` the controller
-/// plans to keep robots, per robot (metres).
-pub const SEPARATION_MARGIN: f64 = 0.01;
-
 /// Largest speed towards a wall per metre left to the arena's margin (1/s).
 pub const WALL_GAIN: f64 = 2.0;
 
@@ -56,7 +52,7 @@ impl ControlLoop {
         // separation (plus a margin), so the separation stop stays a backstop.
         let radii: Vec<f64> = models
             .iter()
-            .map(|m| m.body_radius.max(0.5 * s.safety.min_separation + SEPARATION_MARGIN))
+            .map(|m| control::planning_radius(m.body_radius, s.safety.min_separation))
             .collect();
         Self {
             controller: control::build(&s.controller, &radii, 1),
@@ -143,15 +139,16 @@ impl ControlLoop {
         self.last_tick = Some(t);
         let n = self.teams.len();
         let mut stop: Vec<Option<StopReason>> = vec![None; n];
-        let stalled = match last_frame {
-            None => true,
-            Some(f) => t.saturating_sub(f) > self.camera_stall,
+        let camera = match last_frame {
+            None => Some(StopReason::WaitingForCamera),
+            Some(f) if t.saturating_sub(f) > self.camera_stall => Some(StopReason::CameraStall),
+            Some(_) => None,
         };
         for (i, tr) in tracks.iter().enumerate() {
             stop[i] = if let Some(r) = self.held {
                 Some(r)
-            } else if stalled {
-                Some(StopReason::CameraStall)
+            } else if let Some(r) = camera {
+                Some(r)
             } else if tr.lost || tr.pose.is_none() {
                 Some(StopReason::Lost)
             } else {
@@ -228,6 +225,7 @@ impl ControlLoop {
                     DriveInput {
                         pose: s.pose,
                         velocity: velocities[i],
+                        acceleration: self.controller.acceleration(i),
                     },
                     dt,
                 ))
@@ -333,6 +331,10 @@ team = "A"
         let t = Duration::from_secs(2);
         let out = c.tick(t, &tr, Some(Duration::from_secs(1))).commands;
         assert_eq!(out, vec![Command::Stop(StopReason::CameraStall); 2]);
+        // Before the first frame the reason says so.
+        let mut c = ControlLoop::new(&settings([1.8, 0.5]));
+        let out = c.tick(Duration::ZERO, &tr, None).commands;
+        assert_eq!(out, vec![Command::Stop(StopReason::WaitingForCamera); 2]);
     }
 
     #[test]

@@ -81,18 +81,31 @@ fn run_ideal(settings: &Settings, seconds: f64, noise: f64) -> RigReport {
     judge.report()
 }
 
+/// The lab's design: VGVO with virtual neighbour sensing, converted to wheel
+/// speeds by dynamic feedback linearisation (the virtual rig's config), and
+/// the same with the static offset-point map.
 #[test]
 fn two_teams_swap_sides_under_vgvo_with_ideal_sensing_for_several_noise_seeds() {
     let base = config::load(&common::path("configs/virtual-rig.toml"), &Overrides::default()).expect("config");
-    for seed in 1..=4 {
+    assert_eq!(
+        base.drive.mapping,
+        swarmrig::drive::Mapping::Dfl,
+        "the virtual rig runs DFL"
+    );
+    use swarmrig::drive::Mapping;
+    // Seeds 1–4 chose DFL's turn share (drive::TURN_SHARE); 5–16 were run once
+    // to check it (all passed: docs/controllers.md).
+    let runs = (1..=4).map(|s| (Mapping::Dfl, s)).chain([(Mapping::OffsetPoint, 1)]);
+    for (mapping, seed) in runs {
         let mut settings = base.clone();
         settings.sim.seed = seed;
+        settings.drive.mapping = mapping;
         let r = run_ideal(&settings, 60.0, 0.001);
-        eprintln!("seed {seed}: {r}");
-        assert_eq!(r.reached_goal, 12, "seed {seed}: {r}");
-        assert_eq!(r.at_goal_at_end, 12, "seed {seed}: {r}");
-        assert_eq!(r.eq_4_16_held, Some(true), "seed {seed}: {r}");
-        assert_eq!(r.collisions, 0, "seed {seed}: {r}");
-        assert_eq!(r.boundary_violations, 0, "seed {seed}: {r}");
+        eprintln!("{mapping:?} seed {seed}: {r}");
+        assert_eq!(r.reached_goal, 12, "{mapping:?} seed {seed}: {r}");
+        assert_eq!(r.at_goal_at_end, 12, "{mapping:?} seed {seed}: {r}");
+        assert_eq!(r.eq_4_16_held, Some(true), "{mapping:?} seed {seed}: {r}");
+        assert_eq!(r.collisions, 0, "{mapping:?} seed {seed}: {r}");
+        assert_eq!(r.boundary_violations, 0, "{mapping:?} seed {seed}: {r}");
     }
 }

@@ -142,3 +142,40 @@ fn an_interrupt_while_a_link_reconnects_still_stops_that_robot() {
     robots.pop().unwrap().hang_up();
     back.hang_up();
 }
+
+#[test]
+fn swarmrig_stop_sends_stop_to_every_robot_and_names_the_unreachable_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let (robots, cfg) = robots(dir.path());
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let stop = |cfg: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_swarmrig"))
+            .args(["stop", "--format", "json", "--config"])
+            .arg(cfg)
+            .current_dir(&root)
+            .env("RUST_LOG", "error")
+            .output()
+            .unwrap()
+    };
+    let out = stop(&cfg);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rows = report.as_array().unwrap();
+    assert_eq!(rows.len(), 12, "{report}");
+    for (row, (r, p)) in rows.iter().zip(robots.iter().zip(PROTOCOLS)) {
+        assert_eq!(row["stop"], "acknowledged", "{row}");
+        assert!(ends_stopped(&r.received(), p), "{p:?}");
+    }
+    assert!(rows[2..].iter().all(|r| r["stop"] == "not a hardware link"), "{report}");
+    // One robot switched off: the others are still stopped, the report names it, exit 1.
+    let mut robots = robots;
+    robots.pop().unwrap().hang_up();
+    let out = stop(&cfg);
+    assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report[0]["stop"], "acknowledged", "{report}");
+    assert_ne!(report[1]["stop"], "acknowledged", "{report}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("epuck-02") && stderr.contains("TV remote"), "{stderr}");
+    robots.pop().unwrap().hang_up();
+}

@@ -123,7 +123,7 @@ fn replay_log_reruns_the_controller_on_the_recorded_poses() {
     assert_eq!(ca.len(), cb.len());
     assert_eq!(ca, cb, "same poses, same controller: same commands");
     // Another controller decides anew.
-    let out = record_replay(Some(&a), &c, &["--controller", "vgvo"]);
+    let out = record_replay(Some(&a), &c, &["--controller", "go-to-goal"]);
     assert!(out.status.success(), "{}", common::stderr(&out));
     assert_ne!(commands(&c), ca);
     // A recording of other robots is refused, naming the robot.
