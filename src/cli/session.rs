@@ -126,9 +126,9 @@ async fn start_view(
 }
 
 /// Whatever ends this process, stop the robots: the guardian process holds
-/// every serial and RFCOMM link (`link::guardian`), and a panic anywhere has it
-/// stop them all, then aborts (a panicking task must not leave the session
-/// running on without it).
+/// every serial and RFCOMM link (`link::guardian`), and a panic anywhere aborts
+/// the process at once (a panicking task must not leave the session running on
+/// without it), which has the guardian stop them all.
 fn guard_robots(settings: &Settings) -> Result<()> {
     use crate::link::guardian::Guardian;
     use crate::link::LinkKind;
@@ -140,9 +140,10 @@ fn guard_robots(settings: &Settings) -> Result<()> {
     let default = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {
         default(info);
-        if let Some(g) = Guardian::current() {
-            eprintln!("panic: every robot is being stopped");
-            g.stop_all();
+        // Abort at once: no thread of this process may write another command.
+        // The kernel then closes the guardian's socket and it stops every robot.
+        if Guardian::current().is_some() {
+            eprintln!("panic: aborting; the guardian stops every robot");
         }
         std::process::abort();
     }));

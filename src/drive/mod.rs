@@ -47,6 +47,9 @@ pub const TURN_GAIN: f64 = 3.0;
 pub const TURN_SHARE: f64 = 0.5;
 /// Smoothing of the desired direction's turn rate per tick (exponential average).
 pub const REF_SMOOTHING: f64 = 0.1;
+/// Bound on the desired direction's turn rate taken into account, rad/s
+/// (about what an e-puck turns on the spot).
+pub const MAX_TURN_RATE: f64 = 5.0;
 
 /// Static offset-point mapping.
 pub fn offset_point(theta: f64, vel: Vec2, l: f64) -> (f64, f64) {
@@ -78,27 +81,30 @@ pub fn dfl_step(
     dt: f64,
     s: &DriveSettings,
 ) -> (f64, f64) {
+    state.xi_dot = None;
+    let speed = vd.norm();
+    let finite = speed.is_finite() && pose.x.is_finite() && pose.y.is_finite() && pose.theta.is_finite();
+    if !finite || speed < s.xi_min || dt.is_nan() || dt <= 0.0 {
+        // Stop (and forget): nothing to steer towards, or nothing to trust.
+        *state = DflState::default();
+        return (0.0, 0.0);
+    }
     let ad = ad
         .filter(|a| a.x.is_finite() && a.y.is_finite())
         .unwrap_or(match state.last_vd {
-            Some(prev) if dt > 0.0 => (vd - prev) / dt,
-            _ => Vec2::zeros(),
+            Some(prev) => (vd - prev) / dt,
+            None => Vec2::zeros(),
         });
     // How fast the desired direction itself turns, averaged over ticks (a
-    // steady turn persists, a replanning controller's jitter averages out).
+    // steady turn persists, a replanning controller's jitter averages out);
+    // no faster than the robot can turn.
     let turn = match state.last_vd {
-        Some(prev) if dt > 0.0 && prev.norm() >= s.xi_min => wrap_angle(vd.y.atan2(vd.x) - prev.y.atan2(prev.x)) / dt,
+        Some(prev) if prev.norm() >= s.xi_min => wrap_angle(vd.y.atan2(vd.x) - prev.y.atan2(prev.x)) / dt,
         _ => 0.0,
     };
-    state.turn_rate += REF_SMOOTHING * (turn - state.turn_rate);
-    let w_ref = state.turn_rate;
     state.last_vd = Some(vd);
-    state.xi_dot = None;
-    let speed = vd.norm();
-    if speed < s.xi_min {
-        state.xi = 0.0;
-        return (0.0, 0.0);
-    }
+    state.turn_rate += REF_SMOOTHING * (turn.clamp(-MAX_TURN_RATE, MAX_TURN_RATE) - state.turn_rate);
+    let w_ref = state.turn_rate;
     let heading = pose.heading();
     if state.xi < s.xi_min {
         let err = wrap_angle(vd.y.atan2(vd.x) - pose.theta);
@@ -116,8 +122,8 @@ pub fn dfl_step(
     // low ξ the heading chatters between the wheel limits). There, turn
     // towards the desired direction by at most a share of the error per tick.
     let err = wrap_angle(vd.y.atan2(vd.x) - pose.theta);
-    let w_max = TURN_SHARE * err.abs() / dt.max(1e-6);
-    let w = w.clamp(w_ref - w_max, w_ref + w_max);
+    let w_max = TURN_SHARE * err.abs() / dt;
+    let w = w.max(w_ref - w_max).min(w_ref + w_max);
     let xi_dot = u.x * cos + u.y * sin;
     let v = state.xi;
     state.xi = (state.xi + xi_dot * dt).max(s.xi_min);

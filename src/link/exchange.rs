@@ -6,7 +6,11 @@
 //!   command back); each one that the protocol answers waits in order.
 //! - The robot answers in order, so a reply belongs to the oldest waiting
 //!   command it can answer, and the commands before that one will never be
-//!   answered (lost). A late reply therefore never acknowledges a newer command.
+//!   answered (lost). A late reply therefore never acknowledges a newer command
+//!   while its own command still waits; one given up on (a reconnect, or more
+//!   than [`MAX_WAITING`] waiting) is no longer known, and a content-free ASCII
+//!   `d` then acknowledges the oldest waiting drive. Binary answers echo the
+//!   speeds, and a stop's `s` is its own, so neither is ever mistaken.
 //! - Silence is judged per window: with answers owed and no answer for the
 //!   read timeout (the connect timeout before the first answer of a
 //!   connection: a tty bound with `rfcomm bind` makes its radio connection on
@@ -175,6 +179,8 @@ impl Exchanges {
     pub fn fail(&mut self, now: Instant) -> u32 {
         self.failures += 1;
         self.quiet_since = Some(now);
+        // Only the first window of a connection is the long one.
+        self.answered = true;
         self.failures
     }
 
@@ -256,6 +262,7 @@ mod tests {
         }
         assert_eq!(ex.deadline(), Some(t0 + 2100 * MS));
         assert_eq!(ex.fail(t0 + 2100 * MS), 1);
+        // After a failed window the read window applies, not the first one.
         assert_eq!(ex.deadline(), Some(t0 + 2600 * MS));
         assert_eq!(ex.fail(t0 + 2600 * MS), 2);
         // The late answers arrive: the count starts again.

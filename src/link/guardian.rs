@@ -11,8 +11,8 @@
 //! hands the guardian a duplicate of the link's file descriptor (SCM_RIGHTS)
 //! with the bytes of that protocol's stop command; before the link closes
 //! that connection it tells the guardian to let go of it. When the socket
-//! closes — the kernel closes it however the server ended — or the server
-//! asks for it (a panic), the guardian writes stop to every descriptor it
+//! closes — the kernel closes it however the server ended, and a panic
+//! aborts the server at once — the guardian writes stop to every descriptor it
 //! holds and exits.
 //!
 //! What it covers: serial ttys (`/dev/rfcommN`, USB cables) and RFCOMM
@@ -39,8 +39,8 @@ const MAX_MESSAGE: usize = 4096;
 /// How long the guardian tries to write one robot's stop.
 const WRITE_LIMIT: Duration = Duration::from_millis(200);
 
-/// A message to the guardian: one line of text, `register ROBOT HEX-STOP-BYTES`
-/// (with a descriptor attached), `release ROBOT` or `stop`.
+/// A message to the guardian: one line of text, `register HEX-ROBOT HEX-STOP-BYTES`
+/// (with a descriptor attached) or `release HEX-ROBOT`.
 fn encode(parts: &[&str]) -> Vec<u8> {
     let mut line = parts.join(" ");
     line.push('\n');
@@ -70,7 +70,8 @@ fn seqpacket_pair() -> std::io::Result<(UnixStream, UnixStream)> {
 /// The server's side: hands descriptors to the guardian.
 pub struct Guardian {
     socket: Mutex<UnixStream>,
-    child: Mutex<std::process::Child>,
+    /// The guardian process (kept so that it is not left a zombie).
+    _child: Mutex<std::process::Child>,
 }
 
 static CURRENT: OnceLock<Guardian> = OnceLock::new();
@@ -97,7 +98,7 @@ impl Guardian {
         tracing::debug!(pid = child.id(), "guardian started");
         let g = Guardian {
             socket: Mutex::new(ours),
-            child: Mutex::new(child),
+            _child: Mutex::new(child),
         };
         Ok(CURRENT.get_or_init(|| g))
     }
@@ -119,29 +120,15 @@ impl Guardian {
 
     /// Robot `robot`'s link is connected on `fd`; `stop` stops it.
     pub fn register(&self, robot: &str, fd: RawFd, stop: &[u8]) {
-        if let Err(e) = self.send(&encode(&["register", robot, &hex(stop)]), Some(fd)) {
+        if let Err(e) = self.send(&encode(&["register", &hex(robot.as_bytes()), &hex(stop)]), Some(fd)) {
             tracing::error!(robot, error = %e, "guardian: cannot hand over the link");
         }
     }
 
     /// Robot `robot`'s link is about to close its connection.
     pub fn release(&self, robot: &str) {
-        if let Err(e) = self.send(&encode(&["release", robot]), None) {
+        if let Err(e) = self.send(&encode(&["release", &hex(robot.as_bytes())]), None) {
             tracing::error!(robot, error = %e, "guardian: cannot release the link");
-        }
-    }
-
-    /// Stop every robot now (a panic is ending the process).
-    pub fn stop_all(&self) {
-        let _ = self.send(&encode(&["stop"]), None);
-        // Wait (briefly) for it to have written the stops.
-        let mut child = self.child.lock().unwrap_or_else(|p| p.into_inner());
-        let deadline = Instant::now() + Duration::from_secs(1);
-        while Instant::now() < deadline {
-            if let Ok(Some(_)) = child.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(5));
         }
     }
 }
@@ -200,7 +187,6 @@ pub fn serve(socket: UnixStream) -> usize {
         };
         let text = String::from_utf8_lossy(&buf[..n]).into_owned();
         let mut fds = fds.into_iter();
-        let mut stop_now = false;
         for line in text.lines() {
             let words: Vec<&str> = line.split(' ').collect();
             match words[..] {
@@ -208,28 +194,39 @@ pub fn serve(socket: UnixStream) -> usize {
                     (Some(fd), Some(stop)) => {
                         held.insert(robot.to_string(), Held { fd, stop });
                     }
-                    _ => eprintln!("guardian: malformed register for {robot}"),
+                    _ => say(&format!("guardian: malformed register for {robot}")),
                 },
                 ["release", robot] => {
                     held.remove(robot);
                 }
-                ["stop"] => stop_now = true,
-                _ => eprintln!("guardian: unknown message {line:?}"),
+                _ => say(&format!("guardian: unknown message {line:?}")),
             }
-        }
-        if stop_now {
-            break;
         }
     }
     let mut written = 0;
     for (robot, h) in &held {
         match write_within(&h.fd, &h.stop) {
             Ok(()) => written += 1,
-            Err(e) => eprintln!("guardian: stop for {robot} not written: {e}"),
+            Err(e) => {
+                let name = unhex(robot).map(|b| String::from_utf8_lossy(&b).into_owned());
+                say(&format!(
+                    "guardian: stop for {} not written: {e}",
+                    name.as_deref().unwrap_or(robot)
+                ));
+            }
         }
     }
-    eprintln!("guardian: server gone; stop sent to {written} of {} robots", held.len());
+    say(&format!(
+        "guardian: server gone; stop sent to {written} of {} robots",
+        held.len()
+    ));
     written
+}
+
+/// Report on stderr, never failing: a closed terminal must not stop the guardian mid-stop.
+fn say(line: &str) {
+    use std::io::Write as _;
+    let _ = writeln!(std::io::stderr(), "{line}");
 }
 
 /// Serve as the guardian on standard input (the `swarmrig guardian` subcommand).
@@ -239,7 +236,7 @@ pub fn serve_stdin() -> usize {
     match fd {
         Ok(fd) => serve(UnixStream::from(fd)),
         Err(e) => {
-            eprintln!("guardian: no socket on standard input: {e}");
+            say(&format!("guardian: no socket on standard input: {e}"));
             0
         }
     }
@@ -268,9 +265,9 @@ mod tests {
         let (c_near, mut c_far) = UnixStream::pair().unwrap();
         let g = Guardian {
             socket: Mutex::new(server),
-            child: Mutex::new(std::process::Command::new("true").spawn().unwrap()),
+            _child: Mutex::new(std::process::Command::new("true").spawn().unwrap()),
         };
-        g.register("a", a_near.as_raw_fd(), b"S\r");
+        g.register("robot a", a_near.as_raw_fd(), b"S\r");
         g.register("b", b_near.as_raw_fd(), &[0xBC, 0, 0, 0, 0, 0xBB, 0x00]);
         g.register("c", c_near.as_raw_fd(), b"S\r");
         g.release("c");

@@ -10,7 +10,7 @@
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::pty_robot::{demo_config_on, ends_stopped, SimRobot};
+use crate::pty_robot::{demo_config_on, ends_stopped, stop_and_battery, SimRobot};
 use swarmrig::link::Protocol;
 
 const PROTOCOLS: [Protocol; 2] = [Protocol::Epuck1Ascii, Protocol::Epuck1Binary];
@@ -88,12 +88,18 @@ fn a_panic_stops_every_robot_before_the_process_ends() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{stderr}");
     assert!(
-        stderr.contains("injected fault") && stderr.contains("every robot is being stopped"),
+        stderr.contains("injected fault") && stderr.contains("the guardian stops every robot"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("guardian: server gone; stop sent to 2 of 2 robots"),
         "{stderr}"
     );
     for (r, p) in robots.iter().zip(PROTOCOLS) {
         let got = r.received();
-        assert!(got.len() > 20, "{p:?}: driven before the panic");
+        let (stop, _) = stop_and_battery(p);
+        let drive_before = got.len() > 2 * stop.len() && !ends_stopped(&got[..got.len() - stop.len()], p);
+        assert!(got.len() > 20 && drive_before, "{p:?}: driven before the panic");
         assert!(
             ends_stopped(&got, p),
             "{p:?}: not stopped after the panic: {:02x?}",

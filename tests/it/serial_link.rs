@@ -125,7 +125,7 @@ async fn a_stalled_robot_is_reconnected_and_then_sent_stop_not_a_stale_command()
     // them); after three silent windows the link is torn down.
     for k in 2..=10 {
         l.send(drive(k, k)).await.unwrap();
-        tokio::time::sleep(Duration::from_millis(20)).await;
+        wait(&mut l, "written", |s| s.written_seq >= k as u64).await;
     }
     wait(&mut l, "three failed exchanges", |s| s.timeouts >= 3).await;
     let during = String::from_utf8(robot.take()).unwrap();

@@ -288,7 +288,7 @@ impl Link for ManagedLink {
     async fn flush(&mut self) -> Result<(), LinkError> {
         let seq = self.seq;
         let t = self.timing;
-        let limit = t.write + t.read * (t.max_failures + 1) + t.connect;
+        let limit = t.write + t.first_answer + t.read * t.max_failures + t.connect;
         let answers = self.answers_stop;
         let delivered = move |s: &LinkStatus| {
             if answers {

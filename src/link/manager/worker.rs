@@ -109,28 +109,32 @@ impl Worker {
     }
 
     /// Sleep for the back-off with jitter; false if the control loop went away.
+    /// A stop cuts it short (the session may be ending, or the operator
+    /// pressed e-stop): it is worth a connect attempt at once.
     async fn back_off(&mut self, delay: &mut Duration) -> bool {
         let jitter = rand::rng().random_range(0.5..1.5);
-        let wait = delay.mul_f64(jitter);
+        let end = Instant::now() + delay.mul_f64(jitter);
         *delay = (*delay * 2).min(self.timing.backoff_max);
-        tokio::select! {
-            _ = tokio::time::sleep(wait) => true,
-            // Keep the newest command waiting, but notice a closed channel.
-            r = self.rx.changed() => {
-                if r.is_err() {
-                    return false;
+        let mut fresh = false;
+        let alive = loop {
+            tokio::select! {
+                _ = tokio::time::sleep_until(end) => break true,
+                r = self.rx.changed() => {
+                    if r.is_err() {
+                        break false;
+                    }
+                    fresh = true;
+                    if matches!(self.rx.borrow().command, Some(Command::Stop(_))) {
+                        break true;
+                    }
                 }
-                // A new command arrived; it stays marked as changed for serve().
-                self.rx.mark_changed();
-                // A stop is worth a connect attempt at once (the session may be
-                // ending); anything else waits out the back-off.
-                let stopping = matches!(self.rx.borrow().command, Some(Command::Stop(_)));
-                if !stopping {
-                    tokio::time::sleep(wait).await;
-                }
-                true
             }
+        };
+        if fresh {
+            // The newest command stays marked as changed for serve().
+            self.rx.mark_changed();
         }
+        alive
     }
 
     /// Serve one connection until it fails or the control loop closes.
@@ -192,9 +196,16 @@ impl Worker {
                     if failures >= self.timing.max_failures {
                         return Ended::Failed;
                     }
-                    // The robot may have missed it: the newest command again, first.
+                    // The robot may have missed it: the newest command again,
+                    // first; a stale one becomes stop.
                     let slot = *self.rx.borrow_and_update();
                     if let Some(cmd) = slot.command {
+                        let cmd = match cmd {
+                            Command::Drive(_) if slot.at.elapsed() > self.timing.staleness => {
+                                Command::Stop(crate::link::StopReason::Stale)
+                            }
+                            cmd => cmd,
+                        };
                         if !self.command(&mut *t, &cmd, slot.seq).await {
                             return Ended::Failed;
                         }

@@ -88,11 +88,6 @@ impl Codec for BinaryCodec {
     fn decode(&mut self, bytes: &[u8], expected: &[Wire]) -> Vec<Reply> {
         self.pending.extend_from_slice(bytes);
         let mut out = Vec::new();
-        if self.pending.len() > MAX_PENDING_BYTES {
-            let extra = self.pending.len() - MAX_PENDING_BYTES;
-            self.pending.drain(..extra);
-            out.push(Reply::Malformed(format!("{extra} reply bytes fit no command; dropped")));
-        }
         let mut next = 0;
         let mut skipped = 0usize;
         while let Some(wire) = expected.get(next) {
@@ -135,6 +130,12 @@ impl Codec for BinaryCodec {
             // Nothing waits for these bytes.
             skipped += self.pending.len();
             self.pending.clear();
+        }
+        if self.pending.len() > MAX_PENDING_BYTES {
+            // Bytes that still wait for a command to fit: keep the newest.
+            let extra = self.pending.len() - MAX_PENDING_BYTES;
+            self.pending.drain(..extra);
+            skipped += extra;
         }
         if skipped > 0 {
             out.push(Reply::Malformed(format!(
