@@ -175,11 +175,7 @@ impl Controller for SwarmAdapter {
                 }
             })
             .collect();
-        self.accel = out
-            .iter()
-            .zip(&state.v)
-            .map(|(new, now)| if dt > 0.0 { (new - now) / dt } else { Vec2::zeros() })
-            .collect();
+        self.accel = accelerations(&out, &state.v, dt);
         out
     }
 
@@ -210,6 +206,14 @@ impl GoToGoal {
             accel: vec![Vec2::zeros(); robots],
         }
     }
+}
+
+/// The accelerations that take velocities `from` to `to` in `dt`.
+fn accelerations(to: &[Vec2], from: &[Vec2], dt: f64) -> Vec<Vec2> {
+    to.iter()
+        .zip(from)
+        .map(|(new, old)| if dt > 0.0 { (new - old) / dt } else { Vec2::zeros() })
+        .collect()
 }
 
 /// Limit `v` to `max` in norm.
@@ -245,11 +249,7 @@ impl Controller for GoToGoal {
                 last + clamp_norm(wanted - last, self.max_accel * dt)
             })
             .collect();
-        self.accel = out
-            .iter()
-            .zip(&self.last)
-            .map(|(new, old)| if dt > 0.0 { (new - old) / dt } else { Vec2::zeros() })
-            .collect();
+        self.accel = accelerations(&out, &self.last, dt);
         self.last.clone_from(&out);
         out
     }
