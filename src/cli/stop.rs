@@ -102,14 +102,10 @@ async fn stop_all(settings: &config::Settings) -> Vec<Outcome> {
             Err(e) => Err(e),
         };
         let status = link.status().borrow().clone();
-        (outcome.stop, outcome.error) = match delivered {
-            Ok(()) if status.acked_seq >= status.written_seq && status.acked > 0 => ("acknowledged", None),
-            Ok(()) => ("written", None),
-            Err(e) => (
-                "not delivered",
-                Some(status.last_error.unwrap_or_else(|| e.to_string())),
-            ),
-        };
+        outcome.stop = status.delivery(delivered.is_ok());
+        outcome.error = delivered
+            .err()
+            .map(|e| status.last_error.clone().unwrap_or_else(|| e.to_string()));
         link.close().await;
         outcome
     }))

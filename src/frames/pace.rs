@@ -49,11 +49,6 @@ impl Pacer {
         }
     }
 
-    /// The source's frame period.
-    pub fn period(&self) -> Duration {
-        self.period
-    }
-
     /// Decide on frame `index` captured at `t`, read `elapsed` after time zero
     /// on the wall clock; counts what it drops.
     pub fn admit(&mut self, index: u64, t: Duration, elapsed: Duration) -> Pace {

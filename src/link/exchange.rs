@@ -183,11 +183,6 @@ impl Exchanges {
         self.answered = true;
         self.failures
     }
-
-    /// The silence allowed before the first answer of a connection.
-    pub fn first_answer_window(&self) -> Duration {
-        self.first
-    }
 }
 
 #[cfg(test)]

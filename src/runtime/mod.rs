@@ -82,11 +82,6 @@ impl RuntimeError {
     }
 }
 
-/// The link manager's timing from the configuration.
-pub fn link_timing(settings: &Settings) -> crate::link::manager::Timing {
-    settings.links.timing()
-}
-
 /// Open one link per robot, as configured (after `links.force`). Hardware
 /// links are managed ([`crate::link::manager`]); they connect in the
 /// background, and this waits up to the connect timeout for them to come up,
@@ -99,7 +94,7 @@ pub async fn open_links(
     sink: &dry_run::Sink,
     mut world: Option<crate::link::sim::SharedWorld>,
 ) -> Result<Vec<Box<dyn Link>>, RuntimeError> {
-    let timing = link_timing(settings);
+    let timing = settings.links.timing();
     let mut links: Vec<Box<dyn Link>> = Vec::with_capacity(settings.robots.len());
     let mut managed = Vec::new();
     for (i, robot) in settings.robots.iter().enumerate() {

@@ -402,16 +402,11 @@ pub async fn run_session(
     let mut final_stops = vec![None; links.len()];
     if shutdown.poll() != Some(ShutdownKind::Immediate) {
         let delivered = futures_util::future::join_all(links.iter_mut().map(|link| async move {
-            let managed = link.status().is_some();
             let outcome = link.flush().await;
             if let Err(e) = &outcome {
                 tracing::error!(robot = link.robot(), error = %e, "final stop not delivered");
             }
-            managed.then(|| match (outcome, link.status()) {
-                (Ok(()), Some(s)) if s.acked_seq >= s.written_seq => "acknowledged",
-                (Ok(()), _) => "written",
-                (Err(_), _) => "not delivered",
-            })
+            link.status().map(|s| s.delivery(outcome.is_ok()))
         }));
         tokio::select! {
             outcomes = delivered => final_stops = outcomes,

@@ -181,6 +181,19 @@ pub struct LinkStatus {
     pub last_error: Option<String>,
 }
 
+impl LinkStatus {
+    /// How the newest command fared, once a flush of it has `flushed` (or
+    /// not): `acknowledged`, `written` (a protocol without answers), or `not
+    /// delivered`.
+    pub fn delivery(&self, flushed: bool) -> &'static str {
+        match flushed {
+            true if self.acked_seq >= self.written_seq => "acknowledged",
+            true => "written",
+            false => "not delivered",
+        }
+    }
+}
+
 /// The command slot: the newest command, when it was handed over, and its number.
 #[derive(Debug, Clone, Copy)]
 struct Slot {

@@ -27,7 +27,6 @@
 
 use std::time::Duration;
 
-use super::ascii::LineEnding;
 use super::binary::{parse_chain, BinaryCommand};
 use super::Wire;
 use crate::link::Protocol;
@@ -131,11 +130,6 @@ impl Firmware {
     pub fn with_board(mut self, board: Board) -> Self {
         self.board = board;
         self
-    }
-
-    /// The board.
-    pub fn board(&self) -> Board {
-        self.board
     }
 
     fn set_motors(&mut self, left: i32, right: i32) {
@@ -328,15 +322,6 @@ fn leading_int(s: &str) -> Option<i32> {
         .find(|&(i, c)| !(c.is_ascii_digit() || (i == 0 && (c == '-' || c == '+'))))
         .map_or(s.len(), |(i, _)| i);
     s[..end].parse().ok()
-}
-
-/// The line ending of a protocol's commands, for stand-ins that frame them.
-pub fn line_ending(protocol: Protocol) -> Option<LineEnding> {
-    match protocol {
-        Protocol::Epuck1Ascii => Some(LineEnding::Cr),
-        Protocol::NusLine => Some(LineEnding::Lf),
-        Protocol::Epuck1Binary | Protocol::Epuck2 => None,
-    }
 }
 
 #[cfg(test)]
