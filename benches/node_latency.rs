@@ -1,7 +1,8 @@
 //! Node-to-server latency on loopback (`cargo bench --bench node_latency`):
 //! a camera node's zenoh session publishes a 12-robot `PosesMsg` at 30 Hz
-//! for 10 s to a server session listening on `tcp/127.0.0.1:<port>`
-//! (multicast scouting off), both in this process; the server receives,
+//! for 10 s to a server session listening on `tls/127.0.0.1:<port>`
+//! (mutual TLS with keys made by `swarmrig::keys`, the server's access
+//! control on, multicast scouting off), both in this process; the server receives,
 //! parses and times each one from the moment it was handed to zenoh.
 //! Target: p99 ≤ 2 ms. Reported with the same message's JSON encode +
 //! decode alone as the baseline measured in the same run.
@@ -12,6 +13,7 @@
 use std::time::{Duration, Instant};
 
 use swarmrig::config::NetworkSettings;
+use swarmrig::keys::Identity;
 use swarmrig::nodes::msg::{PoseMsg, PosesMsg};
 use swarmrig::nodes::{zenoh_config, Role};
 use swarmrig::runtime::summary::percentile;
@@ -22,6 +24,7 @@ fn message(frame: u64) -> PosesMsg {
         camera: "left".into(),
         frame,
         capture_ns: 0,
+        sent_ns: 0,
         poses: (0..12)
             .map(|i| PoseMsg {
                 tag: i,
@@ -45,16 +48,26 @@ fn main() {
         .local_addr()
         .unwrap()
         .port();
+    let keys = tempfile::tempdir().unwrap();
+    let who = [Identity::Server, Identity::Camera("left".into())];
+    swarmrig::keys::ensure(keys.path(), &who, &["127.0.0.1".into()]).unwrap();
     let net = NetworkSettings {
-        endpoint: format!("tcp/127.0.0.1:{port}"),
+        endpoint: format!("tls/127.0.0.1:{port}"),
         multicast_scouting: false,
+        keys: Some(keys.path().to_path_buf()),
+        clock_tolerance: Duration::from_millis(50),
     };
-    let server = zenoh::open(zenoh_config(&net, Role::Server).unwrap()).wait().unwrap();
+    let server_role = Role::Server {
+        lab: "bench".into(),
+        cameras: vec!["left".into()],
+    };
+    let server = zenoh::open(zenoh_config(&net, &server_role).unwrap()).wait().unwrap();
     let sub = server
         .declare_subscriber("swarmrig/bench/camera/*/poses")
         .wait()
         .unwrap();
-    let node = zenoh::open(zenoh_config(&net, Role::Node).unwrap()).wait().unwrap();
+    let node_role = Role::Node { camera: "left".into() };
+    let node = zenoh::open(zenoh_config(&net, &node_role).unwrap()).wait().unwrap();
     let publisher = node
         .declare_publisher("swarmrig/bench/camera/left/poses")
         .wait()

@@ -95,13 +95,38 @@ impl Problems {
         }
     }
 
-    /// A number of milliseconds greater than zero, as a duration.
-    pub fn positive_ms(&mut self, field: &str, value: u64) -> Duration {
-        if value == 0 {
-            self.add(field, "must be a positive number of milliseconds");
+    /// A number of milliseconds in `[lo, hi]`, as a duration.
+    pub fn ms_in(&mut self, field: &str, value: u64, lo: u64, hi: u64) -> Duration {
+        if !(lo..=hi).contains(&value) {
+            match hi {
+                u64::MAX => self.add(field, format!("must be at least {lo} ms, got {value}")),
+                _ => self.add(field, format!("must be in [{lo}, {hi}] ms, got {value}")),
+            }
         }
-        Duration::from_millis(value)
+        Duration::from_millis(value.clamp(lo, hi))
     }
+}
+
+/// The text of a secret file (a token, a private key): it must exist and be
+/// readable by its owner only (no group or other permission bits), as ssh
+/// insists for its keys. The error says what is wrong, for a field problem.
+pub fn read_private(path: &std::path::Path) -> Result<String, String> {
+    use std::os::unix::fs::PermissionsExt;
+    let meta = std::fs::metadata(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let mode = meta.permissions().mode() & 0o777;
+    if mode & 0o077 != 0 {
+        return Err(format!(
+            "{} is readable by others (mode {mode:03o}): a secret must be readable by its owner only \
+             (chmod 600 {})",
+            path.display(),
+            path.display()
+        ));
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    if text.trim().is_empty() {
+        return Err(format!("{} is empty", path.display()));
+    }
+    Ok(text)
 }
 
 /// Parse a `#rrggbb` colour into RGB bytes.

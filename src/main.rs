@@ -4,23 +4,30 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use tracing_subscriber::EnvFilter;
+use tracing_subscriber::layer::SubscriberExt;
+use tracing_subscriber::util::SubscriberInitExt;
+use tracing_subscriber::{EnvFilter, Layer};
 
 fn main() -> ExitCode {
     let cli = swarmrig::cli::Cli::parse();
     // zenoh's own logs only from -vv on (its session ids and opens/closes
-    // are noise to a lab session), its warnings always.
+    // are noise to a lab session), its warnings always, but for its TLS
+    // accept loop's (a refused peer, with a misleading hint): the camera feed
+    // reports those itself (swarmrig::nodes::watch).
     let default = match (cli.quiet, cli.verbose) {
-        (true, _) => "warn",
-        (false, 0) => "info,zenoh=warn",
-        (false, 1) => "debug,zenoh=warn",
+        (true, _) => "warn,zenoh_link_tls=error",
+        (false, 0) => "info,zenoh=warn,zenoh_link_tls=error",
+        (false, 1) => "debug,zenoh=warn,zenoh_link_tls=error",
         _ => "trace",
     };
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default));
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
+    let log = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
         .with_target(false)
+        .with_filter(filter);
+    tracing_subscriber::registry()
+        .with(log)
+        .with(swarmrig::nodes::watch::layer())
         .init();
     match swarmrig::cli::dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,

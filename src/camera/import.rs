@@ -197,7 +197,7 @@ fn read_storage(path: &Path, text: &str, format: IntrinsicsFormat) -> Result<Cal
     if !(intrinsics.fx > 0.0 && intrinsics.fy > 0.0) {
         return Err(parse_err(path, "camera_matrix has a non-positive focal length"));
     }
-    Ok(Calibration {
+    Calibration {
         image_width,
         image_height,
         rms_px,
@@ -205,7 +205,8 @@ fn read_storage(path: &Path, text: &str, format: IntrinsicsFormat) -> Result<Cal
         pose: None,
         homography: None,
         references: Vec::new(),
-    })
+    }
+    .checked(path)
 }
 
 #[cfg(test)]

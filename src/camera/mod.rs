@@ -22,6 +22,7 @@ use serde::{Deserialize, Serialize};
 
 pub mod chessboard;
 pub mod import;
+pub mod validate;
 
 /// Camera errors.
 #[derive(Debug, thiserror::Error)]
@@ -41,6 +42,16 @@ pub enum CameraError {
         /// The file.
         path: PathBuf,
         /// Why.
+        message: String,
+    },
+    /// The calibration parses but cannot be right.
+    #[error("invalid calibration file {path}: {field}: {message}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// The field.
+        field: String,
+        /// What is wrong.
         message: String,
     },
     /// The calibration has no floor pose.
@@ -184,10 +195,24 @@ impl Calibration {
             path: path.to_path_buf(),
             source,
         })?;
-        toml::from_str(&text).map_err(|e| CameraError::Parse {
+        let calibration: Self = toml::from_str(&text).map_err(|e| CameraError::Parse {
             path: path.to_path_buf(),
             message: e.to_string(),
-        })
+        })?;
+        calibration.checked(path)
+    }
+
+    /// The calibration, if it passes [`Calibration::validate`]; else the
+    /// error naming `path` and the field.
+    pub fn checked(self, path: &Path) -> Result<Self, CameraError> {
+        match self.validate() {
+            Ok(()) => Ok(self),
+            Err((field, message)) => Err(CameraError::Invalid {
+                path: path.to_path_buf(),
+                field,
+                message,
+            }),
+        }
     }
 
     /// Write the calibration as TOML.

@@ -55,9 +55,40 @@ pub fn summary(s: &Settings) -> String {
     }
     if s.cameras.iter().any(|c| c.remote) {
         line(format!(
-            "network    zenoh {}, multicast scouting {}",
+            "network    zenoh {}, multicast scouting {}, clock tolerance {} ms",
             s.network.endpoint,
-            if s.network.multicast_scouting { "on" } else { "off" }
+            if s.network.multicast_scouting { "on" } else { "off" },
+            s.network.clock_tolerance.as_millis()
+        ));
+        if let Some(dir) = &s.network.keys {
+            use crate::keys::{Credentials, Identity};
+            let status = |who: &Identity| match Credentials::of(dir, who).check() {
+                Ok(()) => "ok".to_string(),
+                Err(e) => e.to_string(),
+            };
+            line(format!(
+                "  keys {}: server {}",
+                dir.display(),
+                status(&Identity::Server)
+            ));
+            for c in s.cameras.iter().filter(|c| c.remote) {
+                line(format!(
+                    "    camera-{}: {}",
+                    c.name,
+                    status(&Identity::Camera(c.name.clone()))
+                ));
+            }
+        }
+    }
+    if let Some(v) = &s.view {
+        let token = match &v.token {
+            config::ViewToken::None => "no token".to_string(),
+            config::ViewToken::PerSession => "a new token each start".to_string(),
+            config::ViewToken::File(p) => format!("token from {}", p.display()),
+        };
+        line(format!(
+            "view       http://{} at {} Hz, {token}, at most {} pages",
+            v.addr, v.rate_hz, v.max_connections
         ));
     }
     let d = &s.detector;

@@ -10,6 +10,7 @@ mod check_config;
 mod detect;
 mod fixture;
 mod guardian;
+mod keys;
 mod localize;
 mod replay;
 mod report;
@@ -53,6 +54,8 @@ pub enum Command {
     /// The guardian process a session starts to stop its robots if the server dies.
     #[command(hide = true)]
     Guardian(guardian::Args),
+    /// Make the lab's certificate authority and the camera nodes' and server's keys.
+    Keys(keys::Args),
     /// Floor poses of every robot in every frame of a video.
     Localize(localize::Args),
     /// Replay recorded footage (or a recording's poses) through the pipeline.
@@ -109,6 +112,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Detect(a) => detect::run(a),
         Command::Fixture(c) => fixture::run(c),
         Command::Guardian(a) => guardian::run(a),
+        Command::Keys(a) => keys::run(a),
         Command::Localize(a) => localize::run(a),
         Command::Replay(a) => replay::run(a),
         Command::Report(a) => report::run(a),
@@ -125,6 +129,10 @@ pub fn exit_code(err: &anyhow::Error) -> u8 {
             || cause.is::<crate::config::ConfigError>()
             || cause.is::<crate::fixture::ScenarioError>()
             || matches!(
+                cause.downcast_ref::<crate::keys::KeyError>(),
+                Some(crate::keys::KeyError::Unsafe(_))
+            )
+            || matches!(
                 cause.downcast_ref::<crate::record::RecordError>(),
                 Some(crate::record::RecordError::Create { .. } | crate::record::RecordError::Read { .. })
             )
@@ -133,6 +141,7 @@ pub fn exit_code(err: &anyhow::Error) -> u8 {
                 Some(
                     crate::camera::CameraError::Read { .. }
                         | crate::camera::CameraError::Parse { .. }
+                        | crate::camera::CameraError::Invalid { .. }
                         | crate::camera::CameraError::NoPose(_)
                 )
             )

@@ -9,14 +9,14 @@ use anyhow::Result;
 use tokio::sync::watch;
 
 use super::{BadInput, Format};
-use crate::config::{Settings, ViewSettings};
+use crate::config::{Settings, ViewSettings, ViewToken};
 use crate::link::dry_run;
 use crate::operator::Controls;
 use crate::record::Recording;
 use crate::rig::VirtualRig;
 use crate::runtime::control_loop::ControlLoop;
 use crate::runtime::{self, shutdown, RuntimeError, SessionOptions, ShutdownController, Summary};
-use crate::view::{self, Scene, Snapshot, ViewServer};
+use crate::view::{self, Scene, ServeOptions, Snapshot, ViewServer};
 
 fn print_summary(summary: &Summary, format: Format) -> Result<()> {
     match format {
@@ -114,7 +114,25 @@ async fn start_view(
         false => crate::nodes::describe(settings),
     };
     let scene = Scene::new(settings, controller, &source, v.rate_hz);
-    let server = view::serve(v.addr, scene, rx, controls.clone()).await.map_err(|e| {
+    let token = match &v.token {
+        ViewToken::None => None,
+        ViewToken::PerSession => Some(view::guard::new_token()),
+        ViewToken::File(path) => Some(
+            crate::checks::read_private(path)
+                .map_err(|e| BadInput(format!("view.token_file in {}: {e}", settings.path.display())))?
+                .trim()
+                .to_string(),
+        ),
+    };
+    let serve = ServeOptions {
+        addr: v.addr,
+        rate_hz: v.rate_hz,
+        token,
+        allowed_hosts: v.allowed_hosts.clone(),
+        max_connections: v.max_connections,
+        refusals: opts.refusals.clone(),
+    };
+    let server = view::serve(serve, scene, rx, controls.clone()).await.map_err(|e| {
         BadInput(format!(
             "{e} (view.port in {}): pick another port (0 for any free one), or pass --view-port or --no-view",
             settings.path.display()
@@ -164,7 +182,7 @@ fn run_recorded(
         let controls = Controls::new(&settings);
         // The live view listens before any link opens: a port in use is
         // refused before a robot is touched.
-        let view = match settings.view {
+        let view = match settings.view.clone() {
             Some(v) => Some(start_view(&settings, v, &controls, &mut opts).await?),
             None => None,
         };

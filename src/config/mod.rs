@@ -106,6 +106,12 @@ pub struct NetworkSettings {
     /// Let zenoh find peers by UDP multicast too (off: nothing leaves the
     /// configured endpoint).
     pub multicast_scouting: bool,
+    /// The directory of the lab's certificate authority, the server's and
+    /// each camera node's certificate and key (`swarmrig keys`); required
+    /// with remote cameras.
+    pub keys: Option<std::path::PathBuf>,
+    /// How far a camera node's clock may be from the server's.
+    pub clock_tolerance: std::time::Duration,
 }
 
 impl Settings {
@@ -124,13 +130,30 @@ impl Settings {
     }
 }
 
-/// `[view]`, validated: where the live view is served.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// `[view]`, validated: where the live view is served and who may use it.
+#[derive(Debug, Clone, PartialEq)]
 pub struct ViewSettings {
     /// Address and port to listen on (port 0: any free port).
     pub addr: std::net::SocketAddr,
     /// State updates per second on the WebSocket.
     pub rate_hz: f64,
+    /// The token the page's data routes require.
+    pub token: ViewToken,
+    /// Further host names the `Host` header may carry.
+    pub allowed_hosts: Vec<String>,
+    /// WebSocket connections at once.
+    pub max_connections: usize,
+}
+
+/// Where the live view's token comes from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ViewToken {
+    /// No token (only on a loopback bind).
+    None,
+    /// A new random token each start, printed in the page's URL.
+    PerSession,
+    /// The contents of a file only its owner can read.
+    File(std::path::PathBuf),
 }
 
 /// The arena: `[0, width] × [0, height]` metres in the floor frame.

@@ -67,6 +67,11 @@ pub struct RawNetwork {
     pub endpoint: String,
     #[serde(default)]
     pub multicast_scouting: bool,
+    /// The directory of the lab's certificates and keys (`swarmrig keys`).
+    #[serde(default)]
+    pub keys: Option<String>,
+    #[serde(default = "default_clock_tolerance")]
+    pub clock_tolerance_ms: u64,
 }
 
 impl Default for RawNetwork {
@@ -74,12 +79,18 @@ impl Default for RawNetwork {
         Self {
             endpoint: default_endpoint(),
             multicast_scouting: false,
+            keys: None,
+            clock_tolerance_ms: default_clock_tolerance(),
         }
     }
 }
 
 fn default_endpoint() -> String {
-    "tcp/127.0.0.1:7447".into()
+    "tls/127.0.0.1:7447".into()
+}
+
+fn default_clock_tolerance() -> u64 {
+    50
 }
 
 /// `[lab]`: naming only.
@@ -204,6 +215,17 @@ pub struct RawView {
     pub port: u16,
     #[serde(default = "default_view_rate")]
     pub rate_hz: f64,
+    /// `"session"`: a new token each start, printed in the page's URL.
+    #[serde(default)]
+    pub token: Option<String>,
+    /// A file holding the token (readable by its owner only).
+    #[serde(default)]
+    pub token_file: Option<String>,
+    /// Further host names the machine is reached by (for the Host check).
+    #[serde(default)]
+    pub allowed_hosts: Vec<String>,
+    #[serde(default = "default_view_connections")]
+    pub max_connections: usize,
 }
 
 impl Default for RawView {
@@ -213,8 +235,16 @@ impl Default for RawView {
             bind: default_view_bind(),
             port: default_view_port(),
             rate_hz: default_view_rate(),
+            token: None,
+            token_file: None,
+            allowed_hosts: Vec::new(),
+            max_connections: default_view_connections(),
         }
     }
+}
+
+fn default_view_connections() -> usize {
+    8
 }
 
 fn default_view_bind() -> String {

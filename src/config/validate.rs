@@ -126,13 +126,13 @@ fn compose(mut raw: RawConfig, overrides: &Overrides, base: &Path, path: &Path, 
     let s = &raw.safety;
     p.non_negative("safety.min_separation", s.min_separation);
     let safety = SafetySettings {
-        loss_timeout: p.positive_ms("safety.loss_timeout_ms", s.loss_timeout_ms),
-        camera_stall: p.positive_ms("safety.camera_stall_ms", s.camera_stall_ms),
+        loss_timeout: p.ms_in("safety.loss_timeout_ms", s.loss_timeout_ms, 1, 10_000),
+        camera_stall: p.ms_in("safety.camera_stall_ms", s.camera_stall_ms, 1, 10_000),
         min_separation: s.min_separation,
     };
 
     let sim = p.scoped("sim", |p| raw.sim.validate(p));
-    let view = validate_view(&raw.view, overrides, p);
+    let view = validate_view(&raw.view, base, overrides, p);
     let (cameras, network) = super::validate_cameras::validate_cameras(&raw, base, &raw.lab.name, p);
 
     Settings {
@@ -155,8 +155,15 @@ fn compose(mut raw: RawConfig, overrides: &Overrides, base: &Path, path: &Path, 
 }
 
 /// `[view]`: an IP address to bind, and a rate of at least 20 Hz (the
-/// page's plots and trails are drawn from the stream).
-fn validate_view(v: &super::raw::RawView, overrides: &Overrides, r: &mut Problems) -> Option<ViewSettings> {
+/// page's plots and trails are drawn from the stream). A bind that is not
+/// loopback lets any host on the network reach the e-stop's release: it
+/// needs a token.
+fn validate_view(
+    v: &super::raw::RawView,
+    base: &Path,
+    overrides: &Overrides,
+    r: &mut Problems,
+) -> Option<ViewSettings> {
     let ip: Option<std::net::IpAddr> = match v.bind.parse() {
         Ok(ip) => Some(ip),
         Err(_) => {
@@ -170,11 +177,65 @@ fn validate_view(v: &super::raw::RawView, overrides: &Overrides, r: &mut Problem
     if !(20.0..=60.0).contains(&v.rate_hz) {
         r.add("view.rate_hz", format!("must be in [20, 60], got {}", v.rate_hz));
     }
+    if !(1..=64).contains(&v.max_connections) {
+        r.add(
+            "view.max_connections",
+            format!("must be in [1, 64], got {}", v.max_connections),
+        );
+    }
+    for (i, h) in v.allowed_hosts.iter().enumerate() {
+        let ok = !h.is_empty() && h.chars().all(|c| c.is_ascii_alphanumeric() || "-.[]:".contains(c));
+        if !ok {
+            r.add(
+                &format!("view.allowed_hosts[{i}]"),
+                format!("expected a host name, got `{h}`"),
+            );
+        }
+    }
+    let token = match (v.token.as_deref(), &v.token_file) {
+        (None, None) => ViewToken::None,
+        (Some("session"), None) => ViewToken::PerSession,
+        (None, Some(f)) => {
+            let path = base.join(f);
+            if let Err(e) = crate::checks::read_private(&path) {
+                r.add("view.token_file", e);
+            }
+            ViewToken::File(path)
+        }
+        (Some(t), None) => {
+            r.add(
+                "view.token",
+                format!(
+                    "expected \"session\" (a new token each start), got `{t}`; a fixed token goes in view.token_file"
+                ),
+            );
+            ViewToken::None
+        }
+        (Some(_), Some(_)) => {
+            r.add("view.token", "give view.token or view.token_file, not both");
+            ViewToken::None
+        }
+    };
+    if let Some(ip) = ip {
+        if !ip.is_loopback() && token == ViewToken::None && v.enabled && !overrides.no_view {
+            r.add(
+                "view.bind",
+                format!(
+                    "{ip} is not a loopback address: any host that reaches it could release an e-stop; \
+                     set view.token = \"session\" (a new token in the page's URL each start) or \
+                     view.token_file = \"FILE\", or bind 127.0.0.1"
+                ),
+            );
+        }
+    }
     let port = overrides.view_port.unwrap_or(v.port);
     (v.enabled && !overrides.no_view).then_some(())?;
     Some(ViewSettings {
         addr: std::net::SocketAddr::new(ip?, port),
         rate_hz: v.rate_hz,
+        token,
+        allowed_hosts: v.allowed_hosts.clone(),
+        max_connections: v.max_connections,
     })
 }
 

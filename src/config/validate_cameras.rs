@@ -39,7 +39,7 @@ pub(super) fn validate_cameras(
             CameraSource::Device(0)
         });
         if let Some(fps) = c.fps {
-            r.positive(&at("fps"), fps);
+            r.in_range(&at("fps"), fps, 1.0, 1000.0);
         }
         cameras.push(NamedCamera {
             name: c.name.clone(),
@@ -59,25 +59,46 @@ pub(super) fn validate_cameras(
         );
     }
     let n = &raw.network;
-    let ok = n
-        .endpoint
-        .strip_prefix("tcp/")
-        .and_then(|hp| hp.rsplit_once(':'))
-        .is_some_and(|(host, port)| !host.is_empty() && port.parse::<u16>().is_ok_and(|p| p > 0));
-    if !ok {
-        r.add(
+    let remote = cameras.iter().any(|c| c.remote);
+    let host_port = |rest: &str| {
+        rest.rsplit_once(':')
+            .is_some_and(|(host, port)| !host.is_empty() && port.parse::<u16>().is_ok_and(|p| p > 0))
+    };
+    match n.endpoint.split_once('/') {
+        Some(("tls", rest)) if host_port(rest) => {}
+        Some(("tcp", rest)) if host_port(rest) && !remote => {}
+        Some(("tcp", rest)) if host_port(rest) => r.add(
             "network.endpoint",
             format!(
-                "expected `tcp/HOST:PORT` such as tcp/127.0.0.1:7447, got `{}`",
+                "`{}`: camera nodes must authenticate, so their endpoint is TLS: use tls/{rest} with network.keys \
+                 (`swarmrig keys --config FILE` makes them)",
                 n.endpoint
             ),
+        ),
+        _ => r.add(
+            "network.endpoint",
+            format!(
+                "expected `tls/HOST:PORT` such as tls/127.0.0.1:7447, got `{}`",
+                n.endpoint
+            ),
+        ),
+    }
+    let keys = n.keys.as_deref().map(|k| resolve(base, k));
+    if keys.is_none() && remote {
+        r.add(
+            "network.keys",
+            "remote cameras need the lab's keys: set network.keys = \"DIR\" (relative to this file), \
+             then `swarmrig keys --config FILE` makes them there",
         );
     }
+    let clock_tolerance = r.ms_in("network.clock_tolerance_ms", n.clock_tolerance_ms, 1, 10_000);
     (
         cameras,
         NetworkSettings {
             endpoint: n.endpoint.clone(),
             multicast_scouting: n.multicast_scouting,
+            keys,
+            clock_tolerance,
         },
     )
 }

@@ -177,10 +177,9 @@ impl ControllerSection {
             p.add("kind", e);
             ControllerKind::GoToGoal
         });
-        p.positive("rate_hz", self.rate_hz);
-        if self.rate_hz > 1000.0 {
-            p.add("rate_hz", "above 1000 Hz is not a control rate");
-        }
+        // Below 1 Hz the camera-stall and separation checks act too late to
+        // protect anything; above 1000 Hz is not a control rate.
+        p.in_range("rate_hz", self.rate_hz, 1.0, 1000.0);
         p.positive("max_speed", self.max_speed);
         p.positive("max_accel", self.max_accel);
         p.positive("gain", self.gain);

@@ -178,7 +178,7 @@ impl CameraSection {
             }
         };
         if let Some(fps) = self.fps {
-            p.positive("fps", fps);
+            p.in_range("fps", fps, 1.0, 1000.0);
         }
         CameraSettings {
             source,

@@ -96,17 +96,17 @@ impl LinksSection {
             .and_then(|k| k.parse::<LinkKind>().map_err(|e| p.add("force", e)).ok());
         LinkSettings {
             force,
-            connect_timeout: p.positive_ms("connect_timeout_ms", self.connect_timeout_ms),
-            write_timeout: p.positive_ms("write_timeout_ms", self.write_timeout_ms),
-            read_timeout: p.positive_ms("read_timeout_ms", self.read_timeout_ms),
-            staleness: p.positive_ms("staleness_ms", self.staleness_ms),
+            connect_timeout: p.ms_in("connect_timeout_ms", self.connect_timeout_ms, 1, 60_000),
+            write_timeout: p.ms_in("write_timeout_ms", self.write_timeout_ms, 1, 10_000),
+            read_timeout: p.ms_in("read_timeout_ms", self.read_timeout_ms, 1, 10_000),
+            staleness: p.ms_in("staleness_ms", self.staleness_ms, 1, 10_000),
             max_failed_exchanges: {
                 if !(1..=20).contains(&self.max_failed_exchanges) {
                     p.add("max_failed_exchanges", "must be between 1 and 20");
                 }
                 self.max_failed_exchanges.clamp(1, 20)
             },
-            healthy_after: p.positive_ms("healthy_after_ms", self.healthy_after_ms),
+            healthy_after: p.ms_in("healthy_after_ms", self.healthy_after_ms, 1, 600_000),
         }
     }
 }
@@ -283,7 +283,7 @@ impl SimSection {
     pub fn validate(&self, p: &mut Problems) -> SimParams {
         p.in_range("noise", self.noise, 0.0, 0.5);
         SimParams {
-            latency: Duration::from_millis(self.latency_ms),
+            latency: p.ms_in("latency_ms", self.latency_ms, 0, 10_000),
             noise: self.noise,
             seed: self.seed,
         }

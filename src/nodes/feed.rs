@@ -3,7 +3,7 @@
 //! from camera nodes; every camera's poses and health are received the same
 //! way and fused into the tracks the control loop runs on.
 
-use std::collections::BTreeSet;
+use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -14,11 +14,14 @@ use zenoh::pubsub::Subscriber;
 use zenoh::sample::Sample;
 use zenoh::Wait;
 
-use super::msg::{HealthMsg, PosesMsg};
+use super::clock::{ClockOffset, Verdict};
+use super::msg::{HealthMsg, PosesMsg, MAX_MESSAGE};
 use super::node::{CameraNode, NodeOptions, NodeReport};
+use super::watch::ZenohRefusals;
 use super::{unix_ns_now, zenoh_config, zerr, NodeError, Role};
 use crate::config::Settings;
 use crate::geometry::Pose2;
+use crate::refusals::Refusals;
 use crate::vision::fuse::{CameraFrame, Fusion, FusionSettings, HealthChange, Sighting};
 use crate::vision::{MarkerPose, Tracker, VisionOutput};
 
@@ -50,6 +53,10 @@ pub struct CameraSummary {
     pub silences: u64,
     /// Up at the end.
     pub up: bool,
+    /// Its clock's offset from the server's as last estimated (server
+    /// minus node, including the network's smallest delay), ms.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub clock_offset_ms: Option<f64>,
 }
 
 /// The cameras' health as the server sees it, shared with the session
@@ -106,14 +113,34 @@ pub struct FusedCameras {
     last_t: Option<Duration>,
     /// When the oldest frame not fused yet arrived.
     pending: Option<Instant>,
-    unknown: BTreeSet<String>,
+    /// What each message must agree with.
+    rules: Rules,
+    /// Each camera's clock offset, in `[[cameras]]` order.
+    clocks: Vec<ClockOffset>,
+    /// Each camera's clock agreed at its last message.
+    clock_ok: Vec<bool>,
+    refusals: Refusals,
+    /// zenoh's own refusals counted so far ([`super::watch`]).
+    zenoh_seen: ZenohRefusals,
+}
+
+/// What a camera's message must agree with to be used.
+struct Rules {
+    /// This lab's camera keys: `swarmrig/<lab>/camera/`.
+    prefix: String,
+    /// The configured robots: tag → name.
+    robots: HashMap<u32, String>,
+    /// How far a node's clock may be from the server's.
+    clock_tolerance: Duration,
+    /// The oldest a frame may be when it arrives.
+    max_age: Duration,
 }
 
 impl FusedCameras {
     /// Open the embedded cameras of `settings` and start them, and listen on
     /// the configured endpoint for the remote ones (only if there are any);
     /// session time zero is `start_ns` on the lab clock.
-    pub fn open(settings: &Settings, start_ns: u64) -> Result<Self, NodeError> {
+    pub fn open(settings: &Settings, start_ns: u64, refusals: Refusals) -> Result<Self, NodeError> {
         // Open every embedded camera first: a bad one fails before anything runs.
         let nodes = settings
             .cameras
@@ -122,8 +149,19 @@ impl FusedCameras {
             .map(|c| CameraNode::open(settings, &c.name))
             .collect::<Result<Vec<_>, _>>()?;
         let any_remote = settings.cameras.iter().any(|c| c.remote);
-        let role = if any_remote { Role::Server } else { Role::Local };
-        let session = zenoh::open(zenoh_config(&settings.network, role)?)
+        let role = match any_remote {
+            true => Role::Server {
+                lab: settings.lab.clone(),
+                cameras: settings
+                    .cameras
+                    .iter()
+                    .filter(|c| c.remote)
+                    .map(|c| c.name.clone())
+                    .collect(),
+            },
+            false => Role::Local,
+        };
+        let session = zenoh::open(zenoh_config(&settings.network, &role)?)
             .wait()
             .map_err(zerr("open session"))?;
         let key = format!("swarmrig/{}/camera/*/*", settings.lab);
@@ -160,7 +198,16 @@ impl FusedCameras {
             start_ns,
             last_t: None,
             pending: None,
-            unknown: BTreeSet::new(),
+            rules: Rules {
+                prefix: format!("swarmrig/{}/camera/", settings.lab),
+                robots: settings.robots.iter().map(|r| (r.tag, r.name.clone())).collect(),
+                clock_tolerance: settings.network.clock_tolerance,
+                max_age: settings.safety.camera_stall,
+            },
+            clocks: vec![ClockOffset::default(); settings.cameras.len()],
+            clock_ok: vec![true; settings.cameras.len()],
+            refusals,
+            zenoh_seen: super::watch::counts(),
         };
         // On an error the cameras already started are stopped by `drop`.
         for node in nodes {
@@ -221,6 +268,7 @@ impl FusedCameras {
                 .recv_timeout(until.saturating_duration_since(Instant::now()))
                 .map_err(zerr("receive"))?;
             let now = self.session_time(unix_ns_now());
+            self.note_zenoh_refusals();
             if let Some(sample) = got.as_ref() {
                 if self.take(sample, now) && self.pending.is_none() {
                     self.pending = Some(Instant::now());
@@ -260,6 +308,25 @@ impl FusedCameras {
         }
     }
 
+    /// Count what zenoh refused since the last look.
+    fn note_zenoh_refusals(&mut self) {
+        let now = super::watch::counts();
+        let (tls, acl) = (now.tls - self.zenoh_seen.tls, now.acl - self.zenoh_seen.acl);
+        self.zenoh_seen = now;
+        self.refusals.refuse_n(
+            "tls-refused",
+            "network",
+            tls,
+            &"a peer's TLS handshake failed: no certificate, or one the lab's authority did not sign",
+        );
+        self.refusals.refuse_n(
+            "acl-denied",
+            "network",
+            acl,
+            &"a node published on keys that are not its camera's (access control)",
+        );
+    }
+
     /// The cameras' health, kept up to date from here on.
     pub fn health(&self) -> CameraHealth {
         self.health.clone()
@@ -281,63 +348,183 @@ impl FusedCameras {
         }
     }
 
-    /// Take one message; whether it was a camera's frame.
+    /// Take one message; whether it was a camera's frame. A message is used
+    /// only if its key names a configured camera, its body agrees with the
+    /// key, the node's clock agrees with the server's and every pose is of a
+    /// configured robot; anything else is refused and counted.
     fn take(&mut self, sample: &Sample, now: Duration) -> bool {
         let key = sample.key_expr().as_str();
+        let Some((name, kind)) = key
+            .strip_prefix(self.rules.prefix.as_str())
+            .and_then(|rest| rest.split_once('/'))
+        else {
+            self.refusals
+                .refuse("unknown-key", key, &"not a camera key of this lab");
+            return false;
+        };
+        let Some(camera) = self.health.index_of(name) else {
+            self.refusals
+                .refuse("unknown-camera", name, &"a camera not in [[cameras]]");
+            return false;
+        };
+        if sample.payload().len() > MAX_MESSAGE {
+            let size = sample.payload().len();
+            self.refusals
+                .refuse("oversized", name, &format!("{size} bytes (limit {MAX_MESSAGE})"));
+            return false;
+        }
         let bytes = sample.payload().to_bytes();
-        let health = self.health.clone();
-        let camera_of = |name: &str| health.index_of(name);
-        if key.ends_with("/poses") {
-            let msg: PosesMsg = match serde_json::from_slice(&bytes) {
-                Ok(m) => m,
-                Err(e) => {
-                    tracing::warn!(key, error = %e, "malformed poses message ignored");
+        let received_ns = unix_ns_now();
+        match kind {
+            "poses" => {
+                let msg: PosesMsg = match serde_json::from_slice(&bytes) {
+                    Ok(m) => m,
+                    Err(e) => {
+                        self.refusals.refuse("malformed", name, &e);
+                        return false;
+                    }
+                };
+                if msg.camera != name {
+                    let detail = format!("published on {key} as camera `{}`", msg.camera);
+                    self.refusals.refuse("camera-key-mismatch", name, &detail);
                     return false;
                 }
-            };
-            let Some(camera) = camera_of(&msg.camera) else {
-                if self.unknown.insert(msg.camera.clone()) {
-                    tracing::warn!(camera = %msg.camera, "poses from a camera not in [[cameras]] ignored");
+                self.clocks[camera].observe(received_ns, msg.sent_ns);
+                if !self.clock_agrees(camera) {
+                    return false;
                 }
-                return false;
-            };
-            let frame = CameraFrame {
-                camera,
-                capture: self.session_time(msg.capture_ns),
-                sightings: msg
-                    .poses
-                    .iter()
-                    .map(|p| Sighting {
-                        marker: MarkerPose {
-                            tag: p.tag,
-                            pose: Pose2::new(p.x, p.y, p.theta),
-                            decision_margin: p.decision_margin,
-                            side: p.side,
-                        },
-                        edge: p.edge,
-                    })
-                    .collect(),
-            };
-            self.fusion.push(frame, now);
-            true
-        } else if key.ends_with("/health") {
-            match serde_json::from_slice::<HealthMsg>(&bytes) {
-                Ok(msg) => {
-                    if let Some(camera) = camera_of(&msg.camera) {
-                        self.fusion.heard(camera, now);
-                        self.health.update(camera, |h| {
-                            h.frames = msg.frames;
-                            h.dropped = msg.dropped;
-                            h.fps = msg.fps;
-                        });
+                let verdict = self.clocks[camera].judge(
+                    msg.capture_ns,
+                    received_ns,
+                    self.rules.clock_tolerance,
+                    self.rules.max_age,
+                );
+                match verdict {
+                    Verdict::Fresh => {}
+                    Verdict::Future => {
+                        self.refusals
+                            .refuse("capture-in-future", name, &"capture time later than now");
+                        return false;
+                    }
+                    Verdict::Stale | Verdict::ClockOff => {
+                        self.refusals
+                            .refuse("capture-stale", name, &"captured too long ago to use");
+                        return false;
                     }
                 }
-                Err(e) => tracing::warn!(key, error = %e, "malformed health message ignored"),
+                if let Err(problem) = self.rules.check_poses(&msg) {
+                    self.refusals.refuse("poses-invalid", name, &problem);
+                    return false;
+                }
+                let frame = CameraFrame {
+                    camera,
+                    capture: self.session_time(msg.capture_ns),
+                    sightings: msg
+                        .poses
+                        .iter()
+                        .map(|p| Sighting {
+                            marker: MarkerPose {
+                                tag: p.tag,
+                                pose: Pose2::new(p.x, p.y, p.theta),
+                                decision_margin: p.decision_margin,
+                                side: p.side,
+                            },
+                            edge: p.edge,
+                        })
+                        .collect(),
+                };
+                self.fusion.push(frame, now);
+                true
             }
-            false
-        } else {
-            false
+            "health" => {
+                let msg: HealthMsg = match serde_json::from_slice(&bytes) {
+                    Ok(m) => m,
+                    Err(e) => {
+                        self.refusals.refuse("malformed", name, &e);
+                        return false;
+                    }
+                };
+                if msg.camera != name {
+                    let detail = format!("published on {key} as camera `{}`", msg.camera);
+                    self.refusals.refuse("camera-key-mismatch", name, &detail);
+                    return false;
+                }
+                self.clocks[camera].observe(received_ns, msg.sent_ns);
+                if self.clock_agrees(camera) {
+                    self.fusion.heard(camera, now);
+                    self.health.update(camera, |h| {
+                        h.frames = msg.frames;
+                        h.dropped = msg.dropped;
+                        h.fps = msg.fps;
+                    });
+                }
+                false
+            }
+            _ => {
+                self.refusals
+                    .refuse("unknown-key", key, &"not a camera key of this lab");
+                false
+            }
         }
+    }
+
+    /// Whether camera `camera`'s clock agrees with the server's within the
+    /// tolerance; a change either way is logged, and a camera whose clock
+    /// does not agree is not heard from (it goes down as if silent).
+    fn clock_agrees(&mut self, camera: usize) -> bool {
+        let offset = self.clocks[camera].offset_ns();
+        let tol = i128::try_from(self.rules.clock_tolerance.as_nanos()).unwrap_or(i128::MAX);
+        let ok = offset.is_some_and(|o| i128::from(o).abs() <= tol);
+        let offset_ms = offset.map(|o| o as f64 / 1e6);
+        self.health.update(camera, |h| h.clock_offset_ms = offset_ms);
+        let name = self.health.name_of(camera);
+        if ok != self.clock_ok[camera] {
+            self.clock_ok[camera] = ok;
+            match ok {
+                true => tracing::info!(camera = %name, offset_ms, "camera clock agrees with the server's again"),
+                false => tracing::warn!(
+                    camera = %name,
+                    offset_ms,
+                    tolerance_ms = self.rules.clock_tolerance.as_secs_f64() * 1e3,
+                    "camera clock disagrees with the server's: its frames are refused and it goes down"
+                ),
+            }
+        }
+        if !ok {
+            self.refusals
+                .refuse("clock-offset", &name, &format!("offset {offset_ms:?} ms"));
+        }
+        ok
+    }
+}
+
+impl Rules {
+    /// Every pose finite and of a configured robot, each robot at most once.
+    fn check_poses(&self, msg: &PosesMsg) -> Result<(), String> {
+        if msg.poses.len() > self.robots.len() {
+            return Err(format!(
+                "{} poses for {} configured robots",
+                msg.poses.len(),
+                self.robots.len()
+            ));
+        }
+        let mut seen = std::collections::HashSet::new();
+        for p in &msg.poses {
+            match self.robots.get(&p.tag) {
+                Some(robot) if *robot == p.robot => {}
+                Some(robot) => return Err(format!("tag {} is robot {robot}, not {}", p.tag, p.robot)),
+                None => return Err(format!("tag {} is no configured robot's", p.tag)),
+            }
+            if !seen.insert(p.tag) {
+                return Err(format!("tag {} twice in one frame", p.tag));
+            }
+            let finite =
+                [p.x, p.y, p.theta, p.side, p.edge].iter().all(|v| v.is_finite()) && p.decision_margin.is_finite();
+            if !finite {
+                return Err(format!("robot {}: a value is not finite", p.robot));
+            }
+        }
+        Ok(())
     }
 }
 

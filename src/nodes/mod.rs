@@ -16,18 +16,30 @@
 //! camera that has published nothing for 500 ms and leaves it out; robots
 //! only it saw then go lost.
 //!
-//! Networking is zenoh in peer mode over TCP only: the server listens on
-//! `network.endpoint`, nodes connect to it (and listen nowhere), and
-//! scouting (multicast and gossip) is off unless `network.multicast_scouting`
-//! turns it on.
+//! Networking is zenoh in peer mode over TLS with client certificates
+//! (mutual TLS, [`crate::keys`]): the server listens on `network.endpoint`,
+//! nodes connect to it (and listen nowhere), and scouting (multicast and
+//! gossip) is off unless `network.multicast_scouting` turns it on. The
+//! server's access control lets a node publish only on its own camera's
+//! keys, and a camera's identity is the key it publishes on: a body naming
+//! another camera is refused. Every message is checked before it is used
+//! (size, the node's clock ([`clock`]), poses of configured robots only);
+//! refusals are counted ([`crate::refusals`]) and logged once. What zenoh
+//! refuses itself (TLS handshakes, access control) is counted from its log
+//! ([`watch`]).
 
+pub mod clock;
 pub mod feed;
 pub mod msg;
 pub mod node;
+pub mod watch;
 
 pub use feed::CameraSummary;
 
+use std::path::Path;
+
 use crate::config::NetworkSettings;
+use crate::keys::{Credentials, Identity};
 
 /// Camera-node errors.
 #[derive(Debug, thiserror::Error)]
@@ -74,6 +86,9 @@ pub enum NodeError {
     /// The calibration could not be read.
     #[error(transparent)]
     Camera(#[from] crate::camera::CameraError),
+    /// The lab's credentials are missing or unsafe.
+    #[error("camera-node credentials: {0}")]
+    Credentials(#[source] crate::keys::KeyError),
 }
 
 impl NodeError {
@@ -85,6 +100,7 @@ impl NodeError {
                 | NodeError::NotRemote { .. }
                 | NodeError::SizeMismatch { .. }
                 | NodeError::Camera(_)
+                | NodeError::Credentials(_)
                 | NodeError::Frames(crate::frames::FrameError::Open { .. })
         )
     }
@@ -99,44 +115,146 @@ pub(crate) fn zerr(what: &'static str) -> impl FnOnce(zenoh::Error) -> NodeError
 }
 
 /// Which end of the link a process is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Role {
-    /// The server: listens on the endpoint.
-    Server,
-    /// A camera node: connects to it.
-    Node,
+    /// The server: listens on the endpoint, and lets each of the lab's
+    /// remote `cameras` publish on its own keys only.
+    Server {
+        /// `lab.name`.
+        lab: String,
+        /// The remote cameras' names.
+        cameras: Vec<String>,
+    },
+    /// The camera node of `camera`: connects to the server.
+    Node {
+        /// Its camera's name.
+        camera: String,
+    },
     /// A server whose cameras are all embedded: no network at all.
     Local,
 }
 
-/// The zenoh configuration of one end: peer mode, TCP, the configured
-/// endpoint, multicast scouting only when asked for.
-pub fn zenoh_config(net: &NetworkSettings, role: Role) -> Result<zenoh::Config, NodeError> {
+/// The largest message zenoh reassembles, bytes (its default is 1 GiB);
+/// the server parses none over [`msg::MAX_MESSAGE`].
+pub const ZENOH_MAX_MESSAGE: usize = 1 << 20;
+
+/// The zenoh configuration of one end: peer mode; TLS with client
+/// certificates (mutual TLS) from `network.keys` on the configured
+/// endpoint; on the server, access control that denies everything but each
+/// node's own camera keys; multicast scouting only when asked for. A local
+/// server opens no socket.
+pub fn zenoh_config(net: &NetworkSettings, role: &Role) -> Result<zenoh::Config, NodeError> {
     let mut c = zenoh::Config::default();
     let endpoint = serde_json::to_string(&[&net.endpoint]).unwrap_or_default();
     let set = |c: &mut zenoh::Config, key: &str, value: &str| c.insert_json5(key, value).map_err(zerr("config"));
+    let text = |s: &Path| serde_json::to_string(&s.to_string_lossy()).unwrap_or_default();
     set(&mut c, "mode", "\"peer\"")?;
-    match role {
-        Role::Server => set(&mut c, "listen/endpoints", &endpoint)?,
-        Role::Node => {
-            set(&mut c, "connect/endpoints", &endpoint)?;
-            set(&mut c, "listen/endpoints", "[]")?;
-        }
+    let multicast = net.multicast_scouting && *role != Role::Local;
+    set(
+        &mut c,
+        "scouting/multicast/enabled",
+        if multicast { "true" } else { "false" },
+    )?;
+    // Without scouting every connection is the configured one: nodes do not
+    // try to reach each other at addresses learnt from the server.
+    set(
+        &mut c,
+        "scouting/gossip/enabled",
+        if multicast { "true" } else { "false" },
+    )?;
+    set(
+        &mut c,
+        "transport/link/rx/max_message_size",
+        &ZENOH_MAX_MESSAGE.to_string(),
+    )?;
+    let identity = match role {
         Role::Local => {
             set(&mut c, "listen/endpoints", "[]")?;
             set(&mut c, "connect/endpoints", "[]")?;
+            return Ok(c);
+        }
+        Role::Server { .. } => {
+            set(&mut c, "listen/endpoints", &endpoint)?;
+            set(&mut c, "connect/endpoints", "[]")?;
+            Identity::Server
+        }
+        Role::Node { camera } => {
+            set(&mut c, "connect/endpoints", &endpoint)?;
+            set(&mut c, "listen/endpoints", "[]")?;
+            Identity::Camera(camera.clone())
+        }
+    };
+    if !net.endpoint.starts_with("tls/") {
+        return Ok(c);
+    }
+    let dir = net
+        .keys
+        .as_deref()
+        .ok_or(NodeError::Credentials(crate::keys::KeyError::Unsafe(
+            "network.keys is not set: camera nodes need the lab's keys (`swarmrig keys`)".into(),
+        )))?;
+    let files = Credentials::of(dir, &identity);
+    files.check().map_err(NodeError::Credentials)?;
+    set(&mut c, "transport/link/protocols", "[\"tls\"]")?;
+    set(&mut c, "transport/link/tls/root_ca_certificate", &text(&files.ca))?;
+    set(&mut c, "transport/link/tls/enable_mtls", "true")?;
+    match role {
+        Role::Server { lab, cameras } => {
+            set(&mut c, "transport/link/tls/listen_certificate", &text(&files.cert))?;
+            set(&mut c, "transport/link/tls/listen_private_key", &text(&files.key))?;
+            set(&mut c, "access_control", &access_control(lab, cameras).to_string())?;
+        }
+        _ => {
+            set(&mut c, "transport/link/tls/connect_certificate", &text(&files.cert))?;
+            set(&mut c, "transport/link/tls/connect_private_key", &text(&files.key))?;
+            set(&mut c, "transport/link/tls/verify_name_on_connect", "true")?;
         }
     }
-    let multicast = if net.multicast_scouting && role != Role::Local {
-        "true"
-    } else {
-        "false"
-    };
-    set(&mut c, "scouting/multicast/enabled", multicast)?;
-    // Without scouting every connection is the configured one: nodes do not
-    // try to reach each other at addresses learnt from the server.
-    set(&mut c, "scouting/gossip/enabled", multicast)?;
     Ok(c)
+}
+
+/// The server's access control: everything denied, but for each remote
+/// camera's node (its certificate's common name, over TLS) publishing its
+/// own camera's poses and health, and learning of the server's subscriber
+/// on them.
+pub fn access_control(lab: &str, cameras: &[String]) -> serde_json::Value {
+    let mut rules = Vec::new();
+    let mut subjects = Vec::new();
+    let mut policies = Vec::new();
+    for name in cameras {
+        let key = format!("swarmrig/{lab}/camera/{name}");
+        rules.push(serde_json::json!({
+            "id": format!("publish-{name}"),
+            "messages": ["put"],
+            "flows": ["ingress"],
+            "permission": "allow",
+            "key_exprs": [format!("{key}/poses"), format!("{key}/health")],
+        }));
+        rules.push(serde_json::json!({
+            "id": format!("subscribed-{name}"),
+            "messages": ["declare_subscriber"],
+            "flows": ["egress"],
+            "permission": "allow",
+            "key_exprs": [format!("{key}/**"), format!("swarmrig/{lab}/camera/*/*")],
+        }));
+        subjects.push(serde_json::json!({
+            "id": format!("node-{name}"),
+            "cert_common_names": [Identity::Camera(name.clone()).common_name()],
+            "link_protocols": ["tls"],
+        }));
+        policies.push(serde_json::json!({
+            "id": format!("camera-{name}"),
+            "rules": [format!("publish-{name}"), format!("subscribed-{name}")],
+            "subjects": [format!("node-{name}")],
+        }));
+    }
+    serde_json::json!({
+        "enabled": true,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    })
 }
 
 /// A multi-camera session's source, for people: `cameras left (embedded),

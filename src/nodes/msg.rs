@@ -1,5 +1,10 @@
 //! The messages camera nodes publish (JSON). Their JSON schemas are in
-//! `docs/camera-nodes.md`.
+//! `docs/camera-nodes.md`. The server refuses a message larger than
+//! [`MAX_MESSAGE`] before parsing it.
+
+/// The largest message the server parses, bytes: a poses message of a
+/// hundred robots is about 20 kB.
+pub const MAX_MESSAGE: usize = 64 * 1024;
 
 use serde::{Deserialize, Serialize};
 
@@ -12,6 +17,9 @@ pub struct PosesMsg {
     pub frame: u64,
     /// Capture time, nanoseconds since the UNIX epoch (the lab's clock).
     pub capture_ns: u64,
+    /// The node's clock when it sent the message, UNIX ns (the server
+    /// estimates the node's clock offset from it: [`super::clock`]).
+    pub sent_ns: u64,
     /// The markers of configured robots seen in this frame.
     pub poses: Vec<PoseMsg>,
 }
@@ -51,4 +59,6 @@ pub struct HealthMsg {
     pub fps: f64,
     /// Capture time of the last frame published, if any.
     pub last_capture_ns: Option<u64>,
+    /// The node's clock when it sent the message, UNIX ns.
+    pub sent_ns: u64,
 }

@@ -132,6 +132,7 @@ impl CameraNode {
                 dropped: report.dropped,
                 fps: recent.len() as f64,
                 last_capture_ns: last,
+                sent_ns: unix_ns_now(),
             };
             if let Err(e) = health.put(serde_json::to_vec(&msg).unwrap_or_default()).wait() {
                 tracing::warn!(error = %e, "health not published");
@@ -166,6 +167,7 @@ impl CameraNode {
                 camera: name.to_string(),
                 frame: frame.index,
                 capture_ns,
+                sent_ns: unix_ns_now(),
                 poses: out
                     .markers
                     .iter()
@@ -218,7 +220,10 @@ pub fn run(settings: &Settings, name: &str, opts: &NodeOptions) -> Result<NodeRe
         return Err(NodeError::NotRemote { name: name.to_string() });
     }
     let node = CameraNode::open(settings, name)?;
-    let session = zenoh::open(zenoh_config(&settings.network, Role::Node)?)
+    let role = Role::Node {
+        camera: name.to_string(),
+    };
+    let session = zenoh::open(zenoh_config(&settings.network, &role)?)
         .wait()
         .map_err(zerr("open session"))?;
     tracing::info!(endpoint = %settings.network.endpoint, "camera node connected");

@@ -41,49 +41,136 @@ pub struct Recorded {
     pub complete: bool,
 }
 
-/// Read a recording.
+/// The longest record read, bytes: a camera frame is well below it, and a
+/// corrupt length field cannot make the reader allocate gigabytes.
+pub const MAX_RECORD: usize = 64 << 20;
+
+/// The latest time a recording may hold, seconds (about 115 days).
+pub const MAX_TIME_S: f64 = 1e7;
+
+/// Read a recording as a stream (the file is never held whole: camera
+/// frames are skipped as they pass). Times must be finite, within
+/// [0, [`MAX_TIME_S`]] and never go backwards on a channel; a file cut short
+/// (a killed session) is read up to its last complete message.
 pub fn read(path: &Path) -> Result<Recorded, RecordError> {
+    use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    use std::io::Read;
     let bad = |message: String| RecordError::Mcap {
         path: path.to_path_buf(),
         message,
     };
-    let bytes = std::fs::read(path).map_err(|source| RecordError::Read {
+    let io = |source| RecordError::Read {
         path: path.to_path_buf(),
         source,
-    })?;
-    let stream = mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
-        .map_err(|e| bad(format!("not an MCAP file ({e})")))?;
-    let mut out = Recorded {
-        complete: true,
-        ..Default::default()
     };
-    for (n, m) in stream.enumerate() {
-        let m = match m {
-            Ok(m) => m,
+    let mut file = std::fs::File::open(path).map_err(io)?;
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_end_magic(true)
+            .with_record_length_limit(MAX_RECORD),
+    );
+    let mut topics: std::collections::HashMap<u16, String> = Default::default();
+    let mut out = Recorded::default();
+    let mut messages = 0usize;
+    let mut clock = Clock::default();
+    loop {
+        let event = match reader.next_event() {
+            None => {
+                out.complete = true;
+                break;
+            }
+            Some(Err(e)) if messages == 0 && topics.is_empty() => {
+                return Err(bad(format!("not an MCAP file ({e})")));
+            }
+            Some(Err(e)) => {
+                tracing::warn!(file = %path.display(), message = messages, error = %e, "recording ends abruptly; read up to here");
+                break;
+            }
+            Some(Ok(event)) => event,
+        };
+        let (opcode, data) = match event {
+            LinearReadEvent::ReadRequest(need) => {
+                let buf = reader.insert(need);
+                let n = file.read(buf).map_err(io)?;
+                reader.notify_read(n);
+                continue;
+            }
+            LinearReadEvent::Record { opcode, data } => (opcode, data),
+        };
+        let record = match mcap::parse_record(opcode, data) {
+            Ok(r) => r,
             Err(e) => {
-                tracing::warn!(file = %path.display(), message = n, error = %e, "recording ends abruptly; read up to here");
-                out.complete = false;
+                tracing::warn!(file = %path.display(), message = messages, error = %e, "corrupt record; read up to here");
                 break;
             }
         };
-        let json = |e: serde_json::Error| bad(format!("message {n} on {}: {e}", m.channel.topic));
-        match m.channel.topic.as_str() {
+        let (channel, body) = match record {
+            mcap::records::Record::Channel(c) => {
+                topics.insert(c.id, c.topic);
+                continue;
+            }
+            mcap::records::Record::Message { header, data } => (header.channel_id, data),
+            _ => continue,
+        };
+        let n = messages;
+        messages += 1;
+        let Some(topic) = topics.get(&channel) else {
+            return Err(bad(format!(
+                "message {n} is on channel {channel}, which was never declared"
+            )));
+        };
+        let json = |e: serde_json::Error| bad(format!("message {n} on {topic}: {e}"));
+        match topic.as_str() {
             "/config" => {
-                let c: ConfigMsg = serde_json::from_slice(&m.data).map_err(json)?;
+                let c: ConfigMsg = serde_json::from_slice(&body).map_err(json)?;
                 out.config = Some((PathBuf::from(c.path), c.toml));
             }
             "/tracks" => {
-                let f: TracksMsg = serde_json::from_slice(&m.data).map_err(json)?;
-                out.frames.push((Duration::from_secs_f64(f.t.max(0.0)), f.tracks));
+                let f: TracksMsg = serde_json::from_slice(&body).map_err(json)?;
+                let t = clock
+                    .tracks
+                    .advance(f.t)
+                    .map_err(|m| bad(format!("message {n} on {topic}: {m}")))?;
+                out.frames.push((t, f.tracks));
             }
             "/commands" => {
-                let c: CommandsIn = serde_json::from_slice(&m.data).map_err(json)?;
-                out.commands.push((Duration::from_secs_f64(c.t.max(0.0)), c.commands));
+                let c: CommandsIn = serde_json::from_slice(&body).map_err(json)?;
+                let t = clock
+                    .commands
+                    .advance(c.t)
+                    .map_err(|m| bad(format!("message {n} on {topic}: {m}")))?;
+                out.commands.push((t, c.commands));
             }
             _ => {}
         }
     }
     Ok(out)
+}
+
+/// The last time seen on each channel whose times must not go back.
+#[derive(Default)]
+struct Clock {
+    tracks: Monotonic,
+    commands: Monotonic,
+}
+
+#[derive(Default)]
+struct Monotonic(Option<f64>);
+
+impl Monotonic {
+    /// Accept `t` (seconds) if it is a sane time no earlier than the last.
+    fn advance(&mut self, t: f64) -> Result<Duration, String> {
+        if !(t.is_finite() && (0.0..=MAX_TIME_S).contains(&t)) {
+            return Err(format!("time {t} s is not in [0, {MAX_TIME_S}] s"));
+        }
+        if let Some(prev) = self.0.filter(|&p| t < p) {
+            return Err(format!(
+                "time {t} s is before the previous message's {prev} s: a recording's times never go backwards"
+            ));
+        }
+        self.0 = Some(t);
+        Ok(Duration::from_secs_f64(t))
+    }
 }
 
 /// Recorded tracks as the tracker's, in the order of `robots` (names); an
@@ -97,17 +184,23 @@ pub fn tracks_for(recorded: &[TrackMsg], robots: &[String]) -> Result<Vec<Track>
                 .iter()
                 .find(|r| &r.robot == name)
                 .ok_or_else(|| format!("robot {name} is not in the recording"))?;
+            // A pose that is not finite is no pose: the robot is lost.
             let pose = match (r.x, r.y, r.theta) {
-                (Some(x), Some(y), Some(th)) => Some(Pose2::new(x, y, th)),
+                (Some(x), Some(y), Some(th)) if x.is_finite() && y.is_finite() && th.is_finite() => {
+                    Some(Pose2::new(x, y, th))
+                }
                 _ => None,
             };
             Ok(Track {
                 robot: i,
                 pose,
-                seen: r.seen,
+                seen: r.seen && pose.is_some(),
                 age: None,
-                lost: r.lost,
-                velocity: Vec2::new(r.vx, r.vy),
+                lost: r.lost || pose.is_none(),
+                velocity: match (r.vx.is_finite(), r.vy.is_finite()) {
+                    (true, true) => Vec2::new(r.vx, r.vy),
+                    _ => Vec2::zeros(),
+                },
             })
         })
         .collect()

@@ -106,6 +106,9 @@ pub fn report(rec: &Recorded, roster: &Roster) -> Report {
             r.frames_seen += usize::from(tr.seen);
             r.frames_lost += usize::from(tr.lost);
             let (Some(x), Some(y)) = (tr.x, tr.y) else { continue };
+            if !(x.is_finite() && y.is_finite()) {
+                continue;
+            }
             let p = Vec2::new(x, y);
             if let Some(prev) = last.insert(tr.robot.clone(), p) {
                 r.distance_m += (p - prev).norm();
@@ -152,7 +155,7 @@ pub fn report(rec: &Recorded, roster: &Roster) -> Report {
         frames: rec.frames.len(),
         ticks: rec.commands.len(),
         duration_s: match (first, end) {
-            (Some(a), Some(b)) => (b - a).as_secs_f64(),
+            (Some(a), Some(b)) => b.saturating_sub(a).as_secs_f64(),
             _ => 0.0,
         },
         complete: rec.complete,

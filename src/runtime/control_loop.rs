@@ -130,6 +130,16 @@ impl ControlLoop {
     /// Decide every robot's command at tick time `t`, given the latest tracks
     /// and the capture time of the newest frame.
     pub fn tick(&mut self, t: Duration, tracks: &[Track], last_frame: Option<Duration>) -> TickOutput {
+        // A track whose pose is not finite (a corrupt recording, a broken
+        // calibration) is lost: it must reach neither the controller nor
+        // the separation check as a position.
+        let sane: Vec<Track>;
+        let tracks = if tracks.iter().all(finite) {
+            tracks
+        } else {
+            sane = tracks.iter().cloned().map(sanitised).collect();
+            &sane
+        };
         // The controller and drive integrate over the time since the last
         // tick (ticks follow frames, so it varies), within [½, 2] periods.
         let dt = match self.last_tick {
@@ -233,6 +243,27 @@ impl ControlLoop {
             .collect();
         TickOutput { t, commands }
     }
+}
+
+/// Whether a track's pose and velocity are finite numbers.
+fn finite(t: &Track) -> bool {
+    let pose = t
+        .pose
+        .is_none_or(|p| p.x.is_finite() && p.y.is_finite() && p.theta.is_finite());
+    pose && t.velocity.iter().all(|v| v.is_finite())
+}
+
+/// The track with a non-finite pose dropped (lost) and a non-finite velocity zeroed.
+fn sanitised(mut t: Track) -> Track {
+    if !t.velocity.iter().all(|v| v.is_finite()) {
+        t.velocity = Vec2::zeros();
+    }
+    if !finite(&t) {
+        t.pose = None;
+        t.lost = true;
+        t.seen = false;
+    }
+    t
 }
 
 /// Where a robot goes for an offset from its team goal, kept inside the arena.

@@ -231,9 +231,10 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
 pub(super) fn start_remote(
     settings: &Settings,
     start_ns: u64,
+    refusals: crate::refusals::Refusals,
 ) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
     use crate::nodes::feed::{Fused, FusedCameras};
-    let mut cameras = FusedCameras::open(settings, start_ns)?;
+    let mut cameras = FusedCameras::open(settings, start_ns, refusals)?;
     let health = cameras.health();
     let epoch = tokio::time::Instant::from_std(crate::nodes::instant_at(start_ns));
     let desc = crate::nodes::describe(settings);

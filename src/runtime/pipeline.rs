@@ -63,6 +63,9 @@ pub struct SessionOptions {
     /// With camera nodes: the session's time zero on the lab clock (UNIX
     /// ns); default now.
     pub start_ns: Option<u64>,
+    /// Where input refused at the edges (camera nodes, live view) is
+    /// counted; the summary reports it.
+    pub refusals: crate::refusals::Refusals,
 }
 
 /// A multi-camera session's time zero when none is given: now, plus a lead
@@ -138,6 +141,7 @@ impl Default for SessionOptions {
             recorder: None,
             log: None,
             start_ns: None,
+            refusals: Default::default(),
         }
     }
 }
@@ -234,7 +238,11 @@ pub async fn run_session(
     let dropped = Arc::new(AtomicU64::new(0));
     let (started, mut rx) = match &opts.log {
         Some(log) => start_log(&log.desc, log.frames.clone(), opts.speed)?,
-        None if !settings.cameras.is_empty() => start_remote(settings, opts.start_ns.unwrap_or_else(default_start))?,
+        None if !settings.cameras.is_empty() => start_remote(
+            settings,
+            opts.start_ns.unwrap_or_else(default_start),
+            opts.refusals.clone(),
+        )?,
         None => start_vision(
             settings,
             opts.speed,
@@ -291,13 +299,43 @@ pub async fn run_session(
         cameras: started.cameras.clone(),
     };
     view.publish(&control, &books, Duration::ZERO, &tracks, links, holds);
+    // In real time a frame waits here until its capture time has come (the
+    // control clock never runs ahead of the footage), while ticks, the
+    // operator and shutdown go on. Footage is read ahead (the channel holds
+    // a few frames); camera nodes' frames arrive after their capture, so one
+    // of theirs from further ahead than a period is refused (the camera feed
+    // refuses such frames already: this is the second wall).
+    let future_limit = started.cameras.is_some().then_some(period + TICK_SLACK);
+    let mut waiting: Option<(Box<crate::vision::VisionOutput>, Duration, tokio::time::Instant)> = None;
     loop {
         let overdue = match opts.speed {
             Speed::Realtime(k) => wall_start + (next_tick + period).div_f64(k),
             Speed::Max => tokio::time::Instant::now() + Duration::from_secs(3600),
         };
+        let frame_due = waiting.as_ref().map(|w| w.2);
         let msg = tokio::select! {
-            m = rx.recv() => m,
+            m = rx.recv(), if waiting.is_none() => match (m, opts.speed) {
+                (Some(VisionMsg::Frame(out, vision_time)), Speed::Realtime(k)) => {
+                    let due = wall_start + out.t.div_f64(k);
+                    if future_limit.is_some_and(|limit| due > tokio::time::Instant::now() + limit) {
+                        books.summary.frames_future += 1;
+                        if books.summary.frames_future == 1 {
+                            tracing::warn!(
+                                capture_s = out.t.as_secs_f64(),
+                                ahead_s = (due - tokio::time::Instant::now()).as_secs_f64(),
+                                "frame from the future refused (its capture time has not come yet); more are counted"
+                            );
+                        }
+                    } else {
+                        waiting = Some((out, vision_time, due));
+                    }
+                    continue;
+                }
+                (m, _) => m,
+            },
+            _ = tokio::time::sleep_until(frame_due.unwrap_or(overdue)), if frame_due.is_some() => {
+                waiting.take().map(|(out, vision_time, _)| VisionMsg::Frame(out, vision_time))
+            }
             _ = tokio::time::sleep_until(overdue) => {
                 tick_and_send(&mut control, links, &mut books, next_tick, &tracks, last_frame).await;
                 view.publish(&control, &books, next_tick, &tracks, links, holds);
@@ -332,13 +370,6 @@ pub async fn run_session(
         };
         match msg {
             Some(VisionMsg::Frame(out, vision_time)) => {
-                if let Speed::Realtime(k) = opts.speed {
-                    let due = wall_start + out.t.div_f64(k);
-                    tokio::select! {
-                        _ = tokio::time::sleep_until(due) => {}
-                        _ = shutdown.recv() => { ended_by = StopReason::Shutdown; break; }
-                    }
-                }
                 // A gap in the footage: the ticks it skipped, on the old tracks.
                 while next_tick + period + TICK_SLACK <= out.t {
                     tick_and_send(&mut control, links, &mut books, next_tick, &tracks, last_frame).await;
@@ -424,6 +455,7 @@ pub async fn run_session(
     if let Some(cameras) = &started.cameras {
         summary.cameras = cameras.snapshot();
     }
+    summary.refused = opts.refusals.counts();
     for (i, link) in links.iter().enumerate() {
         if let (Some(status), Some(robot)) = (link.status(), settings.robots.get(i)) {
             if let Some(r) = summary.robots.get_mut(&robot.name) {

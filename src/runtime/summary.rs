@@ -74,6 +74,9 @@ pub struct Summary {
     pub frames_dropped: u64,
     /// Frames skipped because they could not be decoded.
     pub frames_corrupt: u64,
+    /// Frames refused because their capture time was in the future (beyond
+    /// one control period): the control loop does not wait for them.
+    pub frames_future: u64,
     /// Control ticks.
     pub ticks: u64,
     /// Session length in control time, seconds.
@@ -87,6 +90,10 @@ pub struct Summary {
     pub latency: Latency,
     /// How the session ended (`end-of-input`, `shutdown`, `fatal`).
     pub ended_by: String,
+    /// Input refused at the server's edges (camera-node messages, live-view
+    /// requests), by reason ([`crate::refusals`]).
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub refused: BTreeMap<String, u64>,
     /// With several cameras (`[[cameras]]`): each camera's health.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub cameras: Vec<crate::nodes::CameraSummary>,
@@ -108,6 +115,17 @@ impl fmt::Display for Summary {
             "  latency frame→command (decode excluded): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms ({} samples)",
             self.latency.p50_ms, self.latency.p99_ms, self.latency.max_ms, self.latency.count
         )?;
+        if self.frames_future > 0 {
+            writeln!(
+                f,
+                "  frames refused as from the future: {} (a camera clock ahead of the server's)",
+                self.frames_future
+            )?;
+        }
+        if !self.refused.is_empty() {
+            let parts: Vec<_> = self.refused.iter().map(|(k, v)| format!("{k} {v}")).collect();
+            writeln!(f, "  input refused: {}", parts.join(", "))?;
+        }
         if self.safety_stops.is_empty() {
             writeln!(f, "  safety stops: none")?;
         } else {

@@ -17,21 +17,29 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
-use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
-use axum::extract::State;
-use axum::http::{header, StatusCode};
+use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
+use axum::extract::{ConnectInfo, Request, State};
+use axum::http::{header, HeaderValue, StatusCode};
+use axum::middleware::{self, Next};
 use axum::response::{Html, IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
 use serde::{Deserialize, Serialize};
 use tokio::sync::{oneshot, watch};
 
+use super::guard::Guard;
 use super::state::{History, HistoryEntry, Scene, Snapshot};
 use crate::operator::{Controls, Operator};
+use crate::refusals::Refusals;
 
 const INDEX_HTML: &str = include_str!("assets/index.html");
 const APP_JS: &str = include_str!("assets/app.js");
 const STYLE_CSS: &str = include_str!("assets/style.css");
+
+/// The page runs only its own script and style, connects only back to the
+/// view, and may not be framed.
+const CSP: &str = "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' data:; \
+                   connect-src 'self'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'";
 
 /// Why the live view could not start.
 #[derive(Debug, thiserror::Error)]
@@ -42,6 +50,23 @@ pub struct BindError {
     /// The socket error.
     #[source]
     pub source: std::io::Error,
+}
+
+/// How one live view is served.
+#[derive(Debug, Clone)]
+pub struct ServeOptions {
+    /// Address and port to listen on (port 0: any free port).
+    pub addr: SocketAddr,
+    /// State messages per second to each page.
+    pub rate_hz: f64,
+    /// The token `/ws` and `/api/*` require, if any.
+    pub token: Option<String>,
+    /// Further host names the `Host` header may carry.
+    pub allowed_hosts: Vec<String>,
+    /// WebSocket connections at once.
+    pub max_connections: usize,
+    /// Where refused requests are counted.
+    pub refusals: Refusals,
 }
 
 /// One control message from the page (or `POST /api/control`).
@@ -80,28 +105,32 @@ enum Outgoing<'a> {
 #[derive(Clone)]
 struct AppState {
     scene: Arc<Scene>,
+    /// The state, serialised once per view period for every page.
+    encoded: watch::Receiver<Utf8Bytes>,
     snapshots: watch::Receiver<Arc<Snapshot>>,
     controls: Controls,
-    period: Duration,
     history: Arc<std::sync::Mutex<History>>,
+    guard: Guard,
 }
 
 /// Spacing and span of the history a page gets when it connects, seconds.
 const HISTORY_SPACING_S: f64 = 0.1;
 const HISTORY_SPAN_S: f64 = 180.0;
 
-/// A running live view.
+/// A running live view: its own thread and runtime, so that serving pages
+/// never takes time from the control task.
 pub struct ViewServer {
     /// Where it listens (the actual port when port 0 was asked for).
     pub addr: SocketAddr,
+    url: String,
     stop: Option<oneshot::Sender<()>>,
-    task: tokio::task::JoinHandle<()>,
+    thread: Option<std::thread::JoinHandle<()>>,
 }
 
 impl ViewServer {
-    /// The page's address.
+    /// The page's address (with its token, when it needs one).
     pub fn url(&self) -> String {
-        format!("http://{}/", self.addr)
+        self.url.clone()
     }
 
     /// Stop serving: open pages get the last state and a close, within a second.
@@ -109,52 +138,136 @@ impl ViewServer {
         if let Some(stop) = self.stop.take() {
             let _ = stop.send(());
         }
-        if tokio::time::timeout(Duration::from_secs(1), &mut self.task)
-            .await
-            .is_err()
-        {
-            self.task.abort();
+        let Some(thread) = self.thread.take() else { return };
+        let deadline = std::time::Instant::now() + Duration::from_secs(1);
+        while !thread.is_finished() && std::time::Instant::now() < deadline {
+            tokio::task::yield_now().await;
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        if thread.is_finished() {
+            let _ = thread.join();
+        } else {
+            tracing::warn!("live view still closing pages at exit");
         }
     }
 }
 
-/// Bind `addr` and serve the live view of `scene`, streaming `snapshots`,
-/// with `controls` behind the page's buttons.
+/// Bind `opts.addr` and serve the live view of `scene`, streaming
+/// `snapshots`, with `controls` behind the page's buttons, on a thread of
+/// its own.
 pub async fn serve(
-    addr: SocketAddr,
+    opts: ServeOptions,
     scene: Scene,
     snapshots: watch::Receiver<Arc<Snapshot>>,
     controls: Controls,
 ) -> Result<ViewServer, BindError> {
-    let listener = tokio::net::TcpListener::bind(addr)
-        .await
-        .map_err(|source| BindError { addr, source })?;
-    let local = listener.local_addr().map_err(|source| BindError { addr, source })?;
-    let period = Duration::from_secs_f64(1.0 / scene.rate_hz);
-    let history = Arc::new(std::sync::Mutex::new(History::new(HISTORY_SPACING_S, HISTORY_SPAN_S)));
-    tokio::spawn(keep_history(snapshots.clone(), history.clone()));
-    let app = router(AppState {
-        scene: Arc::new(scene),
-        snapshots,
-        controls,
-        period,
-        history,
-    });
+    let addr = opts.addr;
+    let bind_err = |source| BindError { addr, source };
+    let listener = std::net::TcpListener::bind(addr).map_err(bind_err)?;
+    listener.set_nonblocking(true).map_err(bind_err)?;
+    let local = listener.local_addr().map_err(bind_err)?;
+    let guard = Guard::new(
+        local,
+        opts.token.clone(),
+        &opts.allowed_hosts,
+        opts.max_connections,
+        opts.refusals.clone(),
+    );
+    let url = guard.page_url(local);
+    let period = Duration::from_secs_f64(1.0 / opts.rate_hz);
     let (stop_tx, stop_rx) = oneshot::channel::<()>();
-    let task = tokio::spawn(async move {
-        let server = axum::serve(listener, app).with_graceful_shutdown(async {
-            let _ = stop_rx.await;
-        });
-        if let Err(e) = server.await {
-            tracing::error!(error = %e, "live view server failed");
-        }
-    });
-    tracing::info!(addr = %local, "live view serving");
+    let thread = std::thread::Builder::new()
+        .name("live-view".into())
+        .spawn(move || {
+            let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+                Ok(rt) => rt,
+                Err(e) => {
+                    tracing::error!(error = %e, "live view: no runtime");
+                    return;
+                }
+            };
+            rt.block_on(run(listener, scene, snapshots, controls, guard, period, stop_rx));
+        })
+        .map_err(bind_err)?;
+    tracing::info!(addr = %local, token = opts.token.is_some(), "live view serving");
     Ok(ViewServer {
         addr: local,
+        url,
         stop: Some(stop_tx),
-        task,
+        thread: Some(thread),
     })
+}
+
+/// The view's runtime: the encoder, the history and the HTTP server.
+async fn run(
+    listener: std::net::TcpListener,
+    scene: Scene,
+    snapshots: watch::Receiver<Arc<Snapshot>>,
+    controls: Controls,
+    guard: Guard,
+    period: Duration,
+    stop: oneshot::Receiver<()>,
+) {
+    let listener = match tokio::net::TcpListener::from_std(listener) {
+        Ok(l) => l,
+        Err(e) => {
+            tracing::error!(error = %e, "live view: cannot listen");
+            return;
+        }
+    };
+    let history = Arc::new(std::sync::Mutex::new(History::new(HISTORY_SPACING_S, HISTORY_SPAN_S)));
+    tokio::spawn(keep_history(snapshots.clone(), history.clone()));
+    let (encoded_tx, encoded) = watch::channel(encode(&Outgoing::State(&snapshots.borrow().clone())));
+    tokio::spawn(encode_states(snapshots.clone(), encoded_tx, period));
+    let state = AppState {
+        scene: Arc::new(scene),
+        encoded,
+        snapshots,
+        controls,
+        history,
+        guard,
+    };
+    let app = router(state).into_make_service_with_connect_info::<SocketAddr>();
+    let server = axum::serve(listener, app).with_graceful_shutdown(async {
+        let _ = stop.await;
+    });
+    if let Err(e) = server.await {
+        tracing::error!(error = %e, "live view server failed");
+    }
+}
+
+/// Serialise the state once per period for every page; ends (closing the
+/// pages' streams) after the session's last state.
+async fn encode_states(
+    mut snapshots: watch::Receiver<Arc<Snapshot>>,
+    encoded: watch::Sender<Utf8Bytes>,
+    period: Duration,
+) {
+    let mut every = tokio::time::interval(period);
+    every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut dirty = true;
+    loop {
+        tokio::select! {
+            _ = every.tick() => {
+                // Unchanged state is sent again (the page shows the rate), not re-serialised.
+                if dirty {
+                    let s = snapshots.borrow_and_update().clone();
+                    encoded.send_replace(encode(&Outgoing::State(&s)));
+                    dirty = false;
+                } else {
+                    encoded.send_modify(|_| {});
+                }
+            }
+            closed = snapshots.changed() => match closed {
+                Ok(()) => dirty = true,
+                Err(_) => {
+                    let s = snapshots.borrow().clone();
+                    encoded.send_replace(encode(&Outgoing::State(&s)));
+                    return;
+                }
+            },
+        }
+    }
 }
 
 /// Sample the snapshots into the history until the session ends.
@@ -182,7 +295,28 @@ fn router(state: AppState) -> Router {
         .route("/api/state", get(current))
         .route("/api/control", post(control))
         .route("/ws", get(ws))
+        .layer(middleware::from_fn_with_state(state.clone(), guarded))
         .with_state(state)
+}
+
+/// Every request: the guard's checks first, the security headers on every answer.
+async fn guarded(
+    State(s): State<AppState>,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    request: Request,
+    next: Next,
+) -> Response {
+    let mut response = match s.guard.check(peer, request.uri(), request.headers()) {
+        Ok(()) => next.run(request).await,
+        Err(refused) => (refused.status, format!("refused: {}\n", refused.reason)).into_response(),
+    };
+    let h = response.headers_mut();
+    h.insert(header::CONTENT_SECURITY_POLICY, HeaderValue::from_static(CSP));
+    h.insert(header::X_CONTENT_TYPE_OPTIONS, HeaderValue::from_static("nosniff"));
+    h.insert(header::X_FRAME_OPTIONS, HeaderValue::from_static("DENY"));
+    // The page's URL may carry the token: never send it elsewhere.
+    h.insert(header::REFERRER_POLICY, HeaderValue::from_static("no-referrer"));
+    response
 }
 
 fn asset(kind: &'static str, body: &'static str) -> Response {
@@ -220,43 +354,61 @@ pub fn apply(controls: &Controls, msg: ControlMsg, from: &str) -> Result<(), Str
     Ok(())
 }
 
-async fn ws(upgrade: WebSocketUpgrade, State(s): State<AppState>) -> Response {
-    upgrade.on_upgrade(move |socket| stream(socket, s))
+async fn ws(
+    upgrade: WebSocketUpgrade,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    State(s): State<AppState>,
+) -> Response {
+    let permit = match s.guard.connection(peer) {
+        Ok(p) => p,
+        Err(refused) => return (refused.status, "refused: too many live-view connections\n").into_response(),
+    };
+    upgrade
+        .max_message_size(MAX_CONTROL_MESSAGE)
+        .on_upgrade(move |socket| async move {
+            stream(socket, s).await;
+            drop(permit);
+        })
 }
 
-fn text(msg: &Outgoing<'_>) -> Message {
-    Message::Text(serde_json::to_string(msg).unwrap_or_default().into())
+/// The largest message a page may send (a control message is ~60 bytes).
+const MAX_CONTROL_MESSAGE: usize = 4096;
+
+fn encode(msg: &Outgoing<'_>) -> Utf8Bytes {
+    serde_json::to_string(msg).unwrap_or_default().into()
 }
 
 /// One page's connection: the scene, then the state at the view's rate,
 /// while control messages come the other way. Ends when the page goes or
 /// the session does (after sending its last state).
 async fn stream(mut socket: WebSocket, mut s: AppState) {
-    if socket.send(text(&Outgoing::Scene(&s.scene))).await.is_err() {
+    if socket
+        .send(Message::Text(encode(&Outgoing::Scene(&s.scene))))
+        .await
+        .is_err()
+    {
         return;
     }
     let entries = match s.history.lock() {
         Ok(h) => h.entries().cloned().collect(),
         Err(_) => Vec::new(),
     };
-    if socket.send(text(&Outgoing::History { entries })).await.is_err() {
+    if socket
+        .send(Message::Text(encode(&Outgoing::History { entries })))
+        .await
+        .is_err()
+    {
         return;
     }
-    let mut every = tokio::time::interval(s.period);
-    every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     loop {
         tokio::select! {
-            _ = every.tick() => {
-                let snapshot = s.snapshots.borrow().clone();
-                if socket.send(text(&Outgoing::State(&snapshot))).await.is_err() {
+            changed = s.encoded.changed() => {
+                let state = s.encoded.borrow_and_update().clone();
+                if socket.send(Message::Text(state)).await.is_err() {
                     return;
                 }
-            }
-            closed = s.snapshots.changed() => {
-                if closed.is_err() {
-                    // The session is over: its last state, then goodbye.
-                    let snapshot = s.snapshots.borrow().clone();
-                    let _ = socket.send(text(&Outgoing::State(&snapshot))).await;
+                if changed.is_err() {
+                    // The session is over: that was its last state.
                     let _ = socket.send(Message::Close(None)).await;
                     return;
                 }
@@ -272,7 +424,7 @@ async fn stream(mut socket: WebSocket, mut s: AppState) {
                 };
                 if let Some(message) = reply {
                     tracing::warn!(error = %message, "live view control refused");
-                    if socket.send(text(&Outgoing::Error { message })).await.is_err() {
+                    if socket.send(Message::Text(encode(&Outgoing::Error { message }))).await.is_err() {
                         return;
                     }
                 }

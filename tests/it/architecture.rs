@@ -17,7 +17,8 @@ use crate::common;
 
 /// Stages: they take their own settings types and know nothing above them.
 const STAGES: &[&str] = &[
-    "checks", "geometry", "frames", "camera", "vision", "control", "drive", "link", "sim", "fixture", "record",
+    "checks", "geometry", "keys", "refusals", "frames", "camera", "vision", "control", "drive", "link", "sim",
+    "fixture", "record",
 ];
 /// The layers that compose the stages.
 const COMPOSERS: &[&str] = &["config", "runtime", "cli", "view", "operator", "nodes", "rig"];

@@ -1,6 +1,7 @@
 //! Camera nodes over zenoh, end to end: the two-camera scene is rendered,
 //! two `swarmrig camera-node` processes replay one view each and publish
-//! over explicit `tcp/127.0.0.1:<port>` endpoints (multicast scouting off),
+//! over explicit `tls/127.0.0.1:<port>` endpoints (mutual TLS with keys
+//! made by `swarmrig keys`, multicast scouting off),
 //! and `swarmrig run` fuses them and drives the twelve robots (dry-run).
 //! Checked against the renderer's ground truth, from the session's
 //! recording: the fused tracks meet the single-camera accuracy targets
@@ -48,9 +49,16 @@ fn setup(dir: &Path, remote: bool) -> PathBuf {
             d.join("camera.toml").display()
         ));
     }
-    config.push_str(&format!("\n[network]\nendpoint = \"tcp/127.0.0.1:{port}\"\n"));
+    config.push_str(&format!(
+        "\n[network]\nendpoint = \"tls/127.0.0.1:{port}\"\nkeys = \"{}\"\n",
+        dir.join("keys").display()
+    ));
     let path = dir.join("lab.toml");
     std::fs::write(&path, config).unwrap();
+    if remote {
+        let out = bin().args(["keys", "--config"]).arg(&path).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    }
     path
 }
 

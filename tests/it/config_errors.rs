@@ -232,7 +232,7 @@ fn a_missing_serial_device_is_exit_2_naming_the_robot() {
 fn cameras_and_the_network_are_checked_and_listed() {
     let cameras = "\n[[cameras]]\nname = \"left\"\nsource = \"/dev/video0\"\ncalibration = \"left.toml\"\n\
                    \n[[cameras]]\nname = \"right\"\nsource = \"/dev/video1\"\ncalibration = \"right.toml\"\nremote = true\n\
-                   \n[network]\nendpoint = \"tcp/127.0.0.1:7447\"\n";
+                   \n[network]\nendpoint = \"tls/127.0.0.1:7447\"\nkeys = \"keys\"\n";
     let dir = tempfile::tempdir().unwrap();
     let p = write(dir.path(), "lab.toml", &(base() + cameras));
     let out = swarmrig(&["check-config", p.to_str().unwrap()]);
@@ -244,16 +244,44 @@ fn cameras_and_the_network_are_checked_and_listed() {
     );
     assert!(text.contains("camera right (node): V4L2 device /dev/video1"), "{text}");
     assert!(
-        text.contains("network    zenoh tcp/127.0.0.1:7447, multicast scouting off"),
+        text.contains("network    zenoh tls/127.0.0.1:7447, multicast scouting off, clock tolerance 50 ms"),
+        "{text}"
+    );
+    assert!(
+        text.contains("server ") && text.contains("is missing: `swarmrig keys` makes it"),
+        "{text}"
+    );
+    // `swarmrig keys` makes them, and check-config sees them.
+    let out = swarmrig(&["keys", "--config", p.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        common::stdout(&out).contains("camera-right.key"),
+        "{}",
+        common::stdout(&out)
+    );
+    let text = common::stdout(&swarmrig(&["check-config", p.to_str().unwrap()]));
+    assert!(
+        text.contains(": server ok") && text.contains("camera-right: ok"),
         "{text}"
     );
 
+    // Remote cameras over plain TCP, or without keys: refused, naming the field.
+    let (code, err) = check(&(base() + cameras).replace("tls/", "tcp/"));
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("network.endpoint") && err.contains("must authenticate"),
+        "{err}"
+    );
+    let (code, err) = check(&(base() + cameras).replace("keys = \"keys\"\n", ""));
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("network.keys") && err.contains("swarmrig keys"), "{err}");
+
     // A name that cannot be a key-expression chunk, a name used twice, an
-    // endpoint that is not tcp/HOST:PORT: each named by its field.
+    // endpoint that is not tls/HOST:PORT: each named by its field.
     let bad = (base() + cameras)
         .replace("name = \"left\"", "name = \"left/top\"")
         .replace("name = \"right\"", "name = \"left/top\"")
-        .replace("tcp/127.0.0.1:7447", "udp/127.0.0.1");
+        .replace("tls/127.0.0.1:7447", "udp/127.0.0.1");
     let (code, err) = check(&bad);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("cameras[0].name") && err.contains("left/top"), "{err}");
@@ -262,7 +290,7 @@ fn cameras_and_the_network_are_checked_and_listed() {
         "{err}"
     );
     assert!(
-        err.contains("network.endpoint") && err.contains("tcp/HOST:PORT"),
+        err.contains("network.endpoint") && err.contains("tls/HOST:PORT"),
         "{err}"
     );
 }

@@ -42,8 +42,29 @@ function send(msg) {
   if (view.socket && view.socket.readyState === WebSocket.OPEN) view.socket.send(JSON.stringify(msg));
 }
 
+// The session's access token, when the view needs one (a non-loopback
+// bind): it comes in the page's URL (`/?token=…`) and goes on the WebSocket.
+const TOKEN = new URLSearchParams(location.search).get("token");
+
+// An element with optional class and text. Nothing from the config or the
+// robots ever reaches the page as HTML: names are text, colours are style
+// properties (the Content-Security-Policy forbids inline markup styles).
+function el(tag, cls, text) {
+  const e = document.createElement(tag);
+  if (cls) e.className = cls;
+  if (text !== undefined) e.textContent = text;
+  return e;
+}
+
+function swatch(colour) {
+  const s = el("span", "swatch");
+  s.style.background = colour;
+  return s;
+}
+
 function connect() {
-  const ws = new WebSocket(`ws://${location.host}/ws`);
+  const query = TOKEN ? `?token=${encodeURIComponent(TOKEN)}` : "";
+  const ws = new WebSocket(`ws://${location.host}/ws${query}`);
   view.socket = ws;
   ws.onopen = () => { view.connected = true; };
   ws.onmessage = (ev) => {
@@ -84,22 +105,27 @@ function setScene(scene) {
   $("source").textContent = scene.source;
   arena.height = Math.round(arena.width * Math.min(1.2, (scene.height + 0.12) / (scene.width + 0.12)));
   const teams = $("teams");
-  teams.innerHTML = "";
+  teams.replaceChildren();
   scene.teams.forEach((t, i) => {
-    const label = document.createElement("label");
-    label.innerHTML = `<input type="radio" name="goal-team" value="${i}" ${i === view.goalTeam ? "checked" : ""}>` +
-      `<span class="swatch" style="background:${t.colour}"></span>${t.name}`;
-    label.querySelector("input").onchange = () => { view.goalTeam = i; };
+    const label = el("label");
+    const input = el("input");
+    input.type = "radio";
+    input.name = "goal-team";
+    input.value = String(i);
+    input.checked = i === view.goalTeam;
+    input.onchange = () => { view.goalTeam = i; };
+    label.append(input, swatch(t.colour), t.name);
     teams.appendChild(label);
   });
   const body = $("robots").querySelector("tbody");
-  body.innerHTML = "";
+  body.replaceChildren();
   scene.robots.forEach((r) => {
-    const tr = document.createElement("tr");
+    const tr = el("tr");
     tr.dataset.robot = r.name;
     const team = scene.teams[r.team];
-    tr.innerHTML = `<td>${r.name}</td><td><span class="swatch" style="background:${team.colour}"></span>${team.name}</td>` +
-      `<td class="state"></td><td class="link"></td><td class="battery"></td>`;
+    const teamCell = el("td");
+    teamCell.append(swatch(team.colour), team.name);
+    tr.append(el("td", "", r.name), teamCell, el("td", "state"), el("td", "link"), el("td", "battery"));
     body.appendChild(tr);
   });
 }
@@ -279,14 +305,13 @@ function updateTable() {
     tr.querySelector(".battery").textContent = r.battery != null ? r.battery : "–";
   });
   const goals = $("goals");
-  goals.innerHTML = "";
+  goals.replaceChildren();
   state.goals.forEach((g, i) => {
-    const li = document.createElement("li");
+    const li = el("li");
     li.id = `goal-${i}`;
     li.dataset.x = g[0];
     li.dataset.y = g[1];
-    li.innerHTML = `<span class="swatch" style="background:${scene.teams[i].colour}"></span>` +
-      `${scene.teams[i].name}: (${g[0].toFixed(3)}, ${g[1].toFixed(3)}) m`;
+    li.append(swatch(scene.teams[i].colour), `${scene.teams[i].name}: (${g[0].toFixed(3)}, ${g[1].toFixed(3)}) m`);
     goals.appendChild(li);
   });
 }
