@@ -1,7 +1,7 @@
 //! What zenoh refuses on its own, counted from its log: a peer whose TLS
 //! handshake failed (no certificate, or one the lab's authority did not
 //! sign) and a message its access control denied (a node publishing on
-//! another camera's keys). zenoh exposes neither through its API; it logs
+//! another camera's keys: a put or delete arriving on keys not its own). zenoh exposes neither through its API; it logs
 //! both (`zenoh_link_tls` at warn, `…::access_control` at trace). The
 //! binary installs [`layer`] beside its log output; the camera feed turns
 //! new counts into refusals of the session ([`crate::refusals`]).
@@ -70,11 +70,26 @@ fn classify(target: &str, message: &str) -> Option<&'static AtomicU64> {
     if target.starts_with(TLS_TARGET) && message.contains("Hint: increase the system open file limit") {
         // The accept loop's message for any failed handshake (the hint is zenoh's).
         Some(&TLS_REFUSED)
-    } else if target.starts_with(ACL_TARGET) && message.contains("is unauthorized to") {
+    } else if target.starts_with(ACL_TARGET) && is_denied_data(message) {
         Some(&ACL_DENIED)
     } else {
         None
     }
+}
+
+/// A message's data denied on its way in: a put or delete that arrived on a
+/// camera's key (`swarmrig/<lab>/camera/<name>/<kind>`). Access control also
+/// logs the permissions it caches for the key prefixes peers declare
+/// (`swarmrig/<lab>/camera`), for every kind of message and both
+/// directions; those are not messages anyone sent.
+fn is_denied_data(message: &str) -> bool {
+    let denied = [
+        "is unauthorized to Put (ingress) on ",
+        "is unauthorized to Delete (ingress) on ",
+    ]
+    .iter()
+    .find_map(|p| message.split_once(p).map(|(_, key)| key));
+    denied.is_some_and(|key| key.split('/').count() >= 5)
 }
 
 struct Message(String);
@@ -104,6 +119,11 @@ mod tests {
         );
         assert!(acl.is_some_and(|c| std::ptr::eq(c, &ACL_DENIED)));
         assert!(classify("zenoh::net::routing::interceptor::access_control", "is authorized to").is_none());
+        let acl = "zenoh::net::routing::interceptor::access_control";
+        let cached = "1a2b on node-right is unauthorized to Query (egress) on swarmrig/lab/camera/left/poses";
+        assert!(classify(acl, cached).is_none());
+        let prefix = "1a2b on node-left is unauthorized to Put (ingress) on swarmrig/lab/camera";
+        assert!(classify(acl, prefix).is_none(), "a declared prefix's cached permission");
         assert!(classify("swarmrig", "is unauthorized to").is_none());
     }
 }

@@ -28,6 +28,8 @@ use crate::refusals::Refusals;
 pub struct Guard {
     /// `host:port` values the `Host` header may take, lower case.
     hosts: Vec<String>,
+    /// The `host:port` the page's URL names.
+    page_host: String,
     token: Option<String>,
     connections: Arc<Semaphore>,
     refusals: Refusals,
@@ -59,16 +61,19 @@ impl Guard {
         if ip.is_loopback() || ip.is_unspecified() {
             names.extend(["127.0.0.1", "localhost", "[::1]"].map(String::from));
         }
-        if !ip.is_unspecified() {
-            names.push(host_of(ip));
-        }
+        let mut page = host_of(ip);
         if ip.is_unspecified() {
-            if let Ok(h) = nix::unistd::gethostname() {
-                if let Some(h) = h.to_str() {
-                    names.push(h.to_string());
-                    names.push(format!("{h}.local"));
-                }
+            // Every address of the machine: its name is what people type.
+            let hostname = nix::unistd::gethostname().ok().and_then(|h| h.into_string().ok());
+            if let Some(h) = hostname.filter(|h| !h.is_empty()) {
+                names.push(format!("{h}.local"));
+                names.push(h.clone());
+                page = h;
+            } else {
+                page = "127.0.0.1".into();
             }
+        } else {
+            names.push(page.clone());
         }
         names.extend(extra_hosts.iter().cloned());
         let hosts = names
@@ -77,6 +82,7 @@ impl Guard {
             .collect();
         Self {
             hosts,
+            page_host: format!("{page}:{port}"),
             token,
             connections: Arc::new(Semaphore::new(max_connections)),
             refusals,
@@ -84,11 +90,8 @@ impl Guard {
     }
 
     /// The address to give people: the page URL, with the token when there is one.
-    pub fn page_url(&self, addr: SocketAddr) -> String {
-        let host = match addr.ip() {
-            ip if ip.is_unspecified() => self.hosts.last().cloned().unwrap_or_else(|| addr.to_string()),
-            _ => addr.to_string(),
-        };
+    pub fn page_url(&self) -> String {
+        let host = &self.page_host;
         match &self.token {
             Some(t) => format!("http://{host}/?token={t}"),
             None => format!("http://{host}/"),
@@ -253,10 +256,7 @@ mod tests {
         assert!(g.check(peer(), &"/ws?token=abc123".parse().unwrap(), &h).is_ok());
         let bearer = headers(&[("host", "10.0.0.5:8765"), ("authorization", "Bearer abc123")]);
         assert!(g.check(peer(), &"/api/control".parse().unwrap(), &bearer).is_ok());
-        assert_eq!(
-            g.page_url("10.0.0.5:8765".parse().unwrap()),
-            "http://10.0.0.5:8765/?token=abc123"
-        );
+        assert_eq!(g.page_url(), "http://10.0.0.5:8765/?token=abc123");
         assert!(g
             .check(peer(), &"/ws".parse().unwrap(), &headers(&[("host", "127.0.0.1:8765")]))
             .is_err());

@@ -173,7 +173,7 @@ pub async fn serve(
         opts.max_connections,
         opts.refusals.clone(),
     );
-    let url = guard.page_url(local);
+    let url = guard.page_url();
     let period = Duration::from_secs_f64(1.0 / opts.rate_hz);
     let (stop_tx, stop_rx) = oneshot::channel::<()>();
     let thread = std::thread::Builder::new()

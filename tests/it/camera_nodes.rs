@@ -23,14 +23,14 @@ use swarmrig::fixture::{read_truth, render_to_dir, Scenario, TruthRow};
 /// each; run one at a time so that two cores keep up.
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+pub(crate) fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// Render the two-camera scene once per test into `dir`, and write a lab
 /// config with its two views as `[[cameras]]`: camera nodes on a free
 /// loopback port when `remote`, else embedded in the server.
-fn setup(dir: &Path, remote: bool) -> PathBuf {
+pub(crate) fn setup(dir: &Path, remote: bool) -> PathBuf {
     let scenario = Scenario::load(&common::path("fixtures/scenarios/two-cameras.toml")).unwrap();
     render_to_dir(&scenario, &dir.join("render")).unwrap();
     let port = std::net::TcpListener::bind("127.0.0.1:0")
@@ -62,11 +62,11 @@ fn setup(dir: &Path, remote: bool) -> PathBuf {
     path
 }
 
-fn unix_ms() -> u64 {
+pub(crate) fn unix_ms() -> u64 {
     SystemTime::now().duration_since(UNIX_EPOCH).unwrap().as_millis() as u64
 }
 
-fn bin() -> Command {
+pub(crate) fn bin() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_swarmrig"));
     c.current_dir(common::root())
         .env("RUST_LOG", "warn")
@@ -74,7 +74,7 @@ fn bin() -> Command {
     c
 }
 
-fn node(config: &Path, camera: &str, start_at: u64) -> Child {
+pub(crate) fn node(config: &Path, camera: &str, start_at: u64) -> Child {
     bin()
         .args(["camera-node", "--config"])
         .arg(config)
@@ -98,12 +98,12 @@ fn server(config: &Path, start_at: u64, record: &Path) -> Child {
         .unwrap()
 }
 
-fn interrupt(child: &Child) {
+pub(crate) fn interrupt(child: &Child) {
     // SAFETY: kill(2) on our own child's pid.
     assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
 }
 
-fn stderr_of(child: &mut Child) -> String {
+pub(crate) fn stderr_of(child: &mut Child) -> String {
     let mut s = String::new();
     std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut s).unwrap();
     s

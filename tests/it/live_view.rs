@@ -158,11 +158,11 @@ impl Drop for Browser {
 }
 
 /// A replay's stdout, line by line.
-struct Lines(mpsc::Receiver<String>);
+pub(crate) struct Lines(mpsc::Receiver<String>);
 
 impl Lines {
     /// Read until a line satisfies `pred` (within `within`); every line read.
-    fn until(&self, within: Duration, pred: impl Fn(&str) -> bool) -> Vec<String> {
+    pub(crate) fn until(&self, within: Duration, pred: impl Fn(&str) -> bool) -> Vec<String> {
         let until = Instant::now() + within;
         let mut seen = Vec::new();
         loop {
@@ -184,7 +184,7 @@ impl Lines {
     }
 
     /// Every line left, once the process has ended.
-    fn rest(&self) -> Vec<String> {
+    pub(crate) fn rest(&self) -> Vec<String> {
         self.0.iter().collect()
     }
 }
@@ -192,7 +192,13 @@ impl Lines {
 /// A slow dry-run replay of the default fixture with its live view on a
 /// free port: the child, the page's address, and its stdout.
 fn start_replay() -> (Child, String, Lines) {
-    let mut child = common::demo_replay("fixtures/default", "0.1")
+    start_session(common::demo_replay("fixtures/default", "0.1"))
+}
+
+/// Start `cmd` (a session with its live view on): the child, the page's
+/// address as printed, and its stdout.
+pub(crate) fn start_session(mut cmd: Command) -> (Child, String, Lines) {
+    let mut child = cmd
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -312,7 +318,7 @@ fn the_page_shows_every_robot_moves_goals_and_e_stops_the_robots() {
 }
 
 /// `POST path` with a JSON body to `url` (`http://host:port/`): status code and body.
-fn post(url: &str, path: &str, body: &str) -> (u16, String) {
+pub(crate) fn post(url: &str, path: &str, body: &str) -> (u16, String) {
     use std::io::Write;
     let host = url.trim_start_matches("http://").trim_end_matches('/');
     let mut s = TcpStream::connect(host).unwrap();
