@@ -226,4 +226,69 @@ mod tests {
         c.pose = Some(tilted);
         assert!(c.validate().unwrap_err().1.contains("ill-conditioned"));
     }
+
+    use proptest::prelude::*;
+
+    fn number() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(f64::NEG_INFINITY),
+            Just(0.0),
+            Just(-1.0),
+            Just(1e300),
+            -2000.0..2000.0f64,
+        ]
+    }
+
+    proptest! {
+        /// Any numbers in any field: validated or refused by field, never a
+        /// panic; what passes has finite, positive focal lengths and a
+        /// camera above the floor.
+        #[test]
+        fn any_calibration_is_validated_without_panic(
+            k in proptest::collection::vec(number(), 9),
+            pose in proptest::collection::vec(number(), 6),
+            h in proptest::collection::vec(number(), 9),
+            size in (0u32..20_000, 0u32..20_000),
+        ) {
+            let c = Calibration {
+                image_width: size.0,
+                image_height: size.1,
+                rms_px: Some(k[8]),
+                intrinsics: Some(Intrinsics { fx: k[0], fy: k[1], cx: k[2], cy: k[3], dist: [k[4], k[5], k[6], k[7], 0.0] }),
+                pose: Some(CameraPose { rvec: [pose[0], pose[1], pose[2]], tvec: [pose[3], pose[4], pose[5]] }),
+                homography: Some(h.clone().try_into().unwrap()),
+                references: Vec::new(),
+            };
+            if c.validate().is_ok() {
+                let k = c.intrinsics.unwrap();
+                prop_assert!(k.fx > 0.0 && k.fy > 0.0 && k.fx.is_finite());
+                prop_assert!(c.pose.unwrap().centre().z > 0.0);
+            }
+        }
+
+        /// Text that is almost a calibration file, in each format the
+        /// project reads (its own TOML, ROS camera_info YAML, OpenCV
+        /// FileStorage): read or refused, never a panic.
+        #[test]
+        fn any_calibration_text_is_read_or_refused(
+            format in 0usize..3,
+            fx in number(),
+            width in 0i64..5000,
+            junk in "\\PC{0,40}",
+        ) {
+            let text = match format {
+                0 => format!("image_width = {width}\nimage_height = 720\n[intrinsics]\nfx = {fx:?}\nfy = 900.0\ncx = 640.0\ncy = 360.0\ndist = [0.0, 0.0, 0.0, 0.0, 0.0]\n{junk}"),
+                1 => format!("image_width: {width}\nimage_height: 720\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [{fx:?}, 0, 640, 0, 900, 360, 0, 0, 1]\ndistortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [0, 0, 0, 0, 0]\n{junk}"),
+                _ => format!("%YAML:1.0\n---\nimage_width: {width}\nimage_height: 720\ncamera_matrix: !!opencv-matrix\n  rows: 3\n  cols: 3\n  dt: d\n  data: [{fx:?}, 0., 640., 0., 900., 360., 0., 0., 1.]\n{junk}"),
+            };
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join(if format == 0 { "c.toml" } else { "c.yaml" });
+            std::fs::write(&path, text).unwrap();
+            if let Ok((c, _)) = crate::camera::import::load_intrinsics(&path) {
+                prop_assert!(c.validate().is_ok());
+            }
+        }
+    }
 }

@@ -301,3 +301,6 @@ pub fn roster(text: &str) -> Result<crate::record::report::Roster, String> {
         .collect();
     crate::record::report::Roster::new(teams, &robots)
 }
+
+#[cfg(test)]
+mod tests;

@@ -3,7 +3,6 @@
 //! from camera nodes; every camera's poses and health are received the same
 //! way and fused into the tracks the control loop runs on.
 
-use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -14,16 +13,15 @@ use zenoh::pubsub::Subscriber;
 use zenoh::sample::Sample;
 use zenoh::Wait;
 
-use super::clock::{ClockOffset, Verdict};
-use super::msg::{HealthMsg, PosesMsg, MAX_MESSAGE};
+use super::intake::{Intake, Taken};
+use super::msg::MAX_MESSAGE;
 use super::node::{CameraNode, NodeOptions, NodeReport};
 use super::watch::ZenohRefusals;
 use super::{unix_ns_now, zenoh_config, zerr, NodeError, Role};
 use crate::config::Settings;
-use crate::geometry::Pose2;
 use crate::refusals::Refusals;
-use crate::vision::fuse::{CameraFrame, Fusion, FusionSettings, HealthChange, Sighting};
-use crate::vision::{MarkerPose, Tracker, VisionOutput};
+use crate::vision::fuse::{Fusion, FusionSettings, HealthChange};
+use crate::vision::{Tracker, VisionOutput};
 
 /// What [`FusedCameras::next`] got.
 #[derive(Debug)]
@@ -65,24 +63,38 @@ pub struct CameraSummary {
 pub struct CameraHealth(Arc<Mutex<Vec<CameraSummary>>>);
 
 impl CameraHealth {
+    /// Every configured camera, nothing heard yet.
+    pub fn of(settings: &Settings) -> Self {
+        let cameras = settings
+            .cameras
+            .iter()
+            .map(|c| CameraSummary {
+                name: c.name.clone(),
+                remote: c.remote,
+                ..Default::default()
+            })
+            .collect();
+        Self(Arc::new(Mutex::new(cameras)))
+    }
+
     /// Every camera's health now.
     pub fn snapshot(&self) -> Vec<CameraSummary> {
         self.0.lock().map(|c| c.clone()).unwrap_or_default()
     }
 
     /// The index of camera `name` in `[[cameras]]`.
-    fn index_of(&self, name: &str) -> Option<usize> {
+    pub(super) fn index_of(&self, name: &str) -> Option<usize> {
         let all = self.0.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
         all.iter().position(|c| c.name == name)
     }
 
     /// The name of camera `i`.
-    fn name_of(&self, i: usize) -> String {
+    pub(super) fn name_of(&self, i: usize) -> String {
         let all = self.0.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
         all.get(i).map_or_else(|| "?".into(), |c| c.name.clone())
     }
 
-    fn update(&self, camera: usize, f: impl FnOnce(&mut CameraSummary)) {
+    pub(super) fn update(&self, camera: usize, f: impl FnOnce(&mut CameraSummary)) {
         if let Ok(mut all) = self.0.lock() {
             if let Some(c) = all.get_mut(camera) {
                 f(c);
@@ -113,27 +125,11 @@ pub struct FusedCameras {
     last_t: Option<Duration>,
     /// When the oldest frame not fused yet arrived.
     pending: Option<Instant>,
-    /// What each message must agree with.
-    rules: Rules,
-    /// Each camera's clock offset, in `[[cameras]]` order.
-    clocks: Vec<ClockOffset>,
-    /// Each camera's clock agreed at its last message.
-    clock_ok: Vec<bool>,
+    /// Checks every message before it is used.
+    intake: Intake,
     refusals: Refusals,
     /// zenoh's own refusals counted so far ([`super::watch`]).
     zenoh_seen: ZenohRefusals,
-}
-
-/// What a camera's message must agree with to be used.
-struct Rules {
-    /// This lab's camera keys: `swarmrig/<lab>/camera/`.
-    prefix: String,
-    /// The configured robots: tag → name.
-    robots: HashMap<u32, String>,
-    /// How far a node's clock may be from the server's.
-    clock_tolerance: Duration,
-    /// The oldest a frame may be when it arrives.
-    max_age: Duration,
 }
 
 impl FusedCameras {
@@ -175,6 +171,7 @@ impl FusedCameras {
         }
         let tags: Vec<u32> = settings.robots.iter().map(|r| r.tag).collect();
         let offsets: Vec<f64> = settings.robots.iter().map(|r| r.heading_offset).collect();
+        let health = CameraHealth::of(settings);
         let mut this = Self {
             session,
             subscriber,
@@ -182,30 +179,13 @@ impl FusedCameras {
             stop: Arc::new(AtomicBool::new(false)),
             any_remote,
             failure: None,
-            health: CameraHealth(Arc::new(Mutex::new(
-                settings
-                    .cameras
-                    .iter()
-                    .map(|c| CameraSummary {
-                        name: c.name.clone(),
-                        remote: c.remote,
-                        ..Default::default()
-                    })
-                    .collect(),
-            ))),
+            health: health.clone(),
             fusion: Fusion::new(settings.cameras.len(), FusionSettings::default()),
             tracker: Tracker::new(&tags, &offsets, &[], settings.safety.loss_timeout),
             start_ns,
             last_t: None,
             pending: None,
-            rules: Rules {
-                prefix: format!("swarmrig/{}/camera/", settings.lab),
-                robots: settings.robots.iter().map(|r| (r.tag, r.name.clone())).collect(),
-                clock_tolerance: settings.network.clock_tolerance,
-                max_age: settings.safety.camera_stall,
-            },
-            clocks: vec![ClockOffset::default(); settings.cameras.len()],
-            clock_ok: vec![true; settings.cameras.len()],
+            intake: Intake::new(settings, health.clone(), start_ns, refusals.clone()),
             refusals,
             zenoh_seen: super::watch::counts(),
         };
@@ -348,183 +328,29 @@ impl FusedCameras {
         }
     }
 
-    /// Take one message; whether it was a camera's frame. A message is used
-    /// only if its key names a configured camera, its body agrees with the
-    /// key, the node's clock agrees with the server's and every pose is of a
-    /// configured robot; anything else is refused and counted.
+    /// Take one message; whether it was a camera's frame (checked by the
+    /// intake first: [`Intake::take`]).
     fn take(&mut self, sample: &Sample, now: Duration) -> bool {
-        let key = sample.key_expr().as_str();
-        let Some((name, kind)) = key
-            .strip_prefix(self.rules.prefix.as_str())
-            .and_then(|rest| rest.split_once('/'))
-        else {
-            self.refusals
-                .refuse("unknown-key", key, &"not a camera key of this lab");
-            return false;
+        let payload = sample.payload();
+        let bytes = match payload.len() > MAX_MESSAGE {
+            // Not copied: the intake refuses it by its size.
+            true => std::borrow::Cow::Borrowed(&[0u8; 0][..]),
+            false => payload.to_bytes(),
         };
-        let Some(camera) = self.health.index_of(name) else {
-            self.refusals
-                .refuse("unknown-camera", name, &"a camera not in [[cameras]]");
-            return false;
-        };
-        if sample.payload().len() > MAX_MESSAGE {
-            let size = sample.payload().len();
-            self.refusals
-                .refuse("oversized", name, &format!("{size} bytes (limit {MAX_MESSAGE})"));
-            return false;
-        }
-        let bytes = sample.payload().to_bytes();
-        let received_ns = unix_ns_now();
-        match kind {
-            "poses" => {
-                let msg: PosesMsg = match serde_json::from_slice(&bytes) {
-                    Ok(m) => m,
-                    Err(e) => {
-                        self.refusals.refuse("malformed", name, &e);
-                        return false;
-                    }
-                };
-                if msg.camera != name {
-                    let detail = format!("published on {key} as camera `{}`", msg.camera);
-                    self.refusals.refuse("camera-key-mismatch", name, &detail);
-                    return false;
-                }
-                self.clocks[camera].observe(received_ns, msg.sent_ns);
-                if !self.clock_agrees(camera) {
-                    return false;
-                }
-                let verdict = self.clocks[camera].judge(
-                    msg.capture_ns,
-                    received_ns,
-                    self.rules.clock_tolerance,
-                    self.rules.max_age,
-                );
-                match verdict {
-                    Verdict::Fresh => {}
-                    Verdict::Future => {
-                        self.refusals
-                            .refuse("capture-in-future", name, &"capture time later than now");
-                        return false;
-                    }
-                    Verdict::Stale | Verdict::ClockOff => {
-                        self.refusals
-                            .refuse("capture-stale", name, &"captured too long ago to use");
-                        return false;
-                    }
-                }
-                if let Err(problem) = self.rules.check_poses(&msg) {
-                    self.refusals.refuse("poses-invalid", name, &problem);
-                    return false;
-                }
-                let frame = CameraFrame {
-                    camera,
-                    capture: self.session_time(msg.capture_ns),
-                    sightings: msg
-                        .poses
-                        .iter()
-                        .map(|p| Sighting {
-                            marker: MarkerPose {
-                                tag: p.tag,
-                                pose: Pose2::new(p.x, p.y, p.theta),
-                                decision_margin: p.decision_margin,
-                                side: p.side,
-                            },
-                            edge: p.edge,
-                        })
-                        .collect(),
-                };
+        let taken = self
+            .intake
+            .take(sample.key_expr().as_str(), &bytes, payload.len(), unix_ns_now());
+        match taken {
+            Taken::Frame(frame) => {
                 self.fusion.push(frame, now);
                 true
             }
-            "health" => {
-                let msg: HealthMsg = match serde_json::from_slice(&bytes) {
-                    Ok(m) => m,
-                    Err(e) => {
-                        self.refusals.refuse("malformed", name, &e);
-                        return false;
-                    }
-                };
-                if msg.camera != name {
-                    let detail = format!("published on {key} as camera `{}`", msg.camera);
-                    self.refusals.refuse("camera-key-mismatch", name, &detail);
-                    return false;
-                }
-                self.clocks[camera].observe(received_ns, msg.sent_ns);
-                if self.clock_agrees(camera) {
-                    self.fusion.heard(camera, now);
-                    self.health.update(camera, |h| {
-                        h.frames = msg.frames;
-                        h.dropped = msg.dropped;
-                        h.fps = msg.fps;
-                    });
-                }
+            Taken::Heard(camera) => {
+                self.fusion.heard(camera, now);
                 false
             }
-            _ => {
-                self.refusals
-                    .refuse("unknown-key", key, &"not a camera key of this lab");
-                false
-            }
+            Taken::Nothing => false,
         }
-    }
-
-    /// Whether camera `camera`'s clock agrees with the server's within the
-    /// tolerance; a change either way is logged, and a camera whose clock
-    /// does not agree is not heard from (it goes down as if silent).
-    fn clock_agrees(&mut self, camera: usize) -> bool {
-        let offset = self.clocks[camera].offset_ns();
-        let tol = i128::try_from(self.rules.clock_tolerance.as_nanos()).unwrap_or(i128::MAX);
-        let ok = offset.is_some_and(|o| i128::from(o).abs() <= tol);
-        let offset_ms = offset.map(|o| o as f64 / 1e6);
-        self.health.update(camera, |h| h.clock_offset_ms = offset_ms);
-        let name = self.health.name_of(camera);
-        if ok != self.clock_ok[camera] {
-            self.clock_ok[camera] = ok;
-            match ok {
-                true => tracing::info!(camera = %name, offset_ms, "camera clock agrees with the server's again"),
-                false => tracing::warn!(
-                    camera = %name,
-                    offset_ms,
-                    tolerance_ms = self.rules.clock_tolerance.as_secs_f64() * 1e3,
-                    "camera clock disagrees with the server's: its frames are refused and it goes down"
-                ),
-            }
-        }
-        if !ok {
-            self.refusals
-                .refuse("clock-offset", &name, &format!("offset {offset_ms:?} ms"));
-        }
-        ok
-    }
-}
-
-impl Rules {
-    /// Every pose finite and of a configured robot, each robot at most once.
-    fn check_poses(&self, msg: &PosesMsg) -> Result<(), String> {
-        if msg.poses.len() > self.robots.len() {
-            return Err(format!(
-                "{} poses for {} configured robots",
-                msg.poses.len(),
-                self.robots.len()
-            ));
-        }
-        let mut seen = std::collections::HashSet::new();
-        for p in &msg.poses {
-            match self.robots.get(&p.tag) {
-                Some(robot) if *robot == p.robot => {}
-                Some(robot) => return Err(format!("tag {} is robot {robot}, not {}", p.tag, p.robot)),
-                None => return Err(format!("tag {} is no configured robot's", p.tag)),
-            }
-            if !seen.insert(p.tag) {
-                return Err(format!("tag {} twice in one frame", p.tag));
-            }
-            let finite =
-                [p.x, p.y, p.theta, p.side, p.edge].iter().all(|v| v.is_finite()) && p.decision_margin.is_finite();
-            if !finite {
-                return Err(format!("robot {}: a value is not finite", p.robot));
-            }
-        }
-        Ok(())
     }
 }
 

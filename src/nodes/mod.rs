@@ -30,6 +30,7 @@
 
 pub mod clock;
 pub mod feed;
+pub mod intake;
 pub mod msg;
 pub mod node;
 pub mod watch;

@@ -53,8 +53,16 @@ pub const MAX_TIME_S: f64 = 1e7;
 /// [0, [`MAX_TIME_S`]] and never go backwards on a channel; a file cut short
 /// (a killed session) is read up to its last complete message.
 pub fn read(path: &Path) -> Result<Recorded, RecordError> {
+    let file = std::fs::File::open(path).map_err(|source| RecordError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    read_from(std::io::BufReader::new(file), path)
+}
+
+/// [`read`] from any reader; `path` names it in errors.
+pub fn read_from(mut file: impl std::io::Read, path: &Path) -> Result<Recorded, RecordError> {
     use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
-    use std::io::Read;
     let bad = |message: String| RecordError::Mcap {
         path: path.to_path_buf(),
         message,
@@ -63,7 +71,6 @@ pub fn read(path: &Path) -> Result<Recorded, RecordError> {
         path: path.to_path_buf(),
         source,
     };
-    let mut file = std::fs::File::open(path).map_err(io)?;
     let mut reader = LinearReader::new_with_options(
         LinearReaderOptions::default()
             .with_skip_end_magic(true)
@@ -204,4 +211,91 @@ pub fn tracks_for(recorded: &[TrackMsg], robots: &[String]) -> Result<Vec<Track>
             })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// A recording as the recorder writes it (unchunked): the config, then
+    /// frames and commands at `times`.
+    fn recording(times: &[f64]) -> Vec<u8> {
+        let mut out = std::io::Cursor::new(Vec::new());
+        {
+            let mut w = mcap::WriteOptions::new().use_chunks(false).create(&mut out).unwrap();
+            let channel =
+                |w: &mut mcap::Writer<_>, topic: &str| w.add_channel(0, topic, "json", &Default::default()).unwrap();
+            let (config, tracks, commands) = (
+                channel(&mut w, "/config"),
+                channel(&mut w, "/tracks"),
+                channel(&mut w, "/commands"),
+            );
+            let put = |w: &mut mcap::Writer<_>, ch: u16, seq: u32, body: String| {
+                let header = mcap::records::MessageHeader {
+                    channel_id: ch,
+                    sequence: seq,
+                    log_time: 0,
+                    publish_time: 0,
+                };
+                w.write_to_known_channel(&header, body.as_bytes()).unwrap();
+            };
+            put(&mut w, config, 0, r#"{"path":"lab.toml","toml":"[lab]"}"#.into());
+            for (i, t) in times.iter().enumerate() {
+                let track = r#"{"robot":"a","x":0.5,"y":0.5,"theta":0.0,"seen":true,"lost":false,"vx":0.0,"vy":0.0}"#;
+                put(&mut w, tracks, i as u32, format!(r#"{{"t":{t:e},"tracks":[{track}]}}"#));
+                put(
+                    &mut w,
+                    commands,
+                    i as u32,
+                    format!(r#"{{"t":{t:e},"commands":[{{"robot":"a","kind":"stop","reason":"lost"}}]}}"#),
+                );
+            }
+            w.finish().unwrap();
+        }
+        out.into_inner()
+    }
+
+    fn read_bytes(bytes: &[u8]) -> Result<Recorded, RecordError> {
+        read_from(bytes, Path::new("test.mcap"))
+    }
+
+    #[test]
+    fn a_recording_reads_back_and_times_must_not_go_backwards() {
+        let r = read_bytes(&recording(&[0.0, 0.05, 0.1])).unwrap();
+        assert!(r.complete);
+        assert_eq!((r.frames.len(), r.commands.len()), (3, 3));
+        let e = read_bytes(&recording(&[0.0, 0.1, 0.05])).unwrap_err().to_string();
+        assert!(e.contains("before the previous") && e.contains("/tracks"), "{e}");
+        let e = read_bytes(&recording(&[0.0, 1e300])).unwrap_err().to_string();
+        assert!(e.contains("not in [0"), "{e}");
+    }
+
+    proptest! {
+        /// A recording cut anywhere (a killed session) reads up to its last
+        /// complete message; with any byte changed, it reads or is refused:
+        /// never a panic.
+        #[test]
+        fn truncated_or_corrupt_recordings_never_panic(
+            cut in 0usize..2000,
+            flip in proptest::option::of((0usize..2000, any::<u8>())),
+            times in proptest::collection::vec(-1.0..1e4f64, 0..6),
+        ) {
+            let mut bytes = recording(&times);
+            if let Some((at, b)) = flip {
+                let n = bytes.len();
+                bytes[at % n] ^= b;
+            }
+            let cut = cut.min(bytes.len());
+            if let Ok(r) = read_bytes(&bytes[..cut]) {
+                prop_assert!(r.frames.windows(2).all(|w| w[0].0 <= w[1].0));
+            }
+        }
+
+        /// Arbitrary bytes: never a panic.
+        #[test]
+        fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
+            let _ = read_bytes(&bytes);
+        }
+    }
 }

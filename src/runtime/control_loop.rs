@@ -397,4 +397,56 @@ team = "A"
         let out = tick(&mut c, 1, &tracks(&[(1.5, 0.4), (1.5, 0.6)]));
         assert_eq!(out, vec![Command::Stop(StopReason::AtGoal); 2]);
     }
+
+    fn extreme() -> impl proptest::strategy::Strategy<Value = f64> {
+        use proptest::prelude::*;
+        prop_oneof![
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(f64::NEG_INFINITY),
+            Just(f64::MAX),
+            Just(-1e300),
+            Just(0.0),
+            -5.0..5.0f64,
+        ]
+    }
+
+    proptest::proptest! {
+        /// Tracks with any values, including NaN and infinities: the tick
+        /// never panics, and every robot gets a stop or a finite drive.
+        #[test]
+        fn the_tick_never_panics_and_never_drives_on_nonsense(
+            values in proptest::collection::vec((extreme(), extreme(), extreme(), extreme(), extreme(), proptest::bool::ANY), 2),
+            ticks in 1u64..4,
+        ) {
+            let mut c = ControlLoop::new(&settings([1.8, 0.5]));
+            let tr: Vec<Track> = values
+                .iter()
+                .enumerate()
+                .map(|(i, &(x, y, th, vx, vy, lost))| Track {
+                    robot: i,
+                    pose: Some(Pose2::new(x, y, th)),
+                    seen: !lost,
+                    age: Some(Duration::ZERO),
+                    lost,
+                    velocity: Vec2::new(vx, vy),
+                })
+                .collect();
+            for k in 0..ticks {
+                for cmd in tick(&mut c, k, &tr) {
+                    if let Command::Drive(d) = cmd {
+                        proptest::prop_assert!(d.v.is_finite() && d.w.is_finite(), "{d:?}");
+                    }
+                }
+            }
+            // A robot whose pose is not finite is stopped as lost.
+            for (i, t) in tr.iter().enumerate() {
+                let p = t.pose.unwrap();
+                if !(p.x.is_finite() && p.y.is_finite() && p.theta.is_finite()) {
+                    let out = tick(&mut c, ticks, &tr);
+                    proptest::prop_assert_eq!(out[i], Command::Stop(StopReason::Lost));
+                }
+            }
+        }
+    }
 }

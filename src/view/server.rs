@@ -452,4 +452,41 @@ mod tests {
         assert_eq!(m, ControlMsg::Estop);
         assert!(serde_json::from_str::<ControlMsg>(r#"{"op":"fly"}"#).is_err());
     }
+
+    fn controls() -> Controls {
+        let text = "[arena]\nwidth = 2.0\nheight = 1.0\n[camera]\nsource = \"x.avi\"\n\
+                    [[teams]]\nname = \"A\"\ngoal = [1.0, 0.5]\n\
+                    [[robots]]\nname = \"a\"\ntag = 0\nteam = \"A\"\n";
+        let s = crate::config::parse(text, std::path::Path::new("t.toml"), &Default::default()).unwrap();
+        Controls::new(&s)
+    }
+
+    use proptest::prelude::*;
+
+    fn page_text() -> impl Strategy<Value = String> {
+        prop_oneof![
+            "\\PC{0,80}".prop_map(String::from),
+            (0usize..4, proptest::num::f64::ANY, proptest::num::f64::ANY)
+                .prop_map(|(team, x, y)| format!("{{\"op\":\"goal\",\"team\":{team},\"x\":{x:e},\"y\":{y:e}}}")),
+            Just("{\"op\":\"goal\",\"team\":0,\"x\":1e400,\"y\":0.5}".to_string()),
+        ]
+    }
+
+    proptest::proptest! {
+        /// Whatever a page sends: parsed or refused, never a panic; a goal
+        /// only ever lands inside the arena.
+        #[test]
+        fn any_control_message_is_parsed_or_refused(
+            text in page_text()
+        ) {
+            let c = controls();
+            if let Ok(msg) = serde_json::from_str::<ControlMsg>(&text) {
+                let _ = apply(&c, msg, "test");
+            }
+            let goals = c.inputs().goals.borrow().clone();
+            for g in goals {
+                proptest::prop_assert!((0.0..=2.0).contains(&g[0]) && (0.0..=1.0).contains(&g[1]), "{g:?}");
+            }
+        }
+    }
 }
