@@ -49,10 +49,15 @@ pub fn load_intrinsics(path: &Path) -> Result<(Calibration, IntrinsicsFormat), C
         path: path.to_path_buf(),
         source,
     })?;
+    intrinsics_from_text(path, &text)
+}
+
+/// [`load_intrinsics`] on the text of `path`.
+pub fn intrinsics_from_text(path: &Path, text: &str) -> Result<(Calibration, IntrinsicsFormat), CameraError> {
     let trimmed = text.trim_start();
     if trimmed.starts_with("%YAML") || trimmed.starts_with("<?xml") || trimmed.starts_with("<opencv_storage") {
         return Ok((
-            read_storage(path, &text, IntrinsicsFormat::OpenCv)?,
+            read_storage(path, text, IntrinsicsFormat::OpenCv)?,
             IntrinsicsFormat::OpenCv,
         ));
     }
@@ -65,7 +70,7 @@ pub fn load_intrinsics(path: &Path) -> Result<(Calibration, IntrinsicsFormat), C
         let c = read_storage(path, &with_header, IntrinsicsFormat::RosCameraInfo)?;
         return Ok((c, IntrinsicsFormat::RosCameraInfo));
     }
-    let c = Calibration::load(path)?;
+    let c = Calibration::from_toml(path, text)?;
     if c.intrinsics.is_none() {
         return Err(parse_err(
             path,

@@ -195,7 +195,12 @@ impl Calibration {
             path: path.to_path_buf(),
             source,
         })?;
-        let calibration: Self = toml::from_str(&text).map_err(|e| CameraError::Parse {
+        Self::from_toml(path, &text)
+    }
+
+    /// A calibration from the text of `path`, validated.
+    pub fn from_toml(path: &Path, text: &str) -> Result<Self, CameraError> {
+        let calibration: Self = toml::from_str(text).map_err(|e| CameraError::Parse {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;

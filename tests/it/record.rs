@@ -255,3 +255,78 @@ fn frames_are_recorded_as_foxglove_compressed_images() {
     let (topics, _) = common::read_mcap(&std::fs::read(&plain).expect("recording"), false);
     assert!(!topics.contains_key("/camera/image"));
 }
+
+/// A copy of recording `from` with message `n` of `/tracks` stamped at `t`.
+fn restamp(from: &std::path::Path, to: &std::path::Path, n: usize, t: f64) {
+    let bytes = std::fs::read(from).expect("recording");
+    let mut out = std::io::BufWriter::new(std::fs::File::create(to).expect("create"));
+    let mut w = mcap::WriteOptions::new()
+        .use_chunks(false)
+        .create(&mut out)
+        .expect("writer");
+    let mut seen = 0;
+    for m in mcap::MessageStream::new(&bytes).expect("mcap") {
+        let mut m = m.expect("message");
+        if m.channel.topic == "/tracks" {
+            if seen == n {
+                let mut v: serde_json::Value = serde_json::from_slice(&m.data).expect("json");
+                v["t"] = serde_json::json!(t);
+                m.data = std::borrow::Cow::Owned(serde_json::to_vec(&v).expect("json"));
+            }
+            seen += 1;
+        }
+        w.write(&m).expect("write");
+    }
+    w.finish().expect("finish");
+}
+
+#[test]
+fn recordings_with_times_out_of_order_are_refused_and_cut_ones_read_never_a_panic() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let good = dir.path().join("good.mcap");
+    let out = record_replay(None, &good, &[]);
+    assert!(out.status.success(), "{}", common::stderr(&out));
+    let back = dir.path().join("back.mcap");
+    restamp(&good, &back, 10, 0.01);
+    let huge = dir.path().join("huge.mcap");
+    restamp(&good, &huge, 10, 1e300);
+    let replay_log = |file: &std::path::Path| {
+        common::swarmrig(&[
+            "replay",
+            "--log",
+            file.to_str().unwrap(),
+            "--config",
+            "configs/demo.toml",
+            "--dry-run",
+        ])
+    };
+    let report = |file: &std::path::Path| {
+        let plots = dir.path().join("plots");
+        common::swarmrig(&["report", file.to_str().unwrap(), "--out", plots.to_str().unwrap()])
+    };
+    for (file, says) in [(&back, "before the previous message"), (&huge, "is not in [0")] {
+        for out in [replay_log(file), report(file)] {
+            assert_eq!(out.status.code(), Some(2), "{}", common::stderr(&out));
+            let err = common::stderr(&out);
+            assert!(
+                err.contains(says) && err.contains("/tracks") && err.contains(file.to_str().unwrap()),
+                "{err}"
+            );
+            assert!(!common::stdout(&out).contains(" v="), "no robot was driven");
+        }
+    }
+    // Cut anywhere (a killed session): read up to the last whole message.
+    let bytes = std::fs::read(&good).expect("recording");
+    for cut in [bytes.len() / 3, bytes.len() / 2, bytes.len() - 7] {
+        let cut_file = dir.path().join(format!("cut-{cut}.mcap"));
+        std::fs::write(&cut_file, &bytes[..cut]).expect("write");
+        for out in [replay_log(&cut_file), report(&cut_file)] {
+            assert!(
+                out.status.code().is_some(),
+                "killed by a signal: {}",
+                common::stderr(&out)
+            );
+            assert!(!common::stderr(&out).contains("panicked"), "{}", common::stderr(&out));
+        }
+    }
+}
