@@ -129,6 +129,20 @@ pub fn read_private(path: &std::path::Path) -> Result<String, String> {
     Ok(text)
 }
 
+/// An access token as a URL carries it unchanged: at least 16 characters
+/// of `A–Z a–z 0–9 - _` (`openssl rand -hex 16` makes one).
+pub fn check_token(token: &str) -> Result<(), String> {
+    let ok = token.len() >= 16 && token.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+    match ok {
+        true => Ok(()),
+        false => Err(format!(
+            "a token must be at least 16 characters of A-Z a-z 0-9 - _ (got {} characters); \
+             `openssl rand -hex 16` makes one",
+            token.chars().count()
+        )),
+    }
+}
+
 /// Parse a `#rrggbb` colour into RGB bytes.
 pub fn parse_colour(s: &str) -> Option<[u8; 3]> {
     let hex = s.strip_prefix('#')?;

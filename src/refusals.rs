@@ -1,16 +1,17 @@
 //! Input refused at the server's edges: messages from camera nodes, requests
 //! to the live view, frames from the future. Every refusal is counted by
 //! reason (the session summary prints the counts) and logged once per reason
-//! and source, so that a flood of bad input can neither go unnoticed nor
-//! drown the log.
+//! and source (at most [`MAX_SOURCES`] sources per reason, then one line
+//! saying that further ones are counted only), so that a flood of bad input
+//! can neither go unnoticed nor drown the log.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Display;
 use std::sync::{Arc, Mutex};
 
-/// How many distinct `(reason, source)` pairs are logged; refusals beyond
-/// them are still counted.
-pub const MAX_LOGGED: usize = 256;
+/// How many sources are logged per reason; refusals from further sources
+/// are still counted.
+pub const MAX_SOURCES: usize = 16;
 
 /// The refusals of one session, shared by everything that refuses input.
 #[derive(Debug, Clone, Default)]
@@ -19,7 +20,8 @@ pub struct Refusals(Arc<Mutex<Inner>>);
 #[derive(Debug, Default)]
 struct Inner {
     counts: BTreeMap<&'static str, u64>,
-    logged: BTreeSet<(&'static str, String)>,
+    /// Per reason, the sources logged so far.
+    logged: BTreeMap<&'static str, BTreeSet<String>>,
 }
 
 impl Refusals {
@@ -44,14 +46,31 @@ impl Refusals {
         }
         let mut inner = self.0.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
         *inner.counts.entry(reason).or_default() += n;
-        let first = inner.logged.len() < MAX_LOGGED && inner.logged.insert((reason, source.to_string()));
+        let sources = inner.logged.entry(reason).or_default();
+        let (first, full) = match sources.len() {
+            n if n < MAX_SOURCES => (sources.insert(source.to_string()), false),
+            MAX_SOURCES if !sources.contains(source) => {
+                // One last line for this reason: from here on, counted only.
+                sources.insert(String::new());
+                (false, true)
+            }
+            _ => (false, false),
+        };
         drop(inner);
         if first {
+            // What a peer sent is escaped: no control character reaches the log.
+            let detail = detail.to_string().escape_debug().to_string();
             tracing::warn!(
                 reason,
-                source,
+                source = ?source,
                 detail = %detail,
                 "input refused (more of the same are counted, not logged)"
+            );
+        } else if full {
+            tracing::warn!(
+                reason,
+                max_sources = MAX_SOURCES,
+                "input refused from yet another source; further sources of this reason are counted, not logged"
             );
         }
         first
@@ -87,12 +106,12 @@ mod tests {
     }
 
     #[test]
-    fn the_log_is_bounded_but_the_counts_are_not() {
+    fn the_log_is_bounded_per_reason_but_the_counts_are_not() {
         let r = Refusals::new();
-        let logged = (0..2 * MAX_LOGGED)
-            .filter(|i| r.refuse("malformed", &i.to_string(), &"x"))
-            .count();
-        assert_eq!(logged, MAX_LOGGED);
-        assert_eq!(r.count("malformed"), 2 * MAX_LOGGED as u64);
+        let logged = (0..100).filter(|i| r.refuse("malformed", &i.to_string(), &"x")).count();
+        assert_eq!(logged, MAX_SOURCES);
+        assert_eq!(r.count("malformed"), 100);
+        // Another reason is still logged, however many sources the first had.
+        assert!(r.refuse("clock-offset", "left", &"x"));
     }
 }

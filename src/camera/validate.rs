@@ -12,8 +12,8 @@ use super::Calibration;
 /// The largest image side accepted, pixels.
 pub const MAX_IMAGE_SIDE: u32 = 16_384;
 
-/// How far from the camera a floor point may be, metres: beyond it an image
-/// corner is at the horizon for any lab.
+/// How far from the floor's origin an image corner's floor point may be,
+/// metres: beyond it the corner is at the horizon for any lab.
 const MAX_FLOOR_DISTANCE: f64 = 1_000.0;
 
 /// One problem: the field, and what is wrong with it.

@@ -59,7 +59,10 @@ pub fn run(args: Args) -> Result<()> {
     for f in &issued.kept {
         println!("kept  {}", f.display());
     }
-    println!("the server's certificate names {}", hosts.join(", "));
+    println!(
+        "the server's certificate names {}",
+        crate::keys::server_names(&dir)?.join(", ")
+    );
     println!(
         "copy {} and a node's camera-<name>.pem and camera-<name>.key to its computer's {}; keep {} off the lab network",
         dir.join(CA_CERT).display(),

@@ -132,6 +132,9 @@ pub fn exit_code(err: &anyhow::Error) -> u8 {
                 cause.downcast_ref::<crate::keys::KeyError>(),
                 Some(crate::keys::KeyError::Unsafe(_))
             )
+            || cause
+                .downcast_ref::<crate::nodes::NodeError>()
+                .is_some_and(|e| e.is_bad_input())
             || matches!(
                 cause.downcast_ref::<crate::record::RecordError>(),
                 Some(crate::record::RecordError::Create { .. } | crate::record::RecordError::Read { .. })

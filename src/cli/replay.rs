@@ -56,8 +56,10 @@ pub fn parse_speed(s: &str) -> Result<Speed, String> {
         return Ok(Speed::Max);
     }
     match s.parse::<f64>() {
-        Ok(k) if k.is_finite() && k > 0.0 => Ok(Speed::Realtime(k)),
-        _ => Err(format!("expected a positive number or `max`, got `{s}`")),
+        Ok(k) if (0.01..=100.0).contains(&k) => Ok(Speed::Realtime(k)),
+        _ => Err(format!(
+            "expected a multiple of real time in [0.01, 100] or `max`, got `{s}`"
+        )),
     }
 }
 

@@ -154,9 +154,13 @@ pub struct SpanIndex<'a> {
 impl<'a> SpanIndex<'a> {
     /// Index `text`; a file that does not parse yields no locations.
     pub fn new(text: &'a str) -> Self {
+        // toml_edit 0.23.10 panics on some malformed documents ("all items
+        // have spans", found by fuzz/fuzz_targets/config_parse.rs on
+        // `==""]..=`): only a document the `toml` parser accepts is indexed.
+        let valid = text.parse::<toml::Table>().is_ok();
         Self {
             text,
-            doc: toml_edit::Document::parse(text).ok(),
+            doc: valid.then(|| toml_edit::Document::parse(text).ok()).flatten(),
         }
     }
 

@@ -71,6 +71,15 @@ proptest! {
     }
 }
 
+/// Inputs the fuzzer found (`fuzz/fuzz_targets/config_parse.rs`): toml_edit
+/// 0.23.10 panicked indexing this document's spans.
+#[test]
+fn the_fuzzers_findings_are_problems_not_panics() {
+    for text in ["==\"\"]\r.=", "==\"\"]..=", "a=1\n==\"\"]"] {
+        assert!(parse_text(text).is_err(), "{text:?}");
+    }
+}
+
 #[test]
 fn the_rate_and_durations_are_bounded() {
     for (from, to, field) in [

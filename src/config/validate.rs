@@ -197,8 +197,13 @@ fn validate_view(
         (Some("session"), None) => ViewToken::PerSession,
         (None, Some(f)) => {
             let path = base.join(f);
-            if let Err(e) = crate::checks::read_private(&path) {
-                r.add("view.token_file", e);
+            match crate::checks::read_private(&path) {
+                Ok(t) => {
+                    if let Err(e) = crate::checks::check_token(t.trim()) {
+                        r.add("view.token_file", format!("{}: {e}", path.display()));
+                    }
+                }
+                Err(e) => r.add("view.token_file", e),
             }
             ViewToken::File(path)
         }

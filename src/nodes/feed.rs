@@ -291,7 +291,9 @@ impl FusedCameras {
     /// Count what zenoh refused since the last look.
     fn note_zenoh_refusals(&mut self) {
         let now = super::watch::counts();
-        let (tls, acl) = (now.tls - self.zenoh_seen.tls, now.acl - self.zenoh_seen.acl);
+        let seen = self.zenoh_seen;
+        let (tls, acl) = (now.tls - seen.tls, now.acl - seen.acl);
+        let stranger = now.stranger - seen.stranger;
         self.zenoh_seen = now;
         self.refusals.refuse_n(
             "tls-refused",
@@ -304,6 +306,12 @@ impl FusedCameras {
             "network",
             acl,
             &"a node published on keys that are not its camera's (access control)",
+        );
+        self.refusals.refuse_n(
+            "acl-stranger",
+            "network",
+            stranger,
+            &"a peer with a lab certificate that names no remote camera of this config: all it sends is denied",
         );
     }
 

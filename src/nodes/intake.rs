@@ -115,7 +115,7 @@ impl Intake {
                     }
                 };
                 if msg.camera != name {
-                    let detail = format!("published on {key} as camera `{}`", msg.camera);
+                    let detail = format!("published on {key:?} as camera {:?}", msg.camera);
                     self.refusals.refuse("camera-key-mismatch", name, &detail);
                     return Taken::Nothing;
                 }
@@ -174,7 +174,7 @@ impl Intake {
                     }
                 };
                 if msg.camera != name {
-                    let detail = format!("published on {key} as camera `{}`", msg.camera);
+                    let detail = format!("published on {key:?} as camera {:?}", msg.camera);
                     self.refusals.refuse("camera-key-mismatch", name, &detail);
                     return Taken::Nothing;
                 }
@@ -245,7 +245,7 @@ impl Rules {
         for p in &msg.poses {
             match self.robots.get(&p.tag) {
                 Some(robot) if *robot == p.robot => {}
-                Some(robot) => return Err(format!("tag {} is robot {robot}, not {}", p.tag, p.robot)),
+                Some(robot) => return Err(format!("tag {} is robot {robot}, not {:?}", p.tag, p.robot)),
                 None => return Err(format!("tag {} is no configured robot's", p.tag)),
             }
             if !seen.insert(p.tag) {
@@ -254,11 +254,11 @@ impl Rules {
             let finite =
                 [p.x, p.y, p.theta, p.side, p.edge].iter().all(|v| v.is_finite()) && p.decision_margin.is_finite();
             if !finite {
-                return Err(format!("robot {}: a value is not finite", p.robot));
+                return Err(format!("robot {:?}: a value is not finite", p.robot));
             }
             if p.x.abs() > MAX_FLOOR || p.y.abs() > MAX_FLOOR || !(p.side > 0.0 && p.side <= 1.0) {
                 return Err(format!(
-                    "robot {}: at ({}, {}) with a {} m marker: on no lab's floor",
+                    "robot {:?}: at ({}, {}) with a {} m marker: on no lab's floor",
                     p.robot, p.x, p.y, p.side
                 ));
             }

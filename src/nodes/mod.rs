@@ -186,7 +186,12 @@ pub fn zenoh_config(net: &NetworkSettings, role: &Role) -> Result<zenoh::Config,
         }
     };
     if !net.endpoint.starts_with("tls/") {
-        return Ok(c);
+        // Config validation allows no other endpoint with remote cameras:
+        // never open one without authentication.
+        return Err(NodeError::Credentials(crate::keys::KeyError::Unsafe(format!(
+            "`{}` is not a tls/ endpoint: camera nodes and the server speak mutual TLS only",
+            net.endpoint
+        ))));
     }
     let dir = net
         .keys

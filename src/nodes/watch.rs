@@ -1,7 +1,11 @@
 //! What zenoh refuses on its own, counted from its log: a peer whose TLS
 //! handshake failed (no certificate, or one the lab's authority did not
-//! sign) and a message its access control denied (a node publishing on
-//! another camera's keys: a put or delete arriving on keys not its own). zenoh exposes neither through its API; it logs
+//! sign), a message its access control denied (a node publishing on
+//! another camera's keys: a put or delete arriving on keys not its own), and
+//! a connection whose lab certificate names no camera of the config (all it
+//! sends is denied, and zenoh logs only the connection). The decisions
+//! access control logs while it fills a key's permission cache are skipped:
+//! nobody sent them. zenoh exposes neither through its API; it logs
 //! both (`zenoh_link_tls` at warn, `…::access_control` at trace). The
 //! binary installs [`layer`] beside its log output; the camera feed turns
 //! new counts into refusals of the session ([`crate::refusals`]).
@@ -19,6 +23,17 @@ use tracing_subscriber::layer::{Context, Layer};
 
 static TLS_REFUSED: AtomicU64 = AtomicU64::new(0);
 static ACL_DENIED: AtomicU64 = AtomicU64::new(0);
+static ACL_STRANGER: AtomicU64 = AtomicU64::new(0);
+
+/// The decisions access control logs when it caches a key's permissions:
+/// one per kind of message (zenoh 1.10's `compute_keyexpr_cache`).
+const CACHED_DECISIONS: u32 = 9;
+
+thread_local! {
+    /// Decisions still to come from a permission cache being filled on this
+    /// thread: they are no message anyone sent.
+    static CACHING: std::cell::Cell<u32> = const { std::cell::Cell::new(0) };
+}
 
 const TLS_TARGET: &str = "zenoh_link_tls";
 const ACL_TARGET: &str = "zenoh::net::routing::interceptor::access_control";
@@ -30,6 +45,9 @@ pub struct ZenohRefusals {
     pub tls: u64,
     /// Messages access control denied.
     pub acl: u64,
+    /// Connections with a lab certificate that names no camera of this
+    /// config (everything they send is denied, unlogged by zenoh).
+    pub stranger: u64,
 }
 
 /// The counts so far.
@@ -37,6 +55,7 @@ pub fn counts() -> ZenohRefusals {
     ZenohRefusals {
         tls: TLS_REFUSED.load(Ordering::Relaxed),
         acl: ACL_DENIED.load(Ordering::Relaxed),
+        stranger: ACL_STRANGER.load(Ordering::Relaxed),
     }
 }
 
@@ -67,29 +86,38 @@ impl<S: Subscriber> Layer<S> for Counter {
 
 /// Which counter an event of `target` saying `message` counts in.
 fn classify(target: &str, message: &str) -> Option<&'static AtomicU64> {
-    if target.starts_with(TLS_TARGET) && message.contains("Hint: increase the system open file limit") {
+    if target.starts_with(TLS_TARGET) {
         // The accept loop's message for any failed handshake (the hint is zenoh's).
-        Some(&TLS_REFUSED)
-    } else if target.starts_with(ACL_TARGET) && is_denied_data(message) {
-        Some(&ACL_DENIED)
-    } else {
-        None
+        return message
+            .contains("Hint: increase the system open file limit")
+            .then_some(&TLS_REFUSED);
     }
+    if !target.starts_with(ACL_TARGET) {
+        return None;
+    }
+    if message.contains("caching permissions for") {
+        CACHING.with(|c| c.set(CACHED_DECISIONS));
+        return None;
+    }
+    if message.contains("did not match any configured ACL subject") {
+        return Some(&ACL_STRANGER);
+    }
+    let decision = message.contains("is unauthorized to") || message.contains("is authorized to");
+    if decision && CACHING.with(|c| c.get()) > 0 {
+        CACHING.with(|c| c.set(c.get() - 1));
+        return None;
+    }
+    is_denied_data(message).then_some(&ACL_DENIED)
 }
 
-/// A message's data denied on its way in: a put or delete that arrived on a
-/// camera's key (`swarmrig/<lab>/camera/<name>/<kind>`). Access control also
-/// logs the permissions it caches for the key prefixes peers declare
-/// (`swarmrig/<lab>/camera`), for every kind of message and both
-/// directions; those are not messages anyone sent.
+/// A message's data denied on its way in: a put or delete that arrived.
 fn is_denied_data(message: &str) -> bool {
-    let denied = [
-        "is unauthorized to Put (ingress) on ",
-        "is unauthorized to Delete (ingress) on ",
+    [
+        "is unauthorized to Put (ingress)",
+        "is unauthorized to Delete (ingress)",
     ]
     .iter()
-    .find_map(|p| message.split_once(p).map(|(_, key)| key));
-    denied.is_some_and(|key| key.split('/').count() >= 5)
+    .any(|p| message.contains(p))
 }
 
 struct Message(String);
@@ -113,17 +141,32 @@ mod tests {
             "peer sent no certificates. Hint: increase the system open file limit.",
         );
         assert!(tls.is_some_and(|c| std::ptr::eq(c, &TLS_REFUSED)));
-        let acl = classify(
-            "zenoh::net::routing::interceptor::access_control",
+        let acl = "zenoh::net::routing::interceptor::access_control";
+        let denied = classify(
+            acl,
             "Using cached result: 1a2b is unauthorized to Put (ingress) on swarmrig/lab/camera/left/poses",
         );
-        assert!(acl.is_some_and(|c| std::ptr::eq(c, &ACL_DENIED)));
-        assert!(classify("zenoh::net::routing::interceptor::access_control", "is authorized to").is_none());
+        assert!(denied.is_some_and(|c| std::ptr::eq(c, &ACL_DENIED)));
+        assert!(classify(acl, "1a2b on s is authorized to Put (ingress) on x").is_none());
+        assert!(classify("swarmrig", "is unauthorized to Put (ingress)").is_none());
+        let stranger = classify(
+            acl,
+            "1a2b did not match any configured ACL subject. Default permission `Deny` …",
+        );
+        assert!(stranger.is_some_and(|c| std::ptr::eq(c, &ACL_STRANGER)));
+    }
+
+    #[test]
+    fn a_permission_cache_being_filled_is_no_message() {
         let acl = "zenoh::net::routing::interceptor::access_control";
-        let cached = "1a2b on node-right is unauthorized to Query (egress) on swarmrig/lab/camera/left/poses";
-        assert!(classify(acl, cached).is_none());
-        let prefix = "1a2b on node-left is unauthorized to Put (ingress) on swarmrig/lab/camera";
-        assert!(classify(acl, prefix).is_none(), "a declared prefix's cached permission");
-        assert!(classify("swarmrig", "is unauthorized to").is_none());
+        assert!(classify(acl, "ACL (ingress): caching permissions for `swarmrig/lab/camera` ...").is_none());
+        let kinds = ["Query", "Reply", "Put", "Delete", "Declare/Undeclare Subscriber"];
+        for k in kinds.iter().cycle().take(CACHED_DECISIONS as usize) {
+            let line = format!("1a2b on s is unauthorized to {k} (ingress) on swarmrig/lab/camera");
+            assert!(classify(acl, &line).is_none(), "{line}");
+        }
+        // After the cache: a put that arrived and was denied.
+        let put = "1a2b on s is unauthorized to Put (ingress) on swarmrig/lab/camera/left/poses";
+        assert!(classify(acl, put).is_some());
     }
 }

@@ -45,6 +45,9 @@ pub struct Recorded {
 /// corrupt length field cannot make the reader allocate gigabytes.
 pub const MAX_RECORD: usize = 64 << 20;
 
+/// The most read from the file at once, bytes.
+const READ_STEP: usize = 64 * 1024;
+
 /// The latest time a recording may hold, seconds (about 115 days).
 pub const MAX_TIME_S: f64 = 1e7;
 
@@ -97,7 +100,10 @@ pub fn read_from(mut file: impl std::io::Read, path: &Path) -> Result<Recorded, 
         };
         let (opcode, data) = match event {
             LinearReadEvent::ReadRequest(need) => {
-                let buf = reader.insert(need);
+                // The request is the reader's guess from a length field: a
+                // corrupt one asks for gigabytes (fuzz/fuzz_targets/mcap_read.rs).
+                // Read in bounded steps; it asks again while it needs more.
+                let buf = reader.insert(need.min(READ_STEP));
                 let n = file.read(buf).map_err(io)?;
                 reader.notify_read(n);
                 continue;
@@ -269,6 +275,16 @@ mod tests {
         assert!(e.contains("before the previous") && e.contains("/tracks"), "{e}");
         let e = read_bytes(&recording(&[0.0, 1e300])).unwrap_err().to_string();
         assert!(e.contains("not in [0"), "{e}");
+    }
+
+    /// An input the fuzzer found (`fuzz/fuzz_targets/mcap_read.rs`): a record
+    /// length of 2⁶⁴ − 1 made the reader ask for gigabytes at once.
+    #[test]
+    fn a_huge_length_field_is_no_huge_allocation() {
+        let mut bytes = b"\x89MCAP0\r\n\x06\x89MC\x06\xa6\x06\x89M".to_vec();
+        bytes.extend([0xff; 43]);
+        bytes.extend(b"P\x06");
+        assert!(read_bytes(&bytes).map_or(true, |r| !r.complete));
     }
 
     proptest! {

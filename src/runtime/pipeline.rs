@@ -302,10 +302,14 @@ pub async fn run_session(
     // In real time a frame waits here until its capture time has come (the
     // control clock never runs ahead of the footage), while ticks, the
     // operator and shutdown go on. Footage is read ahead (the channel holds
-    // a few frames); camera nodes' frames arrive after their capture, so one
-    // of theirs from further ahead than a period is refused (the camera feed
-    // refuses such frames already: this is the second wall).
-    let future_limit = started.cameras.is_some().then_some(period + TICK_SLACK);
+    // a few frames); camera nodes' frames arrive after their capture. A
+    // node's clock may be ahead by the tolerance and its capture time by
+    // as much again (the feed refuses anything further), so one of theirs
+    // due later than that and a period is refused: the second wall.
+    let future_limit = started
+        .cameras
+        .is_some()
+        .then_some(2 * settings.network.clock_tolerance + period + TICK_SLACK);
     let mut waiting: Option<(Box<crate::vision::VisionOutput>, Duration, tokio::time::Instant)> = None;
     loop {
         let overdue = match opts.speed {
@@ -370,10 +374,22 @@ pub async fn run_session(
         };
         match msg {
             Some(VisionMsg::Frame(out, vision_time)) => {
-                // A gap in the footage: the ticks it skipped, on the old tracks.
+                // A gap in the footage: the ticks it skipped, on the old
+                // tracks. Past the camera-stall time every one is a stop, so a
+                // longer gap (a recording with hours between two frames) runs
+                // that far, then jumps to the frame.
+                let stall_ticks = (settings.safety.camera_stall.as_secs_f64() / period.as_secs_f64()).ceil() + 2.0;
+                let mut run = 0.0;
                 while next_tick + period + TICK_SLACK <= out.t {
+                    if run >= stall_ticks {
+                        let behind = out.t.saturating_sub(next_tick).as_secs_f64() / period.as_secs_f64();
+                        next_tick += period.mul_f64((behind - 1.0).floor().max(0.0));
+                        run = f64::NEG_INFINITY;
+                        continue;
+                    }
                     tick_and_send(&mut control, links, &mut books, next_tick, &tracks, last_frame).await;
                     next_tick += period;
+                    run += 1.0;
                 }
                 books.observe(&out);
                 if let Some(rec) = &books.recorder {

@@ -32,6 +32,7 @@ pub struct Guard {
     page_host: String,
     token: Option<String>,
     connections: Arc<Semaphore>,
+    max_connections: usize,
     refusals: Refusals,
 }
 
@@ -63,7 +64,17 @@ impl Guard {
         }
         let mut page = host_of(ip);
         if ip.is_unspecified() {
-            // Every address of the machine: its name is what people type.
+            // Every address of the machine, and its name (what people type).
+            if let Ok(addrs) = nix::ifaddrs::getifaddrs() {
+                for a in addrs {
+                    let Some(sa) = a.address else { continue };
+                    if let Some(v4) = sa.as_sockaddr_in() {
+                        names.push(host_of(IpAddr::V4(v4.ip())));
+                    } else if let Some(v6) = sa.as_sockaddr_in6() {
+                        names.push(host_of(IpAddr::V6(v6.ip())));
+                    }
+                }
+            }
             let hostname = nix::unistd::gethostname().ok().and_then(|h| h.into_string().ok());
             if let Some(h) = hostname.filter(|h| !h.is_empty()) {
                 names.push(format!("{h}.local"));
@@ -85,6 +96,7 @@ impl Guard {
             page_host: format!("{page}:{port}"),
             token,
             connections: Arc::new(Semaphore::new(max_connections)),
+            max_connections,
             refusals,
         }
     }
@@ -146,6 +158,19 @@ impl Guard {
         Ok(())
     }
 
+    /// Count a control message that was refused (not parsed, or not
+    /// applicable), from `peer`.
+    pub fn refuse_control(&self, peer: SocketAddr, detail: &str) {
+        self.refusals
+            .refuse("view-control-invalid", &peer.ip().to_string(), &detail);
+    }
+
+    /// Until every WebSocket has ended (each gives its slot back).
+    pub async fn drained(&self) {
+        let all = u32::try_from(self.max_connections).unwrap_or(u32::MAX);
+        let _ = self.connections.acquire_many(all).await;
+    }
+
     /// A WebSocket slot, if one is free; otherwise counted as refused.
     pub fn connection(&self, peer: SocketAddr) -> Result<OwnedSemaphorePermit, Refused> {
         self.connections.clone().try_acquire_owned().map_err(|_| {
@@ -179,7 +204,9 @@ fn presented<'a>(uri: &'a Uri, headers: &'a HeaderMap) -> Option<&'a str> {
         headers
             .get(header::AUTHORIZATION)
             .and_then(|h| h.to_str().ok())
-            .and_then(|h| h.strip_prefix("Bearer "))
+            .and_then(|h| h.split_once(' '))
+            .filter(|(scheme, _)| scheme.eq_ignore_ascii_case("bearer"))
+            .map(|(_, token)| token.trim())
     })
 }
 
@@ -254,7 +281,7 @@ mod tests {
         assert!(g.check(peer(), &"/ws".parse().unwrap(), &h).is_err());
         assert!(g.check(peer(), &"/ws?token=abc12".parse().unwrap(), &h).is_err());
         assert!(g.check(peer(), &"/ws?token=abc123".parse().unwrap(), &h).is_ok());
-        let bearer = headers(&[("host", "10.0.0.5:8765"), ("authorization", "Bearer abc123")]);
+        let bearer = headers(&[("host", "10.0.0.5:8765"), ("authorization", "bearer abc123")]);
         assert!(g.check(peer(), &"/api/control".parse().unwrap(), &bearer).is_ok());
         assert_eq!(g.page_url(), "http://10.0.0.5:8765/?token=abc123");
         assert!(g

@@ -139,14 +139,8 @@ impl ViewServer {
             let _ = stop.send(());
         }
         let Some(thread) = self.thread.take() else { return };
-        let deadline = std::time::Instant::now() + Duration::from_secs(1);
-        while !thread.is_finished() && std::time::Instant::now() < deadline {
-            tokio::task::yield_now().await;
-            std::thread::sleep(Duration::from_millis(2));
-        }
-        if thread.is_finished() {
-            let _ = thread.join();
-        } else {
+        let joined = tokio::task::spawn_blocking(move || thread.join());
+        if tokio::time::timeout(Duration::from_secs(1), joined).await.is_err() {
             tracing::warn!("live view still closing pages at exit");
         }
     }
@@ -225,7 +219,7 @@ async fn run(
         snapshots,
         controls,
         history,
-        guard,
+        guard: guard.clone(),
     };
     let app = router(state).into_make_service_with_connect_info::<SocketAddr>();
     let server = axum::serve(listener, app).with_graceful_shutdown(async {
@@ -234,6 +228,9 @@ async fn run(
     if let Err(e) = server.await {
         tracing::error!(error = %e, "live view server failed");
     }
+    // The pages' streams run on this runtime: let them send the session's
+    // last state and their close before it goes.
+    let _ = tokio::time::timeout(Duration::from_millis(900), guard.drained()).await;
 }
 
 /// Serialise the state once per period for every page; ends (closing the
@@ -335,10 +332,21 @@ async fn current(State(s): State<AppState>) -> Json<Snapshot> {
     Json((**s.snapshots.borrow()).clone())
 }
 
-async fn control(State(s): State<AppState>, Json(msg): Json<ControlMsg>) -> Response {
-    match apply(&s.controls, msg, "http") {
+async fn control(
+    State(s): State<AppState>,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    msg: Result<Json<ControlMsg>, axum::extract::rejection::JsonRejection>,
+) -> Response {
+    let result = match msg {
+        Ok(Json(msg)) => apply(&s.controls, msg, "http"),
+        Err(e) => Err(format!("not a control message: {}", e.body_text())),
+    };
+    match result {
         Ok(()) => Json(serde_json::json!({ "ok": true })).into_response(),
-        Err(e) => (StatusCode::BAD_REQUEST, Json(serde_json::json!({ "error": e }))).into_response(),
+        Err(e) => {
+            s.guard.refuse_control(peer, &e);
+            (StatusCode::BAD_REQUEST, Json(serde_json::json!({ "error": e }))).into_response()
+        }
     }
 }
 
@@ -365,14 +373,24 @@ async fn ws(
     };
     upgrade
         .max_message_size(MAX_CONTROL_MESSAGE)
+        .max_frame_size(MAX_CONTROL_MESSAGE)
         .on_upgrade(move |socket| async move {
-            stream(socket, s).await;
+            stream(socket, s, peer).await;
             drop(permit);
         })
 }
 
 /// The largest message a page may send (a control message is ~60 bytes).
 const MAX_CONTROL_MESSAGE: usize = 4096;
+
+/// A page that takes longer than this to take one message is dropped, so
+/// that pages that never read cannot hold every connection.
+const SEND_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// Send one message; false when the page is gone or too slow.
+async fn send(socket: &mut WebSocket, msg: Message) -> bool {
+    matches!(tokio::time::timeout(SEND_TIMEOUT, socket.send(msg)).await, Ok(Ok(())))
+}
 
 fn encode(msg: &Outgoing<'_>) -> Utf8Bytes {
     serde_json::to_string(msg).unwrap_or_default().into()
@@ -381,35 +399,27 @@ fn encode(msg: &Outgoing<'_>) -> Utf8Bytes {
 /// One page's connection: the scene, then the state at the view's rate,
 /// while control messages come the other way. Ends when the page goes or
 /// the session does (after sending its last state).
-async fn stream(mut socket: WebSocket, mut s: AppState) {
-    if socket
-        .send(Message::Text(encode(&Outgoing::Scene(&s.scene))))
-        .await
-        .is_err()
-    {
+async fn stream(mut socket: WebSocket, mut s: AppState, peer: SocketAddr) {
+    if !send(&mut socket, Message::Text(encode(&Outgoing::Scene(&s.scene)))).await {
         return;
     }
     let entries = match s.history.lock() {
         Ok(h) => h.entries().cloned().collect(),
         Err(_) => Vec::new(),
     };
-    if socket
-        .send(Message::Text(encode(&Outgoing::History { entries })))
-        .await
-        .is_err()
-    {
+    if !send(&mut socket, Message::Text(encode(&Outgoing::History { entries }))).await {
         return;
     }
     loop {
         tokio::select! {
             changed = s.encoded.changed() => {
                 let state = s.encoded.borrow_and_update().clone();
-                if socket.send(Message::Text(state)).await.is_err() {
+                if !send(&mut socket, Message::Text(state)).await {
                     return;
                 }
                 if changed.is_err() {
                     // The session is over: that was its last state.
-                    let _ = socket.send(Message::Close(None)).await;
+                    let _ = send(&mut socket, Message::Close(None)).await;
                     return;
                 }
             }
@@ -423,8 +433,8 @@ async fn stream(mut socket: WebSocket, mut s: AppState) {
                     Some(Ok(_)) => None,
                 };
                 if let Some(message) = reply {
-                    tracing::warn!(error = %message, "live view control refused");
-                    if socket.send(Message::Text(encode(&Outgoing::Error { message }))).await.is_err() {
+                    s.guard.refuse_control(peer, &message);
+                    if !send(&mut socket, Message::Text(encode(&Outgoing::Error { message }))).await {
                         return;
                     }
                 }

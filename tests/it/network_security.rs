@@ -25,8 +25,9 @@ use zenoh::Wait;
 /// summary) and stderr (log) line by line.
 struct Server {
     child: Child,
-    out: mpsc::Receiver<String>,
-    err: mpsc::Receiver<String>,
+    /// Each stdout line with when it arrived.
+    out: mpsc::Receiver<(Instant, String)>,
+    err: mpsc::Receiver<(Instant, String)>,
 }
 
 impl Server {
@@ -45,7 +46,7 @@ impl Server {
             let (tx, rx) = mpsc::channel();
             std::thread::spawn(move || {
                 for l in BufReader::new(r).lines().map_while(Result::ok) {
-                    let _ = tx.send(l);
+                    let _ = tx.send((Instant::now(), l));
                 }
             });
             rx
@@ -59,7 +60,7 @@ impl Server {
     fn log_line(&self, what: &str) -> String {
         let until = Instant::now() + Duration::from_secs(30);
         loop {
-            let line = self
+            let (_, line) = self
                 .err
                 .recv_timeout(until.saturating_duration_since(Instant::now()))
                 .unwrap_or_else(|_| panic!("the server never logged `{what}`"));
@@ -70,14 +71,19 @@ impl Server {
     }
 
     /// Interrupt it; its stdout lines, the last being the summary.
-    fn finish(mut self) -> (Vec<String>, serde_json::Value) {
+    fn finish(self) -> (Vec<String>, serde_json::Value) {
+        let (timed, summary) = self.finish_timed();
+        (timed.into_iter().map(|(_, l)| l).collect(), summary)
+    }
+
+    /// [`Server::finish`], with when each line arrived.
+    fn finish_timed(mut self) -> (Vec<(Instant, String)>, serde_json::Value) {
         interrupt(&self.child);
         let status = self.child.wait().unwrap();
-        let err: Vec<String> = self.err.try_iter().collect();
-
+        let err: Vec<String> = self.err.try_iter().map(|(_, l)| l).collect();
         assert!(status.success(), "{}", err.join("\n"));
-        let lines: Vec<String> = self.out.iter().collect();
-        let summary = serde_json::from_str(lines.last().expect("a summary")).expect("JSON summary");
+        let lines: Vec<(Instant, String)> = self.out.iter().collect();
+        let summary = serde_json::from_str(&lines.last().expect("a summary").1).expect("JSON summary");
         (lines, summary)
     }
 }
@@ -117,8 +123,9 @@ fn health(camera: &str, frames: u64, sent_ns: u64) -> Vec<u8> {
     serde_json::to_vec(&msg).unwrap()
 }
 
-/// A zenoh peer that connects to `endpoint` as an attacker configures it.
-fn rogue(endpoint: &str, tls_ca: Option<&Path>) -> Option<zenoh::Session> {
+/// A zenoh peer that connects to `endpoint` as an attacker configures it:
+/// trusting `tls_ca` if given, presenting `cert` (certificate, key) if given.
+fn rogue(endpoint: &str, tls_ca: Option<&Path>, cert: Option<(&Path, &Path)>) -> Option<zenoh::Session> {
     let mut c = zenoh::Config::default();
     let set = |c: &mut zenoh::Config, k: &str, v: String| c.insert_json5(k, &v).unwrap();
     set(&mut c, "mode", "\"peer\"".into());
@@ -132,15 +139,34 @@ fn rogue(endpoint: &str, tls_ca: Option<&Path>) -> Option<zenoh::Session> {
             serde_json::to_string(ca).unwrap(),
         );
     }
+    if let Some((cert, key)) = cert {
+        set(&mut c, "transport/link/tls/enable_mtls", "true".into());
+        set(
+            &mut c,
+            "transport/link/tls/connect_certificate",
+            serde_json::to_string(cert).unwrap(),
+        );
+        set(
+            &mut c,
+            "transport/link/tls/connect_private_key",
+            serde_json::to_string(key).unwrap(),
+        );
+    }
     // The server refuses the connection: opening may fail, or succeed with
     // no peer; either way nothing gets through.
     zenoh::open(c).wait().ok()
 }
 
-/// Publish `count` messages on `key`, 50 ms apart.
+/// Publish `count` messages on `key`, 50 ms apart, once zenoh says a
+/// subscriber (the server's) matches the key, so that each one is sent.
 fn flood(session: &zenoh::Session, key: &str, count: u64, body: impl Fn(u64) -> Vec<u8>) {
+    let publisher = session.declare_publisher(key.to_string()).wait().unwrap();
+    let until = Instant::now() + Duration::from_secs(10);
+    while !publisher.matching_status().wait().unwrap().matching() && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(20));
+    }
     for i in 0..count {
-        session.put(key, body(i)).wait().unwrap();
+        publisher.put(body(i)).wait().unwrap();
         std::thread::sleep(Duration::from_millis(50));
     }
 }
@@ -164,11 +190,28 @@ fn peers_without_the_labs_credentials_or_with_another_cameras_move_no_robot() {
 
     // No credentials: plain TCP, and TLS without a client certificate.
     let ca = s.network.keys.as_ref().unwrap().join("ca.pem");
-    for session in [rogue(&tcp, None), rogue(&endpoint, Some(&ca))].into_iter().flatten() {
+    for session in [rogue(&tcp, None, None), rogue(&endpoint, Some(&ca), None)]
+        .into_iter()
+        .flatten()
+    {
         flood(&session, &lab_key("left", "poses"), 5, |i| {
             poses("left", i, now(), now())
         });
         let _ = session.close().wait();
+    }
+    // A lab certificate that is no camera's (the server's own): connected,
+    // but everything it sends is denied.
+    let keys = s.network.keys.clone().unwrap();
+    let (cert, key) = (keys.join("server.pem"), keys.join("server.key"));
+    if let Some(stranger) = rogue(&endpoint, Some(&ca), Some((&cert, &key))) {
+        std::thread::sleep(Duration::from_millis(300));
+        for i in 0..5 {
+            stranger
+                .put(lab_key("left", "poses"), poses("left", i, now(), now()))
+                .wait()
+                .unwrap();
+        }
+        let _ = stranger.close().wait();
     }
     // The right camera's credentials: publishing on the left camera's keys
     // (access control drops it), and on its own keys as the left camera.
@@ -176,7 +219,6 @@ fn peers_without_the_labs_credentials_or_with_another_cameras_move_no_robot() {
     let right = zenoh::open(zenoh_config(&s.network, &right_role).unwrap())
         .wait()
         .unwrap();
-    std::thread::sleep(Duration::from_millis(500));
     flood(&right, &lab_key("left", "poses"), 10, |i| {
         poses("left", i, now(), now())
     });
@@ -192,6 +234,7 @@ fn peers_without_the_labs_credentials_or_with_another_cameras_move_no_robot() {
     assert!(refused["tls-refused"].as_u64().unwrap_or(0) >= 2, "{summary}");
     // Every put on the left camera's keys (10 poses, 5 health), each denied.
     assert_eq!(refused["acl-denied"], 15, "{summary}");
+    assert_eq!(refused["acl-stranger"], 1, "{summary}");
     assert_eq!(refused["camera-key-mismatch"], 5, "{summary}");
     // Nothing they sent was used: no frame, no robot driven.
     assert_eq!(summary["frames"], 0, "{summary}");
@@ -239,12 +282,31 @@ fn a_node_an_hour_ahead_is_refused_and_an_e_stop_stops_every_robot_within_a_tick
     });
     // 2 s into the footage the left camera's robots are driving: e-stop.
     std::thread::sleep(Duration::from_millis((start_at + 2000).saturating_sub(unix_ms())));
+    let posted = Instant::now();
     let (code, body) = post(&url, "/api/control", r#"{"op":"estop"}"#);
     assert_eq!(code, 200, "{body}");
     skewed.join().unwrap();
     let status = left.wait().unwrap();
     assert!(status.success());
-    let (lines, summary) = server.finish();
+    let (timed, summary) = server.finish_timed();
+    // The stops reach the robots as the e-stop arrives: no more than the
+    // tick under way in between, and not held up behind the feed (a frozen
+    // loop would take the hour the node is ahead; the bound is generous).
+    let first_stop = timed
+        .iter()
+        .position(|(_, l)| l.contains("reason=e-stop"))
+        .expect("an e-stop");
+    let drives_between = timed[..first_stop]
+        .iter()
+        .filter(|(at, l)| *at >= posted && l.contains(" v="))
+        .count();
+    assert!(
+        drives_between <= 12,
+        "{drives_between} drive lines after the e-stop was posted"
+    );
+    let delay = timed[first_stop].0.saturating_duration_since(posted);
+    assert!(delay < Duration::from_secs(1), "the e-stop took {delay:?}");
+    let lines: Vec<String> = timed.into_iter().map(|(_, l)| l).collect();
 
     let refused = &summary["refused"];
     eprintln!("refused: {refused}");
