@@ -132,7 +132,25 @@ fn integer(fs: &FileStorage, names: &[&str]) -> Result<Option<u32>, CameraError>
     })
 }
 
+/// Whether `text` is well-formed XML. OpenCV 4.6's FileStorage XML parser
+/// crashes (a null dereference) on some malformed documents, found by
+/// fuzz/fuzz_targets/calibration.rs on `<?xmlY\r=:\nW=\r\r5:Y`: an XML file
+/// reaches OpenCV only once a parser written in Rust has read it whole.
+fn well_formed_xml(text: &str) -> Result<(), String> {
+    let mut reader = xml::EventReader::new(text.as_bytes());
+    loop {
+        match reader.next() {
+            Ok(xml::reader::XmlEvent::EndDocument) => return Ok(()),
+            Ok(_) => {}
+            Err(e) => return Err(format!("not well-formed XML: {e}")),
+        }
+    }
+}
+
 fn read_storage(path: &Path, text: &str, format: IntrinsicsFormat) -> Result<Calibration, CameraError> {
+    if text.trim_start().starts_with('<') {
+        well_formed_xml(text).map_err(|m| parse_err(path, m))?;
+    }
     let fs = FileStorage::new(
         text,
         FileStorage_READ | FileStorage_MEMORY | FileStorage_FORMAT_AUTO,
@@ -270,6 +288,13 @@ avg_reprojection_error: 0.21
         assert_eq!((c.image_width, c.image_height), (1280, 720));
         assert_eq!([i.fx, i.fy, i.cx, i.cy], [820.5, 819.75, 642.25, 357.5]);
         assert_eq!(i.dist, [-0.08, 0.02, 0.0005, -0.0003, 0.0]);
+    }
+
+    /// Found by the fuzzer: OpenCV's XML parser dereferenced null on it.
+    #[test]
+    fn malformed_xml_is_refused_before_opencv_sees_it() {
+        let e = intrinsics_from_text(Path::new("c.xml"), "<?xmlY\r=:\nW=\r\r5:Y").unwrap_err();
+        assert!(e.to_string().contains("not well-formed XML"), "{e}");
     }
 
     #[test]

@@ -56,9 +56,9 @@ pub fn parse_speed(s: &str) -> Result<Speed, String> {
         return Ok(Speed::Max);
     }
     match s.parse::<f64>() {
-        Ok(k) if (0.01..=100.0).contains(&k) => Ok(Speed::Realtime(k)),
+        Ok(k) if (0.001..=1000.0).contains(&k) => Ok(Speed::Realtime(k)),
         _ => Err(format!(
-            "expected a multiple of real time in [0.01, 100] or `max`, got `{s}`"
+            "expected a multiple of real time in [0.001, 1000] or `max`, got `{s}`"
         )),
     }
 }

@@ -110,20 +110,21 @@ pub fn read_from(mut file: impl std::io::Read, path: &Path) -> Result<Recorded, 
             }
             LinearReadEvent::Record { opcode, data } => (opcode, data),
         };
-        let record = match mcap::parse_record(opcode, data) {
-            Ok(r) => r,
-            Err(e) => {
-                tracing::warn!(file = %path.display(), message = messages, error = %e, "corrupt record; read up to here");
-                break;
-            }
-        };
-        let (channel, body) = match record {
-            mcap::records::Record::Channel(c) => {
-                topics.insert(c.id, c.topic);
+        // Only channels and messages are read, by hand: the mcap crate's
+        // record parser reserves whatever a string's length field says
+        // before reading it (a 600 MB reservation from a 60-byte schema
+        // record, found by fuzz/fuzz_targets/mcap_read.rs).
+        let (channel, body) = match (opcode, parse(opcode, data)) {
+            (_, Ok(Parsed::Channel { id, topic })) => {
+                topics.insert(id, topic);
                 continue;
             }
-            mcap::records::Record::Message { header, data } => (header.channel_id, data),
-            _ => continue,
+            (_, Ok(Parsed::Message { channel, data })) => (channel, data.to_vec()),
+            (_, Ok(Parsed::Other)) => continue,
+            (op, Err(e)) => {
+                tracing::warn!(file = %path.display(), message = messages, opcode = op, error = %e, "corrupt record; read up to here");
+                break;
+            }
         };
         let n = messages;
         messages += 1;
@@ -133,13 +134,14 @@ pub fn read_from(mut file: impl std::io::Read, path: &Path) -> Result<Recorded, 
             )));
         };
         let json = |e: serde_json::Error| bad(format!("message {n} on {topic}: {e}"));
+        let body = body.as_slice();
         match topic.as_str() {
             "/config" => {
-                let c: ConfigMsg = serde_json::from_slice(&body).map_err(json)?;
+                let c: ConfigMsg = serde_json::from_slice(body).map_err(json)?;
                 out.config = Some((PathBuf::from(c.path), c.toml));
             }
             "/tracks" => {
-                let f: TracksMsg = serde_json::from_slice(&body).map_err(json)?;
+                let f: TracksMsg = serde_json::from_slice(body).map_err(json)?;
                 let t = clock
                     .tracks
                     .advance(f.t)
@@ -147,7 +149,7 @@ pub fn read_from(mut file: impl std::io::Read, path: &Path) -> Result<Recorded, 
                 out.frames.push((t, f.tracks));
             }
             "/commands" => {
-                let c: CommandsIn = serde_json::from_slice(&body).map_err(json)?;
+                let c: CommandsIn = serde_json::from_slice(body).map_err(json)?;
                 let t = clock
                     .commands
                     .advance(c.t)
@@ -158,6 +160,40 @@ pub fn read_from(mut file: impl std::io::Read, path: &Path) -> Result<Recorded, 
         }
     }
     Ok(out)
+}
+
+/// The records a reading needs.
+enum Parsed<'a> {
+    Channel { id: u16, topic: String },
+    Message { channel: u16, data: &'a [u8] },
+    Other,
+}
+
+/// Parse a channel (opcode 0x04) or message (0x05) record as the MCAP
+/// specification lays them out (little-endian; strings are a u32 length and
+/// UTF-8 bytes); every length is checked against the record's own.
+fn parse(opcode: u8, data: &[u8]) -> Result<Parsed<'_>, String> {
+    let short = || format!("record 0x{opcode:02x} too short ({} bytes)", data.len());
+    match opcode {
+        0x04 => {
+            let id = u16::from_le_bytes(data.get(0..2).ok_or_else(short)?.try_into().map_err(|_| short())?);
+            let len = u32::from_le_bytes(data.get(4..8).ok_or_else(short)?.try_into().map_err(|_| short())?);
+            let end = 8usize.checked_add(len as usize).ok_or_else(short)?;
+            let topic = data.get(8..end).ok_or_else(short)?;
+            let topic = std::str::from_utf8(topic).map_err(|e| format!("channel {id}: topic: {e}"))?;
+            Ok(Parsed::Channel {
+                id,
+                topic: topic.to_string(),
+            })
+        }
+        0x05 => {
+            let channel = u16::from_le_bytes(data.get(0..2).ok_or_else(short)?.try_into().map_err(|_| short())?);
+            // channel id, sequence (u32), log time and publish time (u64).
+            let data = data.get(22..).ok_or_else(short)?;
+            Ok(Parsed::Message { channel, data })
+        }
+        _ => Ok(Parsed::Other),
+    }
 }
 
 /// The last time seen on each channel whose times must not go back.
@@ -275,6 +311,18 @@ mod tests {
         assert!(e.contains("before the previous") && e.contains("/tracks"), "{e}");
         let e = read_bytes(&recording(&[0.0, 1e300])).unwrap_err().to_string();
         assert!(e.contains("not in [0"), "{e}");
+    }
+
+    /// An input the fuzzer found: a 60-byte schema record whose name claims
+    /// 600 MB (the mcap crate's parser reserved it before reading).
+    #[test]
+    fn a_string_length_that_lies_is_no_huge_allocation() {
+        let hex = "894d434150300d0a3e0100000000000000000308000000000000000000000000240000000000000000000000000000";
+        let bytes: Vec<u8> = (0..hex.len())
+            .step_by(2)
+            .map(|i| u8::from_str_radix(&hex[i..i + 2], 16).unwrap())
+            .collect();
+        assert!(read_bytes(&bytes).map_or(true, |r| r.frames.is_empty()));
     }
 
     /// An input the fuzzer found (`fuzz/fuzz_targets/mcap_read.rs`): a record
