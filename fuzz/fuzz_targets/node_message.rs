@@ -43,7 +43,7 @@ fuzz_target!(|data: &[u8]| {
         ns[..at.len()].copy_from_slice(at);
         let received = t0.saturating_add(u64::from_le_bytes(ns) % 1_000_000_000_000);
         let now = Duration::from_nanos(received - t0);
-        match intake.take(key, body, body.len(), received) {
+        match intake.take(key, body, received) {
             Taken::Frame(f) => fusion.push(f, now),
             Taken::Heard(c) => fusion.heard(c, now),
             Taken::Nothing => {}

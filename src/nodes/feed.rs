@@ -14,7 +14,6 @@ use zenoh::sample::Sample;
 use zenoh::Wait;
 
 use super::intake::{Intake, Taken};
-use super::msg::MAX_MESSAGE;
 use super::node::{CameraNode, NodeOptions, NodeReport};
 use super::watch::ZenohRefusals;
 use super::{unix_ns_now, zenoh_config, zerr, NodeError, Role};
@@ -339,15 +338,9 @@ impl FusedCameras {
     /// Take one message; whether it was a camera's frame (checked by the
     /// intake first: [`Intake::take`]).
     fn take(&mut self, sample: &Sample, now: Duration) -> bool {
-        let payload = sample.payload();
-        let bytes = match payload.len() > MAX_MESSAGE {
-            // Not copied: the intake refuses it by its size.
-            true => std::borrow::Cow::Borrowed(&[0u8; 0][..]),
-            false => payload.to_bytes(),
-        };
-        let taken = self
-            .intake
-            .take(sample.key_expr().as_str(), &bytes, payload.len(), unix_ns_now());
+        // Borrowed unless zenoh holds it in fragments (at most 1 MiB, its limit).
+        let bytes = sample.payload().to_bytes();
+        let taken = self.intake.take(sample.key_expr().as_str(), &bytes, unix_ns_now());
         match taken {
             Taken::Frame(frame) => {
                 self.fusion.push(frame, now);

@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use super::clock::{ClockOffset, Verdict};
 use super::feed::CameraHealth;
-use super::msg::{HealthMsg, PosesMsg, MAX_MESSAGE};
+use super::msg::{HealthMsg, PosesMsg, Stamped, MAX_MESSAGE};
 use crate::config::Settings;
 use crate::geometry::Pose2;
 use crate::refusals::Refusals;
@@ -80,12 +80,11 @@ impl Intake {
     }
 
     /// Take one message that arrived on `key` at `received_ns` (server
-    /// clock) with `payload` (of `size` bytes, which may be more than
-    /// `payload` holds when it was too large to copy). A message is used
+    /// clock) with `payload`. A message is used
     /// only if its key names a configured camera, its body agrees with the
     /// key, the node's clock agrees with the server's and every pose is of a
     /// configured robot; anything else is refused and counted.
-    pub fn take(&mut self, key: &str, payload: &[u8], size: usize, received_ns: u64) -> Taken {
+    pub fn take(&mut self, key: &str, payload: &[u8], received_ns: u64) -> Taken {
         let Some((name, kind)) = key
             .strip_prefix(self.rules.prefix.as_str())
             .and_then(|rest| rest.split_once('/'))
@@ -99,30 +98,17 @@ impl Intake {
                 .refuse("unknown-camera", name, &"a camera not in [[cameras]]");
             return Taken::Nothing;
         };
-        if size > MAX_MESSAGE || payload.len() > MAX_MESSAGE {
-            let size = size.max(payload.len());
+        if payload.len() > MAX_MESSAGE {
+            let size = payload.len();
             self.refusals
                 .refuse("oversized", name, &format!("{size} bytes (limit {MAX_MESSAGE})"));
             return Taken::Nothing;
         }
         match kind {
             "poses" => {
-                let msg: PosesMsg = match serde_json::from_slice(payload) {
-                    Ok(m) => m,
-                    Err(e) => {
-                        self.refusals.refuse("malformed", name, &e);
-                        return Taken::Nothing;
-                    }
+                let Some(msg) = self.open::<PosesMsg>(key, name, camera, payload, received_ns) else {
+                    return Taken::Nothing;
                 };
-                if msg.camera != name {
-                    let detail = format!("published on {key:?} as camera {:?}", msg.camera);
-                    self.refusals.refuse("camera-key-mismatch", name, &detail);
-                    return Taken::Nothing;
-                }
-                self.clocks[camera].observe(received_ns, msg.sent_ns);
-                if !self.clock_agrees(camera) {
-                    return Taken::Nothing;
-                }
                 let verdict = self.clocks[camera].judge(
                     msg.capture_ns,
                     received_ns,
@@ -166,32 +152,15 @@ impl Intake {
                 Taken::Frame(frame)
             }
             "health" => {
-                let msg: HealthMsg = match serde_json::from_slice(payload) {
-                    Ok(m) => m,
-                    Err(e) => {
-                        self.refusals.refuse("malformed", name, &e);
-                        return Taken::Nothing;
-                    }
-                };
-                if msg.camera != name {
-                    let detail = format!("published on {key:?} as camera {:?}", msg.camera);
-                    self.refusals.refuse("camera-key-mismatch", name, &detail);
+                let Some(msg) = self.open::<HealthMsg>(key, name, camera, payload, received_ns) else {
                     return Taken::Nothing;
-                }
-                self.clocks[camera].observe(received_ns, msg.sent_ns);
-                let mut heard = false;
-                if self.clock_agrees(camera) {
-                    heard = true;
-                    self.health.update(camera, |h| {
-                        h.frames = msg.frames;
-                        h.dropped = msg.dropped;
-                        h.fps = msg.fps;
-                    });
-                }
-                match heard {
-                    true => Taken::Heard(camera),
-                    false => Taken::Nothing,
-                }
+                };
+                self.health.update(camera, |h| {
+                    h.frames = msg.frames;
+                    h.dropped = msg.dropped;
+                    h.fps = msg.fps;
+                });
+                Taken::Heard(camera)
             }
             _ => {
                 self.refusals
@@ -199,6 +168,34 @@ impl Intake {
                 Taken::Nothing
             }
         }
+    }
+
+    /// A message of either kind from camera `camera` (`name`), arrived on
+    /// `key` at `received_ns`: it must parse, name its key's camera, and come
+    /// from a node whose clock (noted from this message too) agrees with the
+    /// server's. Refusals are counted.
+    fn open<T: Stamped>(
+        &mut self,
+        key: &str,
+        name: &str,
+        camera: usize,
+        payload: &[u8],
+        received_ns: u64,
+    ) -> Option<T> {
+        let msg: T = match serde_json::from_slice(payload) {
+            Ok(m) => m,
+            Err(e) => {
+                self.refusals.refuse("malformed", name, &e);
+                return None;
+            }
+        };
+        if msg.camera() != name {
+            let detail = format!("published on {key:?} as camera {:?}", msg.camera());
+            self.refusals.refuse("camera-key-mismatch", name, &detail);
+            return None;
+        }
+        self.clocks[camera].observe(received_ns, msg.sent_ns());
+        self.clock_agrees(camera).then_some(msg)
     }
 
     /// Whether camera `camera`'s clock agrees with the server's within the
@@ -324,7 +321,7 @@ mod tests {
     }
 
     fn take(i: &mut Intake, key: &str, body: &[u8], at: u64) -> Taken {
-        i.take(key, body, body.len(), at)
+        i.take(key, body, at)
     }
 
     #[test]

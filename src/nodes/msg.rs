@@ -8,6 +8,32 @@ pub const MAX_MESSAGE: usize = 64 * 1024;
 
 use serde::{Deserialize, Serialize};
 
+/// What every node message carries: whose it is and when it was sent.
+pub trait Stamped: serde::de::DeserializeOwned {
+    /// The camera the message says it is from.
+    fn camera(&self) -> &str;
+    /// The node's clock when it sent the message, UNIX ns.
+    fn sent_ns(&self) -> u64;
+}
+
+impl Stamped for PosesMsg {
+    fn camera(&self) -> &str {
+        &self.camera
+    }
+    fn sent_ns(&self) -> u64 {
+        self.sent_ns
+    }
+}
+
+impl Stamped for HealthMsg {
+    fn camera(&self) -> &str {
+        &self.camera
+    }
+    fn sent_ns(&self) -> u64 {
+        self.sent_ns
+    }
+}
+
 /// What one camera saw in one frame (`…/poses`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PosesMsg {
