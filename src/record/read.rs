@@ -114,15 +114,15 @@ pub fn read_from(mut file: impl std::io::Read, path: &Path) -> Result<Recorded, 
         // record parser reserves whatever a string's length field says
         // before reading it (a 600 MB reservation from a 60-byte schema
         // record, found by fuzz/fuzz_targets/mcap_read.rs).
-        let (channel, body) = match (opcode, parse(opcode, data)) {
-            (_, Ok(Parsed::Channel { id, topic })) => {
+        let (channel, body) = match parse(opcode, data) {
+            Ok(Parsed::Channel { id, topic }) => {
                 topics.insert(id, topic);
                 continue;
             }
-            (_, Ok(Parsed::Message { channel, data })) => (channel, data.to_vec()),
-            (_, Ok(Parsed::Other)) => continue,
-            (op, Err(e)) => {
-                tracing::warn!(file = %path.display(), message = messages, opcode = op, error = %e, "corrupt record; read up to here");
+            Ok(Parsed::Message { channel, data }) => (channel, data),
+            Ok(Parsed::Other) => continue,
+            Err(e) => {
+                tracing::warn!(file = %path.display(), message = messages, opcode, error = %e, "corrupt record; read up to here");
                 break;
             }
         };
@@ -133,27 +133,20 @@ pub fn read_from(mut file: impl std::io::Read, path: &Path) -> Result<Recorded, 
                 "message {n} is on channel {channel}, which was never declared"
             )));
         };
-        let json = |e: serde_json::Error| bad(format!("message {n} on {topic}: {e}"));
-        let body = body.as_slice();
+        let at = |m: &dyn std::fmt::Display| bad(format!("message {n} on {topic}: {m}"));
         match topic.as_str() {
             "/config" => {
-                let c: ConfigMsg = serde_json::from_slice(body).map_err(json)?;
+                let c: ConfigMsg = serde_json::from_slice(body).map_err(|e| at(&e))?;
                 out.config = Some((PathBuf::from(c.path), c.toml));
             }
             "/tracks" => {
-                let f: TracksMsg = serde_json::from_slice(body).map_err(json)?;
-                let t = clock
-                    .tracks
-                    .advance(f.t)
-                    .map_err(|m| bad(format!("message {n} on {topic}: {m}")))?;
+                let f: TracksMsg = serde_json::from_slice(body).map_err(|e| at(&e))?;
+                let t = clock.tracks.advance(f.t).map_err(|m| at(&m))?;
                 out.frames.push((t, f.tracks));
             }
             "/commands" => {
-                let c: CommandsIn = serde_json::from_slice(body).map_err(json)?;
-                let t = clock
-                    .commands
-                    .advance(c.t)
-                    .map_err(|m| bad(format!("message {n} on {topic}: {m}")))?;
+                let c: CommandsIn = serde_json::from_slice(body).map_err(|e| at(&e))?;
+                let t = clock.commands.advance(c.t).map_err(|m| at(&m))?;
                 out.commands.push((t, c.commands));
             }
             _ => {}
@@ -174,12 +167,14 @@ enum Parsed<'a> {
 /// UTF-8 bytes); every length is checked against the record's own.
 fn parse(opcode: u8, data: &[u8]) -> Result<Parsed<'_>, String> {
     let short = || format!("record 0x{opcode:02x} too short ({} bytes)", data.len());
+    let bytes = |at: usize, n: usize| at.checked_add(n).and_then(|end| data.get(at..end)).ok_or_else(short);
+    let u16_at = |at| bytes(at, 2).map(|b| u16::from_le_bytes([b[0], b[1]]));
     match opcode {
         0x04 => {
-            let id = u16::from_le_bytes(data.get(0..2).ok_or_else(short)?.try_into().map_err(|_| short())?);
-            let len = u32::from_le_bytes(data.get(4..8).ok_or_else(short)?.try_into().map_err(|_| short())?);
-            let end = 8usize.checked_add(len as usize).ok_or_else(short)?;
-            let topic = data.get(8..end).ok_or_else(short)?;
+            // id (u16), schema id (u16), topic.
+            let id = u16_at(0)?;
+            let len = bytes(4, 4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))?;
+            let topic = bytes(8, len as usize)?;
             let topic = std::str::from_utf8(topic).map_err(|e| format!("channel {id}: topic: {e}"))?;
             Ok(Parsed::Channel {
                 id,
@@ -187,8 +182,8 @@ fn parse(opcode: u8, data: &[u8]) -> Result<Parsed<'_>, String> {
             })
         }
         0x05 => {
-            let channel = u16::from_le_bytes(data.get(0..2).ok_or_else(short)?.try_into().map_err(|_| short())?);
-            // channel id, sequence (u32), log time and publish time (u64).
+            // channel id (u16), sequence (u32), log time and publish time (u64), data.
+            let channel = u16_at(0)?;
             let data = data.get(22..).ok_or_else(short)?;
             Ok(Parsed::Message { channel, data })
         }
