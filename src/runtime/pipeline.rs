@@ -378,18 +378,18 @@ pub async fn run_session(
                 // tracks. Past the camera-stall time every one is a stop, so a
                 // longer gap (a recording with hours between two frames) runs
                 // that far, then jumps to the frame.
-                let stall_ticks = (settings.safety.camera_stall.as_secs_f64() / period.as_secs_f64()).ceil() + 2.0;
-                let mut run = 0.0;
+                let stall_ticks = (settings.safety.camera_stall.as_secs_f64() / period.as_secs_f64()).ceil() as u64 + 2;
+                let (mut ran, mut jumped) = (0, false);
                 while next_tick + period + TICK_SLACK <= out.t {
-                    if run >= stall_ticks {
+                    if ran >= stall_ticks && !jumped {
                         let behind = out.t.saturating_sub(next_tick).as_secs_f64() / period.as_secs_f64();
                         next_tick += period.mul_f64((behind - 1.0).floor().max(0.0));
-                        run = f64::NEG_INFINITY;
+                        jumped = true;
                         continue;
                     }
                     tick_and_send(&mut control, links, &mut books, next_tick, &tracks, last_frame).await;
                     next_tick += period;
-                    run += 1.0;
+                    ran += 1;
                 }
                 books.observe(&out);
                 if let Some(rec) = &books.recorder {
