@@ -36,5 +36,6 @@ pub mod refusals;
 pub mod rig;
 pub mod runtime;
 pub mod sim;
+pub mod tags;
 pub mod view;
 pub mod vision;

@@ -22,6 +22,7 @@ use serde::{Deserialize, Serialize};
 
 pub mod chessboard;
 pub mod import;
+mod references;
 pub mod validate;
 
 /// Camera errors.

@@ -18,6 +18,7 @@ mod run;
 mod session;
 mod simulate;
 mod stop;
+mod tags;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
@@ -69,6 +70,8 @@ pub enum Command {
     Simulate(simulate::Command),
     /// Open every robot's link and send it stop (after a crash of the server).
     Stop(stop::Args),
+    /// Print AprilTag markers at their exact size (PDF or SVG), with labels, cut marks and a scale bar.
+    Tags(tags::Args),
 }
 
 /// Output format of reports.
@@ -119,6 +122,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Run(a) => run::run(a),
         Command::Simulate(c) => simulate::run(c),
         Command::Stop(a) => stop::run(a),
+        Command::Tags(a) => tags::run(a),
     }
 }
 

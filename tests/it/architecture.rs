@@ -18,7 +18,7 @@ use crate::common;
 /// Stages: they take their own settings types and know nothing above them.
 const STAGES: &[&str] = &[
     "checks", "geometry", "keys", "refusals", "frames", "camera", "vision", "control", "drive", "link", "sim",
-    "fixture", "record",
+    "fixture", "record", "tags",
 ];
 /// The layers that compose the stages.
 const COMPOSERS: &[&str] = &["config", "runtime", "cli", "view", "operator", "nodes", "rig"];

@@ -25,6 +25,7 @@ mod serial_link;
 mod shutdown;
 mod simulate;
 mod startup;
+mod tags;
 mod two_cameras;
 mod view_guard;
 mod virtual_rig;

@@ -2,12 +2,11 @@
 //! reference markers at known positions (or, without intrinsics, the floor
 //! homography alone).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use opencv::imgcodecs;
 use opencv::prelude::*;
-use serde::Deserialize;
 
 use crate::camera::{Calibration, ReferenceMarker};
 use crate::cli::BadInput;
@@ -39,18 +38,6 @@ pub struct Args {
     /// Refuse when the RMS residual exceeds this, mm.
     #[arg(long, default_value_t = 5.0)]
     pub max_rms_mm: f64,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct References {
-    marker: Vec<ReferenceMarker>,
-}
-
-fn load_references(path: &Path) -> Result<Vec<ReferenceMarker>> {
-    let text = std::fs::read_to_string(path).map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
-    let r: References = toml::from_str(&text).map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
-    Ok(r.marker)
 }
 
 /// Detections of the reference markers, and the image size.
@@ -91,7 +78,7 @@ fn detect_refs(args: &Args, refs: &[ReferenceMarker]) -> Result<(Vec<Detection>,
 
 /// Run.
 pub fn run(args: Args) -> Result<()> {
-    let refs = load_references(&args.reference)?;
+    let refs = ReferenceMarker::load_all(&args.reference)?;
     let camera = match &args.intrinsics {
         Some(path) => {
             let (c, format) = crate::camera::import::load_intrinsics(path).map_err(|e| BadInput(format!("{e:#}")))?;
