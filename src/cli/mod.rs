@@ -5,6 +5,7 @@
 //! prints the chain with `{:#}`.
 
 mod calibrate;
+mod camera;
 mod camera_node;
 mod check_config;
 mod detect;
@@ -43,6 +44,9 @@ pub enum Command {
     /// Calibrate the camera against the floor.
     #[command(subcommand)]
     Calibrate(calibrate::Command),
+    /// The cameras of this computer: formats, sizes, rates and controls.
+    #[command(subcommand)]
+    Camera(camera::Command),
     /// Capture, detect and localise one of `[[cameras]]`, publishing its poses to the server.
     CameraNode(camera_node::Args),
     /// Validate a lab config and print a summary.
@@ -110,6 +114,7 @@ pub(crate) fn progress_bar(len: u64, msg: String) -> indicatif::ProgressBar {
 pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Calibrate(c) => calibrate::run(c),
+        Command::Camera(c) => camera::run(c),
         Command::CameraNode(a) => camera_node::run(a),
         Command::CheckConfig(a) => check_config::run(a),
         Command::Detect(a) => detect::run(a),
@@ -152,10 +157,9 @@ pub fn exit_code(err: &anyhow::Error) -> u8 {
                         | crate::camera::CameraError::NoPose(_)
                 )
             )
-            || matches!(
-                cause.downcast_ref::<crate::frames::FrameError>(),
-                Some(crate::frames::FrameError::Open { .. })
-            )
+            || cause
+                .downcast_ref::<crate::frames::FrameError>()
+                .is_some_and(|e| e.is_bad_input())
             || cause
                 .downcast_ref::<crate::runtime::RuntimeError>()
                 .is_some_and(|e| e.is_bad_input());

@@ -11,7 +11,7 @@ use serde::Deserialize;
 
 use crate::control::ControllerSection;
 use crate::drive::DriveSection;
-use crate::frames::{CameraSection, SourceValue};
+use crate::frames::CameraSection;
 use crate::link::{LinkSection, LinksSection, SimSection};
 use crate::vision::DetectorSection;
 
@@ -42,21 +42,9 @@ pub struct RawConfig {
     #[serde(default)]
     pub view: RawView,
     #[serde(default)]
-    pub cameras: Vec<RawNamedCamera>,
+    pub cameras: Vec<CameraSection>,
     #[serde(default)]
     pub network: RawNetwork,
-}
-
-/// `[[cameras]]`: one camera served by a camera node.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RawNamedCamera {
-    pub name: String,
-    pub source: SourceValue,
-    pub calibration: String,
-    pub fps: Option<f64>,
-    #[serde(default)]
-    pub remote: bool,
 }
 
 /// `[network]`: how camera nodes reach the server (zenoh).

@@ -103,6 +103,14 @@ fn compose(mut raw: RawConfig, overrides: &Overrides, base: &Path, path: &Path, 
         base
     };
     let mut camera = p.scoped("camera", |p| raw.camera.validate(source_base, base, p));
+    for (field, set) in [
+        ("camera.name", raw.camera.name.is_some()),
+        ("camera.remote", raw.camera.remote.is_some()),
+    ] {
+        if set {
+            p.add(field, "names and remote cameras belong in [[cameras]] entries");
+        }
+    }
     if let Some(c) = &overrides.calibration {
         camera.calibration = Some(c.clone());
     }

@@ -6,7 +6,7 @@ use std::path::Path;
 use super::raw::RawConfig;
 use super::*;
 use crate::checks::Problems;
-use crate::frames::{resolve, CameraSource};
+use crate::frames::resolve;
 
 /// Characters a lab or camera name may use: they become key-expression chunks.
 fn key_safe(s: &str) -> bool {
@@ -22,34 +22,27 @@ pub(super) fn validate_cameras(
     let mut cameras: Vec<NamedCamera> = Vec::new();
     for (i, c) in raw.cameras.iter().enumerate() {
         let at = |f: &str| format!("cameras[{i}].{f}");
-        if !key_safe(&c.name) {
+        let name = c.name.clone().unwrap_or_default();
+        if c.name.is_none() {
+            r.add(&at("name"), "every [[cameras]] entry needs a name");
+        } else if !key_safe(&name) {
             r.add(
                 &at("name"),
-                format!(
-                    "`{}`: use letters, digits, `-` or `_` (it is part of the camera's key expressions)",
-                    c.name
-                ),
+                format!("`{name}`: use letters, digits, `-` or `_` (it is part of the camera's key expressions)"),
             );
         }
-        if cameras.iter().any(|o| o.name == c.name) {
-            r.add(&at("name"), format!("camera `{}` is defined twice", c.name));
+        if cameras.iter().any(|o| o.name == name) {
+            r.add(&at("name"), format!("camera `{name}` is defined twice"));
         }
-        let source = c.source.classify(base).unwrap_or_else(|e| {
-            r.add(&at("source"), e);
-            CameraSource::Device(0)
-        });
-        if let Some(fps) = c.fps {
-            r.in_range(&at("fps"), fps, 1.0, 1000.0);
+        if c.calibration.is_none() {
+            r.add(&at("calibration"), "every [[cameras]] entry needs its calibration file");
         }
+        let mut camera = r.scoped(&format!("cameras[{i}]"), |p| c.validate(base, base, p));
+        camera.fps = camera.fps.or(raw.camera.fps);
         cameras.push(NamedCamera {
-            name: c.name.clone(),
-            remote: c.remote,
-            camera: CameraSettings {
-                source,
-                calibration: Some(resolve(base, &c.calibration)),
-                size: None,
-                fps: c.fps.or(raw.camera.fps),
-            },
+            name,
+            remote: c.remote.unwrap_or(false),
+            camera,
         });
     }
     if !cameras.is_empty() && !key_safe(lab) {

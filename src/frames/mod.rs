@@ -1,10 +1,14 @@
 //! Frames: the edge where pixels enter. Cameras, streams and video files are
 //! read through OpenCV `VideoCapture`; image folders are read in name order.
+//! A live camera is first set to what `[camera]` asks ([`device`],
+//! [`v4l2`]) and then read by a capture thread that keeps only the newest
+//! frame ([`latest`]).
 //!
 //! Every frame carries its capture time. For recorded footage that is the
 //! frame index divided by the frame rate (virtual time); for live sources it
-//! is the time since the source was opened. Frames that fail to decode are
-//! skipped and counted, never fatal on their own.
+//! is the capture instant ([`live`]: the driver's timestamp where there is
+//! one) since the source was opened. Frames that fail to decode are skipped
+//! and counted, never fatal on their own.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -15,8 +19,13 @@ use opencv::imgproc;
 use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
 
+pub mod device;
+mod latest;
+mod live;
 mod pace;
+pub mod request;
 mod source;
+pub mod v4l2;
 
 pub use pace::{Pace, Pacer};
 pub use source::{resolve, CameraSection, CameraSettings, CameraSource, SourceValue};
@@ -53,6 +62,16 @@ pub enum FrameError {
         /// How many.
         count: u32,
     },
+    /// A stream ended and could not be reopened.
+    #[error("{source_desc}: the stream ended and could not be reopened ({attempts} attempts): {reason}")]
+    Gone {
+        /// Which source.
+        source_desc: String,
+        /// Reopening attempts made.
+        attempts: u32,
+        /// Why the last one failed.
+        reason: String,
+    },
     /// A frame of an image folder vanished while the session ran (the
     /// folder was removed or its disk unmounted): the source is gone.
     #[error("{source_desc}: {} disappeared while reading; source lost", path.display())]
@@ -70,17 +89,38 @@ pub enum FrameError {
         /// Why.
         reason: String,
     },
+    /// A camera does not give what the config asks (mode or controls).
+    #[error("{source_desc} does not give what the config asks: {}", .mismatches.iter().map(|m| m.to_string()).collect::<Vec<_>>().join("; "))]
+    Refused {
+        /// Which camera.
+        source_desc: String,
+        /// Every difference.
+        mismatches: Vec<device::Mismatch>,
+    },
     /// OpenCV failed.
     #[error("OpenCV: {0}")]
     OpenCv(#[from] opencv::Error),
+}
+
+impl FrameError {
+    /// Whether the error is the lab's input (a source that cannot be opened,
+    /// a camera that does not give what the config asks), not a failure.
+    pub fn is_bad_input(&self) -> bool {
+        matches!(self, FrameError::Open { .. } | FrameError::Refused { .. })
+    }
 }
 
 /// How many consecutive unreadable frames mean the source is gone.
 const MAX_CONSECUTIVE_FAILURES: u32 = 25;
 
 enum Backend {
-    Capture { cap: VideoCapture, live: bool },
-    Images { files: Vec<PathBuf>, next: usize },
+    /// A video file.
+    Capture(VideoCapture),
+    Latest(latest::Latest),
+    Images {
+        files: Vec<PathBuf>,
+        next: usize,
+    },
     Producer(Box<dyn Producer>),
 }
 
@@ -109,6 +149,7 @@ pub struct FrameSource {
     skipped: u64,
     skipped_indices: Vec<u64>,
     size: Option<(u32, u32)>,
+    applied: Option<device::Applied>,
 }
 
 /// Image file extensions read from folders.
@@ -122,6 +163,47 @@ pub fn is_image_path(p: &Path) -> bool {
 }
 
 impl FrameSource {
+    /// Open the source of `[camera]`: a camera is set to the mode and
+    /// controls asked and refused when it does not give them; a camera or
+    /// stream is read by a capture thread that keeps only the newest frame.
+    /// Recorded sources open as [`FrameSource::open`] opens them.
+    pub fn open_camera(settings: &CameraSettings) -> Result<Self, FrameError> {
+        if !matches!(
+            settings.source,
+            CameraSource::Device(_) | CameraSource::V4l2(_) | CameraSource::Url(_)
+        ) {
+            return Self::open(&settings.source, settings.fps);
+        }
+        let desc = settings.source.to_string();
+        let opened = live::open(settings, &desc)?;
+        let applied = opened.applied.clone();
+        Ok(Self {
+            backend: Backend::Latest(latest::Latest::start(&desc, opened.grab)?),
+            desc,
+            fps: opened.fps,
+            started: Instant::now(),
+            index: 0,
+            skipped: 0,
+            skipped_indices: Vec::new(),
+            size: opened.size,
+            applied,
+        })
+    }
+
+    /// What a camera was set to (mode and controls, read back), when it is one.
+    pub fn applied(&self) -> Option<&device::Applied> {
+        self.applied.as_ref()
+    }
+
+    /// Frames a live source delivered that a newer one replaced before they
+    /// were read.
+    pub fn stale(&self) -> u64 {
+        match &self.backend {
+            Backend::Latest(l) => l.stale(),
+            _ => 0,
+        }
+    }
+
     /// Open a source; `fps` is used for image folders and when a video does not state its rate.
     pub fn open(source: &CameraSource, fps: Option<f64>) -> Result<Self, FrameError> {
         let desc = source.to_string();
@@ -143,15 +225,15 @@ impl FrameSource {
                 (Backend::Images { files, next: 0 }, fps.unwrap_or(30.0))
             }
             other => {
-                let (cap, live) = match other {
-                    CameraSource::Device(i) => (VideoCapture::new(*i, videoio::CAP_ANY)?, true),
-                    CameraSource::V4l2(p) => (VideoCapture::from_file(p.as_os_str(), videoio::CAP_V4L2)?, true),
-                    CameraSource::Url(u) => (VideoCapture::from_file(u, videoio::CAP_ANY)?, true),
+                let cap = match other {
+                    CameraSource::Device(_) | CameraSource::V4l2(_) | CameraSource::Url(_) => {
+                        return Self::open_camera(&CameraSettings::of(other.clone()))
+                    }
                     CameraSource::Video(p) => {
                         if !p.is_file() {
                             return Err(open_err("no such file".into()));
                         }
-                        (VideoCapture::from_file(p.as_os_str(), videoio::CAP_ANY)?, false)
+                        VideoCapture::from_file(p.as_os_str(), videoio::CAP_ANY)?
                     }
                     CameraSource::Virtual(_) => {
                         return Err(open_err("a virtual camera is opened by the virtual rig".into()))
@@ -159,9 +241,7 @@ impl FrameSource {
                     CameraSource::Images(_) => unreachable!(),
                 };
                 if !cap.is_opened()? {
-                    return Err(open_err(
-                        "OpenCV could not open it (not a video, or no such device)".into(),
-                    ));
+                    return Err(open_err("OpenCV could not open it (not a video it can decode)".into()));
                 }
                 let stated = cap.get(videoio::CAP_PROP_FPS)?;
                 let fps = if stated.is_finite() && stated > 0.0 {
@@ -169,7 +249,7 @@ impl FrameSource {
                 } else {
                     fps.unwrap_or(30.0)
                 };
-                (Backend::Capture { cap, live }, fps)
+                (Backend::Capture(cap), fps)
             }
         };
         let mut src = Self {
@@ -181,8 +261,9 @@ impl FrameSource {
             skipped: 0,
             skipped_indices: Vec::new(),
             size: None,
+            applied: None,
         };
-        if let Backend::Capture { cap, .. } = &src.backend {
+        if let Backend::Capture(cap) = &src.backend {
             let w = cap.get(videoio::CAP_PROP_FRAME_WIDTH)?;
             let h = cap.get(videoio::CAP_PROP_FRAME_HEIGHT)?;
             if w > 0.0 && h > 0.0 {
@@ -203,6 +284,7 @@ impl FrameSource {
             index: 0,
             skipped: 0,
             skipped_indices: Vec::new(),
+            applied: None,
         }
     }
 
@@ -244,7 +326,7 @@ impl FrameSource {
 
     /// Whether the source is live (camera, stream) rather than recorded.
     pub fn is_live(&self) -> bool {
-        matches!(self.backend, Backend::Capture { live: true, .. } | Backend::Producer(_))
+        matches!(self.backend, Backend::Latest(_) | Backend::Producer(_))
     }
 
     fn time_of(&self, index: u64) -> Duration {
@@ -268,6 +350,24 @@ impl FrameSource {
             let index = self.index;
             let mut image = Mat::default();
             let ok = match &mut self.backend {
+                Backend::Latest(latest) => {
+                    let taken = latest.take();
+                    for i in latest.unreadable() {
+                        self.skip(i);
+                    }
+                    let kept = taken?;
+                    self.index = kept.index + 1;
+                    if self.size.is_none() {
+                        let s = kept.gray.size()?;
+                        self.size = Some((s.width as u32, s.height as u32));
+                    }
+                    return Ok(Some(Frame {
+                        index: kept.index,
+                        t: kept.at.saturating_duration_since(self.started),
+                        image: kept.image,
+                        gray: kept.gray,
+                    }));
+                }
                 Backend::Producer(p) => {
                     let Some((index, t, image)) = p.next()? else {
                         return Ok(None);
@@ -290,11 +390,11 @@ impl FrameSource {
                     image = imgcodecs::imread(path.as_os_str(), imgcodecs::IMREAD_COLOR)?;
                     !image.empty()
                 }
-                Backend::Capture { cap, live } => {
+                Backend::Capture(cap) => {
                     let read = cap.read(&mut image);
                     match read {
                         Ok(true) if !image.empty() => true,
-                        Ok(_) if !*live => {
+                        Ok(_) => {
                             // End of file, or a frame the decoder could not read.
                             let pos = cap.get(videoio::CAP_PROP_POS_FRAMES).unwrap_or(0.0);
                             let count = cap.get(videoio::CAP_PROP_FRAME_COUNT).unwrap_or(0.0);

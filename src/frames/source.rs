@@ -1,5 +1,6 @@
 //! Where frames come from: the camera source a lab file names, and the
-//! `[camera]` section (source, calibration file, size, rate).
+//! `[camera]` section (source, calibration file, size, rate, and for a V4L2
+//! camera its pixel format and controls).
 //!
 //! A new kind of source adds a [`CameraSource`] variant, its spelling to
 //! [`SourceValue::classify`], and its opening to [`super::FrameSource::open`] (or a
@@ -10,6 +11,8 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
+use super::device::ModeRequest;
+use super::request::{ControlRequest, ControlsSection, FourCc};
 use crate::checks::Problems;
 
 /// Where frames come from.
@@ -132,10 +135,14 @@ impl SourceValue {
     }
 }
 
-/// `[camera]` as written.
+/// `[camera]` as written, and each `[[cameras]]` entry.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraSection {
+    /// The camera's name (`[[cameras]]` only).
+    pub name: Option<String>,
+    /// Served by a camera node (`[[cameras]]` only).
+    pub remote: Option<bool>,
     /// Device index, device path, URL, video, image folder or `virtual:SCENARIO`.
     pub source: SourceValue,
     /// Calibration file, relative to the config's folder.
@@ -146,6 +153,10 @@ pub struct CameraSection {
     pub height: Option<u32>,
     /// Frame rate.
     pub fps: Option<f64>,
+    /// Pixel format of a V4L2 camera (`MJPG`, `YUYV`, …).
+    pub format: Option<String>,
+    /// A V4L2 camera's controls.
+    pub controls: Option<ControlsSection>,
 }
 
 impl CameraSection {
@@ -180,11 +191,40 @@ impl CameraSection {
         if let Some(fps) = self.fps {
             p.in_range("fps", fps, 1.0, 1000.0);
         }
+        let camera = matches!(source, CameraSource::Device(_) | CameraSource::V4l2(_));
+        let format = self.format.as_deref().and_then(|f| match FourCc::parse(f) {
+            Ok(f) => Some(f),
+            Err(e) => {
+                p.add("format", e);
+                None
+            }
+        });
+        if format.is_some() && !camera {
+            p.add(
+                "format",
+                format!(
+                    "only a V4L2 camera (a device index or /dev/video…) takes a pixel format; {source} has its own"
+                ),
+            );
+        }
+        let controls = match &self.controls {
+            Some(c) if !c.is_empty() && !camera => {
+                p.add(
+                    "controls",
+                    format!("only a V4L2 camera (a device index or /dev/video…) has controls; {source} has none"),
+                );
+                Vec::new()
+            }
+            Some(c) => p.scoped("controls", |p| c.validate(p)),
+            None => Vec::new(),
+        };
         CameraSettings {
             source,
             calibration: self.calibration.as_deref().map(|c| resolve(base, c)),
             size,
             fps: self.fps,
+            format,
+            controls,
         }
     }
 }
@@ -196,10 +236,37 @@ pub struct CameraSettings {
     pub source: CameraSource,
     /// Calibration file (intrinsics + floor pose), resolved against the config's folder.
     pub calibration: Option<PathBuf>,
-    /// Expected frame size, if stated.
+    /// Expected frame size, if stated (a camera is asked for it).
     pub size: Option<(u32, u32)>,
     /// Requested or assumed frame rate.
     pub fps: Option<f64>,
+    /// The pixel format a camera is asked for.
+    pub format: Option<FourCc>,
+    /// The controls a camera is set to, in order.
+    pub controls: Vec<ControlRequest>,
+}
+
+impl CameraSettings {
+    /// Settings for `source` with nothing else asked of it.
+    pub fn of(source: CameraSource) -> Self {
+        Self {
+            source,
+            calibration: None,
+            size: None,
+            fps: None,
+            format: None,
+            controls: Vec::new(),
+        }
+    }
+
+    /// The mode asked of a camera.
+    pub fn mode(&self) -> ModeRequest {
+        ModeRequest {
+            size: self.size,
+            fps: self.fps,
+            format: self.format,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -225,15 +292,19 @@ mod tests {
     #[test]
     fn width_and_height_come_together() {
         let section = CameraSection {
+            name: None,
+            remote: None,
             source: SourceValue::Index(0),
             calibration: None,
             width: Some(1280),
             height: None,
             fps: Some(f64::NAN),
+            format: Some("MJPEG".into()),
+            controls: None,
         };
         let mut p = Problems::new();
         section.validate(Path::new(""), Path::new(""), &mut p);
         let fields: Vec<_> = p.into_vec().into_iter().map(|f| f.field).collect();
-        assert_eq!(fields, ["height", "fps"]);
+        assert_eq!(fields, ["height", "fps", "format"]);
     }
 }

@@ -64,7 +64,7 @@ impl CameraNode {
         })?;
         let calib_path = one.camera.calibration.clone().unwrap_or_default();
         let calib = Calibration::load(&calib_path)?;
-        let source = FrameSource::open(&one.camera.source, one.camera.fps)?;
+        let source = FrameSource::open_camera(&one.camera)?;
         if let Some(size) = source.size() {
             calib
                 .check_size(&calib_path, source.describe(), size)

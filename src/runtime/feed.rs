@@ -34,6 +34,28 @@ pub(super) struct Started {
     pub cameras: Option<crate::nodes::feed::CameraHealth>,
 }
 
+/// What the vision thread counts while it runs, read into the summary at the end.
+#[derive(Debug, Default)]
+pub(super) struct FeedCounts {
+    /// Frames dropped (behind real time, replaced in a live source's queue,
+    /// or not taken by a busy control task).
+    pub dropped: AtomicU64,
+    /// Of those, the frames a newer one replaced before they were read.
+    pub stale: AtomicU64,
+    /// Each processed live frame's age when localisation began, ms.
+    pub ages: std::sync::Mutex<Vec<f64>>,
+}
+
+impl FeedCounts {
+    /// Into the summary.
+    pub fn fill(&self, summary: &mut super::Summary) {
+        summary.frames_dropped = self.dropped.load(Ordering::Relaxed);
+        summary.frames_stale = self.stale.load(Ordering::Relaxed);
+        let ages = std::mem::take(&mut *self.ages.lock().expect("ages"));
+        summary.frame_age = super::summary::Latency::from_samples(ages);
+    }
+}
+
 /// Real-time pacing the vision thread keeps up with: `(wall clock at time
 /// zero, speed)`. A frame whose due time has passed by more than a frame
 /// period is dropped before localisation, and counted.
@@ -92,7 +114,7 @@ pub(super) fn start_vision(
     settings: &Settings,
     speed: Speed,
     rig: Option<&crate::rig::VirtualRig>,
-    dropped: Arc<AtomicU64>,
+    counts: Arc<FeedCounts>,
     recorder: Option<crate::record::Recorder>,
 ) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
     let calib_path: PathBuf = settings.camera.calibration.clone().ok_or(RuntimeError::NoCalibration)?;
@@ -106,7 +128,7 @@ pub(super) fn start_vision(
             let camera = rig.camera(k)?;
             FrameSource::from_producer(settings.camera.source.to_string(), Box::new(camera))
         }
-        None => FrameSource::open(&settings.camera.source, settings.camera.fps)?,
+        None => FrameSource::open_camera(&settings.camera)?,
     };
     if let Some(size) = source.size() {
         calib.check_size(&calib_path, source.describe(), size)?;
@@ -126,7 +148,7 @@ pub(super) fn start_vision(
             let out = Outlet {
                 tx,
                 pacing,
-                dropped,
+                counts,
                 frames,
             };
             vision_thread(settings, calib, calib_path, source, out)
@@ -147,8 +169,8 @@ pub(super) fn start_vision(
 struct Outlet {
     tx: mpsc::Sender<VisionMsg>,
     pacing: Pacing,
-    /// Frames dropped (behind real time, or not taken by a busy control task).
-    dropped: Arc<AtomicU64>,
+    /// What it counts.
+    counts: Arc<FeedCounts>,
     /// The recording, when it takes the camera's frames.
     frames: Option<crate::record::Recorder>,
 }
@@ -157,9 +179,10 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
     let Outlet {
         tx,
         pacing,
-        dropped,
+        counts,
         frames,
     } = out;
+    let dropped = &counts.dropped;
     let (epoch, speed) = match pacing {
         Some((epoch, k)) => (Some(epoch), Some(k)),
         None => (None, None),
@@ -193,6 +216,11 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
             rec.frame_image(frame.t, &frame.image);
         }
         let read_at = Instant::now();
+        if source.is_live() {
+            counts.stale.store(source.stale(), Ordering::Relaxed);
+            let age = read_at.saturating_duration_since(source.epoch() + frame.t);
+            counts.ages.lock().expect("ages").push(age.as_secs_f64() * 1e3);
+        }
         let size = frame
             .gray
             .size()

@@ -74,7 +74,7 @@ impl RuntimeError {
             RuntimeError::StartupRefused { .. } => true,
             RuntimeError::Camera(_) => true,
             RuntimeError::Rig(e) => !matches!(e, crate::rig::RigError::Render(_) | crate::rig::RigError::Truth { .. }),
-            RuntimeError::Frames(crate::frames::FrameError::Open { .. }) => true,
+            RuntimeError::Frames(e) => e.is_bad_input(),
             RuntimeError::Aborted { source, .. } => source.is_bad_input(),
             RuntimeError::Nodes(e) => e.is_bad_input(),
             _ => false,

@@ -13,7 +13,6 @@
 //! `--speed max` the commands are a pure function of the input. Every exit path — end of
 //! input, shutdown signal, fatal error — sends stop to every robot first.
 
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -25,7 +24,7 @@ use tokio::sync::watch;
 
 use super::books::Books;
 use super::control_loop::ControlLoop;
-use super::feed::{start_log, start_remote, start_vision, wait_for_thread, VisionMsg, THREAD_GRACE};
+use super::feed::{start_log, start_remote, start_vision, wait_for_thread, FeedCounts, VisionMsg, THREAD_GRACE};
 use super::shutdown::{Shutdown, ShutdownKind};
 use super::summary::Summary;
 use super::RuntimeError;
@@ -235,7 +234,7 @@ pub async fn run_session(
     opts: &SessionOptions,
     mut shutdown: Shutdown,
 ) -> Result<Summary, RuntimeError> {
-    let dropped = Arc::new(AtomicU64::new(0));
+    let counts = Arc::new(FeedCounts::default());
     let (started, mut rx) = match &opts.log {
         Some(log) => start_log(&log.desc, log.frames.clone(), opts.speed)?,
         None if !settings.cameras.is_empty() => start_remote(
@@ -247,7 +246,7 @@ pub async fn run_session(
             settings,
             opts.speed,
             opts.rig.as_deref(),
-            dropped.clone(),
+            counts.clone(),
             opts.recorder.clone(),
         )?,
     };
@@ -467,7 +466,7 @@ pub async fn run_session(
     view.publish(&control, &books, next_tick, &tracks, links, holds);
     view.end(ended_by);
     let mut summary = books.finish(next_tick, ended_by.as_str());
-    summary.frames_dropped = dropped.load(Ordering::Relaxed);
+    counts.fill(&mut summary);
     if let Some(cameras) = &started.cameras {
         summary.cameras = cameras.snapshot();
     }

@@ -72,6 +72,9 @@ pub struct Summary {
     pub frames: u64,
     /// Frames dropped because processing fell behind.
     pub frames_dropped: u64,
+    /// Of the dropped frames, those a live source delivered that a newer
+    /// frame replaced before they were read (the newest frame wins).
+    pub frames_stale: u64,
     /// Frames skipped because they could not be decoded.
     pub frames_corrupt: u64,
     /// Frames refused because their capture time was in the future (beyond
@@ -88,6 +91,11 @@ pub struct Summary {
     /// Frame-to-command latency: localising a frame (after decode) plus the
     /// control tick that first uses it, up to the hand-off to the links.
     pub latency: Latency,
+    /// A live frame's age when its localisation began: from its capture
+    /// (a V4L2 camera's driver timestamp; for a stream, when OpenCV returned
+    /// it) through decoding and waiting for the vision thread. Capture to
+    /// command is this plus `latency`. Empty for recorded footage.
+    pub frame_age: Latency,
     /// How the session ended (`end-of-input`, `shutdown`, `fatal`).
     pub ended_by: String,
     /// Input refused at the server's edges (camera-node messages, live-view
@@ -107,9 +115,22 @@ impl fmt::Display for Summary {
         writeln!(f, "session summary ({}, controller {})", self.source, self.controller)?;
         writeln!(
             f,
-            "  frames: {} processed, {} dropped, {} corrupt; {} ticks over {:.2} s; ended by {}",
-            self.frames, self.frames_dropped, self.frames_corrupt, self.ticks, self.duration_s, self.ended_by
+            "  frames: {} processed, {} dropped ({} stale), {} corrupt; {} ticks over {:.2} s; ended by {}",
+            self.frames,
+            self.frames_dropped,
+            self.frames_stale,
+            self.frames_corrupt,
+            self.ticks,
+            self.duration_s,
+            self.ended_by
         )?;
+        if self.frame_age.count > 0 {
+            writeln!(
+                f,
+                "  frame age capture→localisation: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+                self.frame_age.p50_ms, self.frame_age.p99_ms, self.frame_age.max_ms
+            )?;
+        }
         writeln!(
             f,
             "  latency frame→command (decode excluded): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms ({} samples)",

@@ -14,6 +14,7 @@ mod closed_loop;
 mod config_errors;
 mod fixtures;
 mod guardian;
+mod live_stream;
 mod live_view;
 mod localize;
 mod localize_truth;

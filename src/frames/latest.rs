@@ -1,0 +1,212 @@
+//! Newest frame wins: a capture thread reads a live source as fast as it
+//! delivers and keeps only the latest frame, so the session never processes
+//! a frame that sat in the driver's or the network's queue. Frames replaced
+//! before anyone took them are counted (`stale`).
+//!
+//! Without it, OpenCV hands out every queued frame in order: a reader slower
+//! than the camera falls behind by the whole queue (four V4L2 buffers; for
+//! an HTTP stream, seconds of frames in the socket buffers).
+
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::Instant;
+
+use opencv::core::Mat;
+
+use super::{to_gray, FrameError, MAX_CONSECUTIVE_FAILURES};
+
+/// One read from a live source.
+pub(super) enum Grabbed {
+    /// A frame and the instant it was captured.
+    Frame(Mat, Instant),
+    /// A frame that could not be decoded.
+    Unreadable,
+}
+
+/// A live source the capture thread reads.
+pub(super) trait Grab: Send {
+    /// The next frame, blocking until the source delivers one; an error when
+    /// the source is gone for good.
+    fn grab(&mut self) -> Result<Grabbed, FrameError>;
+}
+
+/// A frame the capture thread kept.
+pub(super) struct Kept {
+    /// Its number among the frames the source delivered.
+    pub index: u64,
+    /// When it was captured.
+    pub at: Instant,
+    /// As decoded.
+    pub image: Mat,
+    /// Grayscale, for detection.
+    pub gray: Mat,
+}
+
+#[derive(Default)]
+struct Slot {
+    frame: Option<Kept>,
+    delivered: u64,
+    stale: u64,
+    unreadable: Vec<u64>,
+    end: Option<FrameError>,
+    stop: bool,
+}
+
+/// The consumer's side of the capture thread.
+pub(super) struct Latest {
+    shared: Arc<(Mutex<Slot>, Condvar)>,
+}
+
+impl Latest {
+    /// Start the capture thread on `source`.
+    pub fn start(name: &str, mut source: Box<dyn Grab>) -> Result<Self, FrameError> {
+        let shared = Arc::new((Mutex::new(Slot::default()), Condvar::new()));
+        let theirs = shared.clone();
+        let desc = name.to_string();
+        std::thread::Builder::new()
+            .name(format!("capture {name}"))
+            .spawn(move || {
+                let (lock, ready) = &*theirs;
+                let mut failures = 0;
+                loop {
+                    let read = source.grab();
+                    let mut slot = lock.lock().expect("capture slot");
+                    if slot.stop {
+                        return;
+                    }
+                    let index = slot.delivered;
+                    slot.delivered += 1;
+                    let kept = match read {
+                        Ok(Grabbed::Frame(image, at)) => to_gray(&image).map(|gray| Kept { index, at, image, gray }),
+                        Ok(Grabbed::Unreadable) => Err(opencv::Error::new(0, "unreadable frame")),
+                        Err(e) => {
+                            slot.end = Some(e);
+                            ready.notify_all();
+                            return;
+                        }
+                    };
+                    match kept {
+                        Ok(kept) => {
+                            failures = 0;
+                            if slot.frame.replace(kept).is_some() {
+                                slot.stale += 1;
+                            }
+                        }
+                        Err(_) => {
+                            failures += 1;
+                            slot.unreadable.push(index);
+                            if failures >= MAX_CONSECUTIVE_FAILURES {
+                                slot.end = Some(FrameError::Lost {
+                                    source_desc: desc,
+                                    count: failures,
+                                });
+                                ready.notify_all();
+                                return;
+                            }
+                        }
+                    }
+                    ready.notify_all();
+                }
+            })
+            .map_err(|e| FrameError::Open {
+                source_desc: name.to_string(),
+                reason: format!("cannot start its capture thread: {e}"),
+            })?;
+        Ok(Self { shared })
+    }
+
+    /// Wait for the newest frame not yet taken; the source's end as an error.
+    pub fn take(&self) -> Result<Kept, FrameError> {
+        let (lock, ready) = &*self.shared;
+        let mut slot = lock.lock().expect("capture slot");
+        loop {
+            if let Some(kept) = slot.frame.take() {
+                return Ok(kept);
+            }
+            if let Some(e) = slot.end.take() {
+                return Err(e);
+            }
+            slot = ready.wait(slot).expect("capture slot");
+        }
+    }
+
+    /// Frames replaced by a newer one before they were taken.
+    pub fn stale(&self) -> u64 {
+        self.shared.0.lock().expect("capture slot").stale
+    }
+
+    /// Indices of the frames that could not be decoded, taken from the slot.
+    pub fn unreadable(&self) -> Vec<u64> {
+        std::mem::take(&mut self.shared.0.lock().expect("capture slot").unreadable)
+    }
+}
+
+impl Drop for Latest {
+    /// The capture thread ends after its current read and releases the source.
+    fn drop(&mut self) {
+        self.shared.0.lock().expect("capture slot").stop = true;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use opencv::prelude::*;
+    use std::sync::mpsc;
+    use std::time::Duration;
+
+    /// A source the test feeds frame by frame.
+    struct Fed(mpsc::Receiver<Option<u8>>);
+
+    impl Grab for Fed {
+        fn grab(&mut self) -> Result<Grabbed, FrameError> {
+            match self.0.recv() {
+                Ok(Some(v)) => {
+                    let m = Mat::new_rows_cols_with_default(
+                        2,
+                        2,
+                        opencv::core::CV_8UC1,
+                        opencv::core::Scalar::all(v as f64),
+                    )
+                    .unwrap();
+                    Ok(Grabbed::Frame(m, Instant::now()))
+                }
+                Ok(None) => Ok(Grabbed::Unreadable),
+                Err(_) => Err(FrameError::Lost {
+                    source_desc: "fed".into(),
+                    count: 0,
+                }),
+            }
+        }
+    }
+
+    fn wait_for(latest: &Latest, delivered: u64) {
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while latest.shared.0.lock().unwrap().delivered < delivered {
+            assert!(Instant::now() < deadline, "capture thread stalled");
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    #[test]
+    fn the_newest_frame_wins_and_the_replaced_ones_are_counted() {
+        let (tx, rx) = mpsc::channel();
+        let latest = Latest::start("fed", Box::new(Fed(rx))).unwrap();
+        for v in [10, 20, 30] {
+            tx.send(Some(v)).unwrap();
+        }
+        wait_for(&latest, 3);
+        let kept = latest.take().unwrap();
+        assert_eq!(kept.index, 2);
+        assert_eq!(*kept.gray.at_2d::<u8>(0, 0).unwrap(), 30);
+        assert_eq!(latest.stale(), 2);
+        tx.send(None).unwrap();
+        tx.send(Some(40)).unwrap();
+        assert_eq!(latest.take().unwrap().index, 4, "the unreadable frame 3 is skipped");
+        assert_eq!(latest.unreadable(), [3]);
+        drop(tx);
+        assert!(
+            matches!(latest.take(), Err(FrameError::Lost { .. })),
+            "the source's end reaches the reader"
+        );
+    }
+}

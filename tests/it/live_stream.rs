@@ -1,0 +1,278 @@
+//! A live session on a live camera stream, as a lab's first session meets
+//! it: `swarmrig run --dry-run` reads an MJPEG stream over HTTP that this
+//! test serves in real time. The stand-in serves what mjpg-streamer's
+//! output_http plugin serves (jacksonliam/mjpg-streamer,
+//! plugins/output_http/httpd.c `send_stream`, headers from httpd.h): one
+//! `multipart/x-mixed-replace;boundary=boundarydonotcross` response, each
+//! frame a part with `Content-Type`, `Content-Length` and `X-Timestamp`,
+//! the boundary sent after each frame. The session reads it through
+//! OpenCV's FFmpeg backend, as it would read a lab's network camera.
+
+use std::io::{BufRead, BufReader, Write};
+use std::net::{TcpListener, TcpStream};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use opencv::core::Vector;
+use opencv::prelude::*;
+use opencv::{imgcodecs, videoio};
+
+use crate::common::{path, root, stderr, stdout};
+
+/// What the stream does, in order.
+#[derive(Debug, Clone, Copy)]
+enum Phase {
+    /// Frames at 30 fps for this long.
+    Play(Duration),
+    /// This many frames back to back, as fast as the socket takes them.
+    Burst(usize),
+    /// Nothing for this long, the connection held open.
+    Pause(Duration),
+}
+
+const FPS: f64 = 30.0;
+
+/// The bundled footage's frames as JPEGs, played forwards then backwards so
+/// that the robots never jump.
+fn footage() -> Vec<Vec<u8>> {
+    let mut cap =
+        videoio::VideoCapture::from_file(path("fixtures/default/video.avi").to_str().unwrap(), videoio::CAP_ANY)
+            .unwrap();
+    let mut frames = Vec::new();
+    let mut image = opencv::core::Mat::default();
+    while cap.read(&mut image).unwrap() && !image.empty() {
+        let mut jpeg = Vector::<u8>::new();
+        imgcodecs::imencode(
+            ".jpg",
+            &image,
+            &mut jpeg,
+            &Vector::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, 90]),
+        )
+        .unwrap();
+        frames.push(jpeg.to_vec());
+    }
+    assert!(frames.len() > 10, "the fixture video has frames");
+    let back: Vec<Vec<u8>> = frames[1..frames.len() - 1].iter().rev().cloned().collect();
+    frames.extend(back);
+    frames
+}
+
+/// Serve one client the phases, then close the connection and stop
+/// listening (the camera is unplugged); the frames sent (fewer when the
+/// client hangs up).
+fn serve(listener: TcpListener, frames: Vec<Vec<u8>>, phases: Vec<Phase>) -> u64 {
+    let (conn, _) = listener.accept().unwrap();
+    let mut reader = BufReader::new(conn.try_clone().unwrap());
+    let mut line = String::new();
+    while reader.read_line(&mut line).unwrap() > 0 && line != "\r\n" {
+        line.clear();
+    }
+    let mut conn: TcpStream = conn;
+    conn.write_all(
+        b"HTTP/1.0 200 OK\r\nAccess-Control-Allow-Origin: *\r\nConnection: close\r\nServer: MJPG-Streamer/0.2\r\n\
+          Cache-Control: no-store, no-cache, must-revalidate, pre-check=0, post-check=0, max-age=0\r\n\
+          Pragma: no-cache\r\nExpires: Mon, 3 Jan 2000 12:34:56 GMT\r\n\
+          Content-Type: multipart/x-mixed-replace;boundary=boundarydonotcross\r\n\r\n--boundarydonotcross\r\n",
+    )
+    .unwrap();
+    let mut sent = 0u64;
+    let mut send = |conn: &mut TcpStream| {
+        let jpeg = &frames[sent as usize % frames.len()];
+        let now = SystemTime::now().duration_since(UNIX_EPOCH).unwrap();
+        let head = format!(
+            "Content-Type: image/jpeg\r\nContent-Length: {}\r\nX-Timestamp: {}.{:06}\r\n\r\n",
+            jpeg.len(),
+            now.as_secs(),
+            now.subsec_micros()
+        );
+        let ok = conn.write_all(head.as_bytes()).is_ok()
+            && conn.write_all(jpeg).is_ok()
+            && conn.write_all(b"\r\n--boundarydonotcross\r\n").is_ok();
+        sent += 1;
+        ok
+    };
+    let period = Duration::from_secs_f64(1.0 / FPS);
+    for phase in phases {
+        match phase {
+            Phase::Play(d) => {
+                let start = Instant::now();
+                let mut due = start;
+                while due < start + d {
+                    if let Some(w) = due.checked_duration_since(Instant::now()) {
+                        std::thread::sleep(w);
+                    }
+                    if !send(&mut conn) {
+                        return sent;
+                    }
+                    due += period;
+                }
+            }
+            Phase::Burst(n) => {
+                for _ in 0..n {
+                    if !send(&mut conn) {
+                        return sent;
+                    }
+                }
+            }
+            Phase::Pause(d) => std::thread::sleep(d),
+        }
+    }
+    drop(listener);
+    let _ = conn.shutdown(std::net::Shutdown::Both);
+    sent
+}
+
+/// Per robot, its dry-run commands in order: `(t, "stop" reason or "drive")`.
+fn commands(out: &str) -> std::collections::BTreeMap<String, Vec<(f64, String)>> {
+    let mut by_robot: std::collections::BTreeMap<String, Vec<(f64, String)>> = Default::default();
+    for line in out.lines().filter(|l| l.starts_with("t=")) {
+        let field = |k: &str| {
+            line.split_whitespace()
+                .find_map(|w| w.strip_prefix(k))
+                .map(str::to_string)
+        };
+        let (Some(t), Some(robot)) = (field("t="), field("robot=")) else {
+            continue;
+        };
+        let what = match field("reason=") {
+            Some(reason) if line.contains(" stop ") => format!("stop {reason}"),
+            _ => "drive".to_string(),
+        };
+        by_robot.entry(robot).or_default().push((t.parse().unwrap(), what));
+    }
+    by_robot
+}
+
+/// A copy of the demo config reading the stream at `url`, with `extra` lines in `[camera]`.
+fn stream_config(dir: &std::path::Path, url: &str, extra: &str) -> std::path::PathBuf {
+    let demo = std::fs::read_to_string(root().join("configs/demo.toml")).unwrap();
+    let calibration = path("fixtures/default/camera.toml");
+    let config = demo
+        .replace(
+            "source = \"../fixtures/default/video.avi\"",
+            &format!("source = \"{url}\"\nfps = {FPS}\n{extra}"),
+        )
+        .replace(
+            "\"../fixtures/default/camera.toml\"",
+            &format!("\"{}\"", calibration.display()),
+        );
+    assert!(config.contains(url));
+    crate::common::write(dir, "stream.toml", &config)
+}
+
+fn run_on(config: &std::path::Path) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_swarmrig"))
+        .args([
+            "run",
+            "--config",
+            config.to_str().unwrap(),
+            "--dry-run",
+            "--no-view",
+            "--format",
+            "json",
+        ])
+        .current_dir(root())
+        .env("RUST_LOG", "warn")
+        .stdin(Stdio::null())
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn a_stream_of_another_size_than_asked_is_refused_before_any_robot_moves() {
+    let dir = tempfile::tempdir().unwrap();
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let url = format!("http://127.0.0.1:{}/stream.mjpg", listener.local_addr().unwrap().port());
+    let config = stream_config(dir.path(), &url, "");
+    let text = std::fs::read_to_string(&config)
+        .unwrap()
+        .replace("width = 1280\nheight = 720", "width = 640\nheight = 480");
+    std::fs::write(&config, text).unwrap();
+    let frames = footage();
+    let server = std::thread::spawn(move || serve(listener, frames, vec![Phase::Play(Duration::from_secs(5))]));
+    let out = run_on(&config);
+    server.join().unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains(
+            "does not give what the config asks: camera.width, camera.height: asked 640x480, the camera gives 1280x720"
+        ),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!stdout(&out).contains(" drive"), "a robot moved: {}", stdout(&out));
+}
+
+#[test]
+fn a_live_stream_is_read_newest_first_stalls_stop_the_robots_and_its_end_ends_the_session() {
+    let dir = tempfile::tempdir().unwrap();
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let url = format!(
+        "http://127.0.0.1:{}/?action=stream",
+        listener.local_addr().unwrap().port()
+    );
+    let config = stream_config(dir.path(), &url, "");
+
+    let frames = footage();
+    let phases = vec![
+        Phase::Play(Duration::from_millis(2500)),
+        Phase::Burst(40),
+        Phase::Play(Duration::from_millis(1000)),
+        Phase::Pause(Duration::from_millis(1500)),
+        Phase::Play(Duration::from_millis(2000)),
+    ];
+    let server = std::thread::spawn(move || serve(listener, frames, phases));
+    let out = run_on(&config);
+    let sent = server.join().unwrap();
+    let (text, err) = (stdout(&out), stderr(&out));
+
+    // The camera unplugged ends the session, as a failure, with every robot stopped.
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("the stream ended and could not be reopened"), "{err}");
+    let summary: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    let by_robot = commands(&text);
+    assert_eq!(by_robot.len(), 12, "{text}");
+    for (robot, cmds) in &by_robot {
+        let (_, last) = cmds.last().unwrap();
+        assert!(last.starts_with("stop"), "{robot} was left with {last}");
+    }
+
+    // The pause stopped every robot for camera-stall, and its end resumed them.
+    assert!(
+        summary["safety_stops"]["camera-stall"].as_u64().unwrap_or(0) >= 1,
+        "{summary}"
+    );
+    for (robot, cmds) in &by_robot {
+        let stall = cmds.iter().position(|(_, c)| c == "stop camera-stall");
+        let stall = stall.unwrap_or_else(|| panic!("{robot} was not stopped by the stall: {cmds:?}"));
+        assert!(
+            cmds[stall..].iter().any(|(_, c)| c == "drive"),
+            "{robot} did not resume after the stall"
+        );
+    }
+
+    // Newest first: frames replaced before they were read are counted, and
+    // every frame sent is accounted for (processed, dropped or unreadable;
+    // at most the two in the hand-off to control are neither).
+    let n = |k: &str| summary[k].as_u64().unwrap();
+    let stale = n("frames_stale");
+    assert!(
+        stale >= 1,
+        "the burst of 40 frames outran localisation, yet none was stale: {summary}"
+    );
+    assert!(stale <= n("frames_dropped"), "{summary}");
+    let accounted = n("frames") + n("frames_dropped") + n("frames_corrupt");
+    assert!(
+        accounted <= sent && accounted + 3 >= sent,
+        "{accounted} frames accounted for, {sent} sent: {summary}"
+    );
+
+    // No frame waited more than a frame period plus a localisation (and
+    // scheduling slack far below the seconds a queue of old frames adds).
+    let age = summary["frame_age"]["p99_ms"].as_f64().unwrap();
+    let processing = summary["latency"]["max_ms"].as_f64().unwrap();
+    assert!(
+        age <= 1000.0 / FPS + processing + 100.0,
+        "frame age p99 {age} ms: {summary}"
+    );
+}
