@@ -24,6 +24,7 @@ pub mod chessboard;
 pub mod import;
 mod references;
 pub mod validate;
+pub mod views;
 
 /// Camera errors.
 #[derive(Debug, thiserror::Error)]

@@ -7,6 +7,7 @@
 mod calibrate;
 mod camera;
 mod camera_node;
+mod capture;
 mod check_config;
 mod detect;
 mod fixture;
@@ -44,6 +45,9 @@ pub enum Command {
     /// Calibrate the camera against the floor.
     #[command(subcommand)]
     Calibrate(calibrate::Command),
+    /// Grab calibration input from the configured camera.
+    #[command(subcommand)]
+    Capture(capture::Command),
     /// The cameras of this computer: formats, sizes, rates and controls.
     #[command(subcommand)]
     Camera(camera::Command),
@@ -115,6 +119,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Calibrate(c) => calibrate::run(c),
         Command::Camera(c) => camera::run(c),
+        Command::Capture(c) => capture::run(c),
         Command::CameraNode(a) => camera_node::run(a),
         Command::CheckConfig(a) => check_config::run(a),
         Command::Detect(a) => detect::run(a),

@@ -19,6 +19,7 @@ use opencv::imgproc;
 use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
 
+mod average;
 pub mod device;
 mod latest;
 mod live;

@@ -3,6 +3,7 @@
 //! fixtures; unit tests stay beside the code in `src/`.
 
 mod common;
+mod mjpeg;
 mod pty_robot;
 
 mod architecture;
@@ -10,6 +11,7 @@ mod ble_link;
 mod calibrate;
 mod calibrate_intrinsics;
 mod camera_nodes;
+mod capture;
 mod closed_loop;
 mod config_errors;
 mod fixtures;

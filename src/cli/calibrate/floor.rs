@@ -10,20 +10,28 @@ use opencv::prelude::*;
 
 use crate::camera::{Calibration, ReferenceMarker};
 use crate::cli::BadInput;
+use crate::config::Settings;
 use crate::frames::FrameSource;
 use crate::vision::floor_calib::{calibrate_floor, FloorCalibError};
-use crate::vision::DetectorSettings;
 use crate::vision::{Detection, TagDetector};
 
 /// `calibrate floor`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// An image showing the reference markers.
-    #[arg(long, conflicts_with = "video", required_unless_present = "video")]
+    #[arg(long, conflicts_with_all = ["video", "config"], required_unless_present_any = ["video", "config"])]
     pub image: Option<PathBuf>,
     /// A video; its first frames that show the markers are used.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "config")]
     pub video: Option<PathBuf>,
+    /// A lab config: its camera (set as `[camera]` asks) is read directly,
+    /// the mean of `--frames` frames used, and its calibration file's
+    /// intrinsics used unless `--intrinsics` names others.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// With `--config`: how many frames to average.
+    #[arg(long, default_value_t = 30, requires = "config")]
+    pub frames: usize,
     /// Reference markers: `[[marker]] id x y size` (metres).
     #[arg(long)]
     pub reference: PathBuf,
@@ -41,9 +49,22 @@ pub struct Args {
 }
 
 /// Detections of the reference markers, and the image size.
-fn detect_refs(args: &Args, refs: &[ReferenceMarker]) -> Result<(Vec<Detection>, (u32, u32))> {
-    let mut det = TagDetector::new(&DetectorSettings::default())?;
+fn detect_refs(
+    args: &Args,
+    refs: &[ReferenceMarker],
+    settings: Option<&Settings>,
+) -> Result<(Vec<Detection>, (u32, u32))> {
+    let detector = settings.map(|s| s.detector.clone()).unwrap_or_default();
+    let mut det = TagDetector::new(&detector)?;
     let is_ref = |d: &Detection| refs.iter().any(|m| m.id == d.id);
+    if let Some(settings) = settings {
+        let mut src = FrameSource::open_camera(&settings.camera)?;
+        let (mean, n) = src.average(args.frames)?;
+        tracing::info!(frames = n, source = %src.describe(), "floor image averaged");
+        let gray = crate::frames::to_gray(&mean)?;
+        let size = (gray.cols() as u32, gray.rows() as u32);
+        return Ok((det.detect(&gray)?.into_iter().filter(is_ref).collect(), size));
+    }
     if let Some(img) = &args.image {
         if !img.is_file() {
             return Err(BadInput(format!("{}: no such file", img.display())).into());
@@ -79,7 +100,16 @@ fn detect_refs(args: &Args, refs: &[ReferenceMarker]) -> Result<(Vec<Detection>,
 /// Run.
 pub fn run(args: Args) -> Result<()> {
     let refs = ReferenceMarker::load_all(&args.reference)?;
-    let camera = match &args.intrinsics {
+    let settings = match &args.config {
+        Some(path) => Some(crate::config::load(path, &Default::default())?),
+        None => None,
+    };
+    // With a config and no --intrinsics: the intrinsics of its calibration file.
+    let intrinsics = args.intrinsics.clone().or_else(|| {
+        let file = settings.as_ref()?.camera.calibration.clone()?;
+        Calibration::load(&file).ok()?.intrinsics.is_some().then_some(file)
+    });
+    let camera = match &intrinsics {
         Some(path) => {
             let (c, format) = crate::camera::import::load_intrinsics(path).map_err(|e| BadInput(format!("{e:#}")))?;
             tracing::info!(file = %path.display(), %format, "intrinsics read");
@@ -87,16 +117,19 @@ pub fn run(args: Args) -> Result<()> {
         }
         None => None,
     };
-    let (detections, (w, h)) = detect_refs(&args, &refs)?;
-    let source = args.image.as_ref().or(args.video.as_ref()).expect("clap requires one");
+    let (detections, (w, h)) = detect_refs(&args, &refs, settings.as_ref())?;
+    let source = match (&args.image, &args.video, &settings) {
+        (Some(p), _, _) | (None, Some(p), _) => p.display().to_string(),
+        (None, None, Some(s)) => s.camera.source.to_string(),
+        _ => unreachable!("clap requires an input"),
+    };
     let camera = match camera {
         Some(c) if (c.image_width, c.image_height) != (w, h) => {
             return Err(BadInput(format!(
-                "{}: the intrinsics are for {}×{} images but {} is {w}×{h}",
-                args.intrinsics.as_ref().expect("present").display(),
+                "{}: the intrinsics are for {}×{} images but {source} is {w}×{h}",
+                intrinsics.as_ref().expect("present").display(),
                 c.image_width,
                 c.image_height,
-                source.display()
             ))
             .into())
         }

@@ -2,7 +2,7 @@
 //! distortion from chessboard views, or imported from a ROS `camera_info`
 //! or OpenCV FileStorage file.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use opencv::imgcodecs;
@@ -81,6 +81,16 @@ pub fn run(args: Args) -> Result<()> {
         args.square.unwrap_or(0.0),
     )
     .map_err(|e| BadInput(format!("--board/--square: {e}")))?;
+    let limits = Limits {
+        min_views: args.min_views,
+        max_rms_px: args.max_rms_px,
+    };
+    calibrate_folder(dir, &board, &limits, &args.out)
+}
+
+/// Calibrate from every image in `dir`, print each view's error and the
+/// result, and write the calibration to `out`.
+pub(crate) fn calibrate_folder(dir: &Path, board: &Board, limits: &Limits, out: &Path) -> Result<()> {
     let entries = std::fs::read_dir(dir).map_err(|e| BadInput(format!("{}: {e}", dir.display())))?;
     let mut paths: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -98,11 +108,7 @@ pub fn run(args: Args) -> Result<()> {
         }
         views.push((p, gray));
     }
-    let limits = Limits {
-        min_views: args.min_views,
-        max_rms_px: args.max_rms_px,
-    };
-    let result = match calibrate_intrinsics(&views, &board, &limits) {
+    let result = match calibrate_intrinsics(&views, board, limits) {
         Ok(r) => r,
         Err(
             e @ (IntrinsicsError::TooFewViews { .. }
@@ -128,5 +134,5 @@ pub fn run(args: Args) -> Result<()> {
         result.views.len()
     );
     print_intrinsics(&result.calibration);
-    save(&result.calibration, &args.out)
+    save(&result.calibration, out)
 }

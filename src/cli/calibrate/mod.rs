@@ -1,8 +1,8 @@
 //! `swarmrig calibrate`: the camera's intrinsics from chessboard views, and
 //! its pose above the floor from reference markers.
 
-mod floor;
-mod intrinsics;
+pub(super) mod floor;
+pub(super) mod intrinsics;
 
 use anyhow::Result;
 
