@@ -104,7 +104,7 @@ impl Picker {
         };
         let now = points(corners);
         let previous = self.previous.replace(now.clone());
-        if !(blur_px <= self.rules.max_blur_px) {
+        if blur_px.is_nan() || blur_px > self.rules.max_blur_px {
             return Verdict::Blurred(blur_px);
         }
         let moved = match previous {
