@@ -114,6 +114,25 @@ async fn start_view(
         false => crate::nodes::describe(settings),
     };
     let scene = Scene::new(settings, controller, &source, v.rate_hz);
+    let serve = serve_options(settings, &v, opts.refusals.clone())?;
+    let server = view::serve(serve, scene, rx, controls.clone()).await.map_err(|e| {
+        BadInput(format!(
+            "{e} (view.port in {}): pick another port (0 for any free one), or pass --view-port or --no-view",
+            settings.path.display()
+        ))
+    })?;
+    eprintln!("live view at {}", server.url());
+    opts.view = Some(tx);
+    Ok(server)
+}
+
+/// How the live view of `settings` is served: its address, rate, host
+/// names, connection limit and token (made, or read from `view.token_file`).
+pub(crate) fn serve_options(
+    settings: &Settings,
+    v: &ViewSettings,
+    refusals: crate::refusals::Refusals,
+) -> Result<ServeOptions> {
     let token = match &v.token {
         ViewToken::None => None,
         ViewToken::PerSession => Some(view::guard::new_token()),
@@ -124,23 +143,15 @@ async fn start_view(
                 .to_string(),
         ),
     };
-    let serve = ServeOptions {
+    Ok(ServeOptions {
         addr: v.addr,
         rate_hz: v.rate_hz,
         token,
         allowed_hosts: v.allowed_hosts.clone(),
         max_connections: v.max_connections,
-        refusals: opts.refusals.clone(),
-    };
-    let server = view::serve(serve, scene, rx, controls.clone()).await.map_err(|e| {
-        BadInput(format!(
-            "{e} (view.port in {}): pick another port (0 for any free one), or pass --view-port or --no-view",
-            settings.path.display()
-        ))
-    })?;
-    eprintln!("live view at {}", server.url());
-    opts.view = Some(tx);
-    Ok(server)
+        refusals,
+        preview: None,
+    })
 }
 
 /// Whatever ends this process, stop the robots: the guardian process holds

@@ -67,7 +67,13 @@ pub struct ServeOptions {
     pub max_connections: usize,
     /// Where refused requests are counted.
     pub refusals: Refusals,
+    /// The live camera image (JPEG) the page shows, when there is one
+    /// (`capture` serves the camera with what it found drawn).
+    pub preview: Option<Preview>,
 }
+
+/// The latest camera image as JPEG, `None` until the first.
+pub type Preview = watch::Receiver<Option<Arc<Vec<u8>>>>;
 
 /// One control message from the page (or `POST /api/control`).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
@@ -111,6 +117,7 @@ struct AppState {
     controls: Controls,
     history: Arc<std::sync::Mutex<History>>,
     guard: Guard,
+    preview: Option<Preview>,
 }
 
 /// Spacing and span of the history a page gets when it connects, seconds.
@@ -180,7 +187,15 @@ pub async fn serve(
                     return;
                 }
             };
-            rt.block_on(run(listener, scene, snapshots, controls, guard, period, stop_rx));
+            let served = Served {
+                scene,
+                snapshots,
+                controls,
+                guard,
+                period,
+                preview: opts.preview,
+            };
+            rt.block_on(run(listener, served, stop_rx));
         })
         .map_err(bind_err)?;
     tracing::info!(addr = %local, token = opts.token.is_some(), "live view serving");
@@ -192,16 +207,26 @@ pub async fn serve(
     })
 }
 
-/// The view's runtime: the encoder, the history and the HTTP server.
-async fn run(
-    listener: std::net::TcpListener,
+/// What one view serves.
+struct Served {
     scene: Scene,
     snapshots: watch::Receiver<Arc<Snapshot>>,
     controls: Controls,
     guard: Guard,
     period: Duration,
-    stop: oneshot::Receiver<()>,
-) {
+    preview: Option<Preview>,
+}
+
+/// The view's runtime: the encoder, the history and the HTTP server.
+async fn run(listener: std::net::TcpListener, served: Served, stop: oneshot::Receiver<()>) {
+    let Served {
+        scene,
+        snapshots,
+        controls,
+        guard,
+        period,
+        preview,
+    } = served;
     let listener = match tokio::net::TcpListener::from_std(listener) {
         Ok(l) => l,
         Err(e) => {
@@ -220,6 +245,7 @@ async fn run(
         controls,
         history,
         guard: guard.clone(),
+        preview,
     };
     let app = router(state).into_make_service_with_connect_info::<SocketAddr>();
     let server = axum::serve(listener, app).with_graceful_shutdown(async {
@@ -291,9 +317,29 @@ fn router(state: AppState) -> Router {
         .route("/api/scene", get(scene))
         .route("/api/state", get(current))
         .route("/api/control", post(control))
+        .route("/api/camera.jpg", get(camera_image))
         .route("/ws", get(ws))
         .layer(middleware::from_fn_with_state(state.clone(), guarded))
         .with_state(state)
+}
+
+/// The latest camera image: 404 when the view has none, 503 before the first.
+async fn camera_image(State(app): State<AppState>) -> Response {
+    let Some(preview) = &app.preview else {
+        return (StatusCode::NOT_FOUND, "this view has no camera image").into_response();
+    };
+    let latest = preview.borrow().clone();
+    match latest {
+        Some(jpeg) => (
+            [
+                (header::CONTENT_TYPE, "image/jpeg"),
+                (header::CACHE_CONTROL, "no-store"),
+            ],
+            jpeg.as_ref().clone(),
+        )
+            .into_response(),
+        None => (StatusCode::SERVICE_UNAVAILABLE, "no camera image yet").into_response(),
+    }
 }
 
 /// Every request: the guard's checks first, the security headers on every answer.

@@ -36,6 +36,8 @@ pub struct Scene {
     pub robots: Vec<SceneRobot>,
     /// Snapshots per second on the stream.
     pub rate_hz: f64,
+    /// The page shows the live camera image (`/api/camera.jpg`).
+    pub preview: bool,
 }
 
 /// A team as drawn.
@@ -96,6 +98,7 @@ impl Scene {
                 })
                 .collect(),
             rate_hz,
+            preview: false,
         }
     }
 }
@@ -126,6 +129,10 @@ pub struct Snapshot {
     pub m: f64,
     /// With several cameras: each camera's health.
     pub cameras: Vec<crate::nodes::CameraSummary>,
+    /// What the command serving the view is doing, for the operator
+    /// (`capture`: views kept, coverage, what to do next).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
 }
 
 /// One robot at one instant.
@@ -229,6 +236,7 @@ impl Snapshot {
             d_avg,
             m: hull_overlap(&q, &teams, k),
             cameras: input.cameras,
+            note: None,
         }
     }
 }

@@ -6,10 +6,13 @@
 //! image that calibrates the floor, and `calibrate floor --config` reads
 //! the camera directly.
 
-use std::net::TcpListener;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use opencv::imgcodecs;
+use opencv::prelude::*;
 use swarmrig::camera::Calibration;
 
 use crate::common::{path, stderr, stdout, swarmrig};
@@ -43,6 +46,34 @@ fn held_views(dir: &std::path::Path, n: usize, hold: Duration) -> Vec<Vec<u8>> {
     frames
 }
 
+/// A plain HTTP GET: status and body.
+fn get(addr: &str, path: &str) -> (u16, Vec<u8>) {
+    let mut s = TcpStream::connect(addr).unwrap();
+    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").unwrap();
+    let mut reply = Vec::new();
+    s.read_to_end(&mut reply).unwrap();
+    let split = reply.windows(4).position(|w| w == b"\r\n\r\n").expect("headers end") + 4;
+    let head = String::from_utf8_lossy(&reply[..split]).to_string();
+    let status = head.split_whitespace().nth(1).unwrap().parse().unwrap();
+    (status, reply[split..].to_vec())
+}
+
+/// Poll the view until it has a camera image and a note; both.
+fn watch_view(addr: &str, token: &str) -> (Vec<u8>, String) {
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        assert!(std::time::Instant::now() < deadline, "no camera image in the view");
+        let (status, jpeg) = get(addr, &format!("/api/camera.jpg?token={token}"));
+        let (_, state) = get(addr, &format!("/api/state?token={token}"));
+        let state: serde_json::Value = serde_json::from_slice(&state).unwrap_or_default();
+        if let (200, Some(note)) = (status, state["note"].as_str()) {
+            assert_eq!(get(addr, "/api/camera.jpg").0, 403, "the image needs the token");
+            return (jpeg, note.to_string());
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
 #[test]
 fn chessboard_views_picked_from_a_live_stream_calibrate_the_camera() {
     let dir = tempfile::tempdir().unwrap();
@@ -51,28 +82,64 @@ fn chessboard_views_picked_from_a_live_stream_calibrate_the_camera() {
     let listener = TcpListener::bind("127.0.0.1:0").unwrap();
     let url = format!("http://127.0.0.1:{}/stream.mjpg", listener.local_addr().unwrap().port());
     let config = stream_config(dir.path(), &url, "");
+    // The page's data needs a token, as on the lab network.
+    let text = std::fs::read_to_string(&config).unwrap() + "\n[view]\ntoken = \"session\"\n";
+    std::fs::write(&config, text).unwrap();
     let play = Duration::from_secs_f64(frames.len() as f64 / FPS + 1.0);
     let server = std::thread::spawn(move || serve(listener, frames, vec![Phase::Play(play)]));
     let views = dir.path().join("views");
     let calibration = dir.path().join("intrinsics.toml");
-    let out = swarmrig(&[
-        "capture",
-        "chessboard",
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        views.to_str().unwrap(),
-        "--board",
-        "9x6",
-        "--square",
-        "0.03",
-        "--views",
-        "12",
-        "--coverage",
-        "0.4",
-        "--calibrate",
-        calibration.to_str().unwrap(),
-    ]);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_swarmrig"))
+        .args([
+            "capture",
+            "chessboard",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            views.to_str().unwrap(),
+        ])
+        .args([
+            "--board",
+            "9x6",
+            "--square",
+            "0.03",
+            "--views",
+            "12",
+            "--coverage",
+            "0.4",
+        ])
+        .args(["--calibrate", calibration.to_str().unwrap(), "--view-port", "0"])
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The live view shows the camera with the board drawn, and the progress.
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let url = lines
+        .by_ref()
+        .map_while(Result::ok)
+        .find_map(|l| l.strip_prefix("live view at ").map(str::to_string))
+        .expect("the live view's address");
+    let err = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>().join("\n"));
+    let (addr, token) = url
+        .trim_start_matches("http://")
+        .split_once("/?token=")
+        .expect("a token in the URL");
+    let (jpeg, note) = watch_view(addr, token);
+    let image = imgcodecs::imdecode(&opencv::core::Vector::from_slice(&jpeg), imgcodecs::IMREAD_COLOR).unwrap();
+    assert_eq!(
+        (image.cols(), image.rows()),
+        (960, 540),
+        "the 1280x720 camera, scaled for the page"
+    );
+    assert!(
+        note.contains("views,") && note.contains("% of the image covered"),
+        "{note}"
+    );
+    let out = child.wait_with_output().unwrap();
+    let stderr_text = err.join().unwrap();
+    assert!(!stderr_text.contains("ERROR"), "{stderr_text}");
     server.join().unwrap();
     let text = stdout(&out);
     assert!(out.status.success(), "{text}\n{}", stderr(&out));

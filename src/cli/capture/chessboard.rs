@@ -16,6 +16,8 @@ use crate::camera::views::{PickRules, Picker, Verdict};
 use crate::cli::BadInput;
 use crate::frames::FrameSource;
 
+use super::view::CameraView;
+
 /// `capture chessboard`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -44,6 +46,28 @@ pub struct Args {
     /// With `--calibrate`: refuse when the RMS reprojection error exceeds this, pixels.
     #[arg(long, default_value_t = 1.0)]
     pub max_rms_px: f64,
+    /// The live view showing the camera and the board found.
+    #[command(flatten)]
+    pub view: crate::cli::session::ViewArgs,
+}
+
+/// What to tell the person holding the board.
+fn advice(verdict: &Verdict, picker: &Picker, want: usize) -> String {
+    let progress = format!(
+        "{}/{want} views, {:.0} % of the image covered",
+        picker.views(),
+        picker.coverage() * 100.0
+    );
+    match verdict {
+        Verdict::NoBoard => format!("{progress}: no board in view"),
+        Verdict::Blurred(px) => format!("{progress}: blurred ({px:.1} px edges): hold still"),
+        Verdict::Moving(_) => format!("{progress}: hold still"),
+        Verdict::Similar(_) => format!(
+            "{progress}: kept this pose already; move the board somewhere new (the corners of the image, tilted)"
+        ),
+        Verdict::Kept { .. } if picker.enough() => format!("{progress}: enough views"),
+        Verdict::Kept { .. } => format!("{progress}: kept; next pose"),
+    }
 }
 
 /// Run.
@@ -52,9 +76,12 @@ pub fn run(args: Args) -> Result<()> {
     if !(2..=500).contains(&args.views) || !(0.0..=1.0).contains(&args.coverage) {
         return Err(BadInput("--views must be in 2..=500 and --coverage in [0, 1]".into()).into());
     }
-    let settings = crate::config::load(&args.config, &Default::default())?;
+    let mut overrides = crate::config::Overrides::default();
+    args.view.apply(&mut overrides);
+    let settings = crate::config::load(&args.config, &overrides)?;
     prepare(&args.out)?;
     let mut source = FrameSource::open_camera(&settings.camera)?;
+    let mut view = CameraView::start(&settings, source.describe(), "capture chessboard")?;
     let rules = PickRules {
         views: args.views,
         coverage: args.coverage,
@@ -92,6 +119,11 @@ pub fn run(args: Args) -> Result<()> {
         };
         let verdict = picker.step(corners.as_ref(), blur);
         tracing::debug!(frame = frame.index, verdict = ?verdict, "chessboard frame");
+        let mut shown = frame.image.clone();
+        if let Some(c) = &corners {
+            opencv::calib3d::draw_chessboard_corners(&mut shown, size, c, true)?;
+        }
+        view.show(&shown, &advice(&verdict, picker, args.views))?;
         if let Verdict::Kept { views, coverage } = verdict {
             let file = args.out.join(format!("view-{:02}.png", views - 1));
             imgcodecs::imwrite_def(file.to_str().unwrap_or_default(), &frame.image)
@@ -107,6 +139,7 @@ pub fn run(args: Args) -> Result<()> {
             }
         }
     }
+    view.stop();
     let Some(picker) = picker.take_if(|p| p.enough()) else {
         let kept = picker.as_ref().map_or(0, Picker::views);
         let covered = picker.as_ref().map_or(0.0, Picker::coverage);

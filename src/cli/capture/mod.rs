@@ -4,6 +4,7 @@
 
 mod chessboard;
 mod floor;
+mod view;
 
 use anyhow::Result;
 

@@ -96,8 +96,29 @@ function setStatus(kind, text) {
   el.textContent = text;
 }
 
+// The live camera image (`capture`): fetched again as soon as one arrives,
+// at most every 150 ms; the server keeps only the latest.
+function refreshCamera() {
+  const img = $("camera");
+  view.cameraImages = (view.cameraImages || 0) + 1;
+  const query = new URLSearchParams({ n: String(view.cameraImages) });
+  if (TOKEN) query.set("token", TOKEN);
+  img.onload = () => setTimeout(refreshCamera, 150);
+  img.onerror = () => setTimeout(refreshCamera, 1000);
+  img.src = `/api/camera.jpg?${query}`;
+}
+
 function setScene(scene) {
   view.scene = scene;
+  if (scene.preview && $("camera").hidden) {
+    // A camera view (capture): the image and what is being done; no arena,
+    // robots or plots to show.
+    $("camera").hidden = false;
+    for (const hide of [arena, document.querySelector(".controls"), document.querySelector("aside"), document.querySelector(".plots")]) {
+      hide.hidden = true;
+    }
+    refreshCamera();
+  }
   view.trails = scene.robots.map(() => []);
   view.history = [];
   $("lab").textContent = scene.lab;
@@ -147,6 +168,7 @@ function setState(state) {
   view.rateHz = view.arrivals.length;
   const fresh = !view.state || state.t !== view.state.t;
   view.state = state;
+  $("note").textContent = state.note || "";
   if (fresh) {
     state.robots.forEach((r, i) => {
       const trail = view.trails[i];
