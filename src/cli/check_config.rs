@@ -32,10 +32,15 @@ pub fn summary(s: &Settings) -> String {
         "arena      {} m × {} m, margin {} m",
         s.arena.width, s.arena.height, s.arena.margin
     ));
+    let asked = s.camera.asked();
     line(format!(
         "camera     {}{}{}",
         s.camera.source,
-        s.camera.size.map(|(w, h)| format!(", {w}×{h}")).unwrap_or_default(),
+        if asked.is_empty() {
+            String::new()
+        } else {
+            format!(", {asked}")
+        },
         match &s.camera.calibration {
             Some(p) if p.is_file() => format!(", calibration {}", p.display()),
             Some(p) => format!(", calibration {} (missing!)", p.display()),
@@ -44,11 +49,17 @@ pub fn summary(s: &Settings) -> String {
     ));
     for c in &s.cameras {
         let calibration = c.camera.calibration.as_deref().unwrap_or(std::path::Path::new(""));
+        let asked = c.camera.asked();
         line(format!(
-            "  camera {} {}: {}, calibration {}{}",
+            "  camera {} {}: {}{}, calibration {}{}",
             c.name,
             if c.remote { "(node)" } else { "(embedded)" },
             c.camera.source,
+            if asked.is_empty() {
+                String::new()
+            } else {
+                format!(" ({asked})")
+            },
             calibration.display(),
             if calibration.is_file() { "" } else { " (missing!)" }
         ));

@@ -77,6 +77,16 @@ pub(super) fn validate(
 fn compose(mut raw: RawConfig, overrides: &Overrides, base: &Path, path: &Path, p: &mut Problems) -> Settings {
     if let Some(src) = &overrides.source {
         raw.camera.source = SourceValue::Text(src.clone());
+        // The lab's pixel format and controls are its camera's: footage or a
+        // stream given instead has its own, and they do not apply to it.
+        let camera = matches!(
+            raw.camera.source.classify(Path::new("")),
+            Ok(crate::frames::CameraSource::Device(_) | crate::frames::CameraSource::V4l2(_))
+        );
+        if !camera {
+            raw.camera.format = None;
+            raw.camera.controls = None;
+        }
     }
     if let Some(kind) = &overrides.controller {
         raw.controller.kind = kind.clone();

@@ -1,0 +1,222 @@
+//! `docs/lab-guide.md` stays true: every `swarmrig` command in its
+//! `console` blocks is run here, in the guide's order, on a rehearsal of the
+//! lab it describes. The rehearsal differs from a real lab only where
+//! hardware would be:
+//! - the camera is a live MJPEG stream ([`crate::mjpeg`]) showing chessboard
+//!   views rendered through the default scenario's camera while the
+//!   chessboard is captured, and the bundled footage (the same camera over
+//!   the reference rig) otherwise; so `[camera]` reads the stream, without
+//!   the V4L2 format and controls a real camera takes;
+//! - the twelve e-pucks are simulated firmware on pseudo-terminals
+//!   ([`crate::pty_robot`]) where `/dev/rfcommN` would be;
+//! - the reference markers are the footage's (`fixtures/default/reference.toml`).
+//!
+//! A command the guide gains without a case here fails the test.
+
+use std::net::TcpListener;
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+use std::time::Duration;
+
+use swarmrig::link::Protocol;
+
+use crate::common::{path, stderr, stdout};
+use crate::mjpeg::{footage, jpeg, serve, Phase, FPS};
+use crate::pty_robot::{ends_stopped, SimRobot};
+
+/// The `$ swarmrig …` lines of the guide's `console` blocks, in order.
+fn guide_commands() -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(path("docs/lab-guide.md")).unwrap();
+    let mut inside = false;
+    let mut out = Vec::new();
+    for line in text.lines() {
+        if line.starts_with("```") {
+            inside = line == "```console";
+            continue;
+        }
+        if let Some(cmd) = line.strip_prefix("$ swarmrig ").filter(|_| inside) {
+            out.push(cmd.split_whitespace().map(str::to_string).collect());
+        }
+    }
+    out
+}
+
+/// The rehearsal lab: `lab/lab.toml` as chapter 1 makes it, the camera on
+/// the stream at `url`, the robots on the ptys under `dev`.
+fn prepare_lab(root: &Path, url: &str, dev: &Path) {
+    let lab = root.join("lab");
+    std::fs::create_dir_all(&lab).unwrap();
+    let config = std::fs::read_to_string(path("configs/lab-12-epuck.toml")).unwrap();
+    let start = config.find("[camera]").unwrap();
+    let end = config.find("[detector]").unwrap();
+    let camera = format!(
+        "[camera]\nsource = \"{url}\"\ncalibration = \"calibration.toml\"\nwidth = 1280\nheight = 720\nfps = {FPS}\n\n"
+    );
+    let config = format!("{}{camera}{}", &config[..start], &config[end..])
+        .replace("/dev/rfcomm", &format!("{}/rfcomm", dev.display()));
+    std::fs::write(lab.join("lab.toml"), config).unwrap();
+    std::fs::copy(path("fixtures/default/reference.toml"), lab.join("reference.toml")).unwrap();
+}
+
+/// Chessboard views rendered through the footage's camera, each held half
+/// a second: 18 of them, for the guide's 15 (a pose the renderer draws close
+/// to an earlier one is not kept, as a person's repeated pose is not).
+fn chessboard_stream(dir: &Path) -> Vec<Vec<u8>> {
+    let out = crate::common::swarmrig(&[
+        "fixture",
+        "chessboard",
+        "--scenario",
+        "fixtures/scenarios/default.toml",
+        "--out",
+        dir.to_str().unwrap(),
+        "--views",
+        "18",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let mut frames = Vec::new();
+    for k in 0..18 {
+        let image = opencv::imgcodecs::imread(dir.join(format!("view_{k:02}.png")).to_str().unwrap(), 1).unwrap();
+        frames.extend(std::iter::repeat_n(jpeg(&image), (0.5 * FPS) as usize));
+    }
+    frames
+}
+
+/// Run one guide command in the rehearsal, the stream playing `frames`
+/// meanwhile; interrupted (Ctrl-C) after `interrupt_after` when given.
+fn run(
+    root: &Path,
+    listener: &TcpListener,
+    frames: Option<Vec<Vec<u8>>>,
+    args: &[String],
+    interrupt_after: Option<Duration>,
+) -> Output {
+    let server = frames.map(|f| {
+        let l = listener.try_clone().unwrap();
+        let play = Duration::from_secs_f64(f.len().max(300) as f64 / FPS);
+        std::thread::spawn(move || serve(l, f, vec![Phase::Play(play)]))
+    });
+    let child = Command::new(env!("CARGO_BIN_EXE_swarmrig"))
+        .args(args)
+        .current_dir(root)
+        .env("RUST_LOG", "warn")
+        .env("SWARMRIG_VIEW_PORT", "0")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    if let Some(after) = interrupt_after {
+        std::thread::sleep(after);
+        crate::camera_nodes::interrupt(&child);
+    }
+    let out = child.wait_with_output().unwrap();
+    if let Some(server) = server {
+        server.join().unwrap();
+    }
+    out
+}
+
+#[test]
+fn every_command_of_the_lab_guide_runs_on_a_rehearsal_of_the_lab() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let dev = root.join("dev");
+    std::fs::create_dir_all(&dev).unwrap();
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let url = format!(
+        "http://127.0.0.1:{}/?action=stream",
+        listener.local_addr().unwrap().port()
+    );
+    prepare_lab(root, &url, &dev);
+    let robots: Vec<SimRobot> = (0..12)
+        .map(|i| SimRobot::start(&dev.join(format!("rfcomm{i}")), Protocol::Epuck1Ascii))
+        .collect();
+    let commands = guide_commands();
+    assert!(commands.len() >= 10, "{commands:?}");
+    let mut ran = Vec::new();
+    for args in &commands {
+        let words: Vec<&str> = args.iter().map(String::as_str).collect();
+        let what = format!("swarmrig {}", words.join(" "));
+        let ok = |o: &Output| assert!(o.status.success(), "{what}:\n{}\n{}", stdout(o), stderr(o));
+        let file = |rel: &str| root.join(rel);
+        match words.as_slice() {
+            ["tags", .., "--out", out] => {
+                ok(&run(root, &listener, None, args, None));
+                assert!(file(out).is_file(), "{what} wrote {out}");
+            }
+            ["camera", "list"] => ok(&run(root, &listener, None, args, None)),
+            ["check-config", ..] => {
+                let o = run(root, &listener, None, args, None);
+                ok(&o);
+                assert!(stdout(&o).contains("OK"), "{what}: {}", stdout(&o));
+            }
+            ["capture", "chessboard", ..] => {
+                let frames = chessboard_stream(&root.join("rendered"));
+                let o = run(root, &listener, Some(frames), args, None);
+                ok(&o);
+                assert!(file("lab/intrinsics.toml").is_file());
+            }
+            ["capture", "floor", ..] => {
+                let o = run(root, &listener, Some(footage()), args, None);
+                ok(&o);
+                assert!(file("lab/floor.png").is_file() && file("lab/floor.markers.png").is_file());
+            }
+            ["calibrate", "floor", ..] => {
+                ok(&run(root, &listener, None, args, None));
+                assert!(file("lab/calibration.toml").is_file());
+            }
+            ["run", .., "--dry-run"] => {
+                let o = run(root, &listener, Some(footage()), args, Some(Duration::from_secs(5)));
+                ok(&o);
+                assert!(
+                    stdout(&o).contains("robot=epuck-12"),
+                    "{what}: every robot's commands printed"
+                );
+                for r in &robots {
+                    assert!(r.received().is_empty(), "{what} sent nothing to the robots");
+                }
+            }
+            ["run", .., "--record", recording] => {
+                let o = run(root, &listener, Some(footage()), args, Some(Duration::from_secs(6)));
+                ok(&o);
+                assert!(stderr(&o).contains("start-up checks passed"), "{what}: {}", stderr(&o));
+                assert!(file(recording).is_file());
+                for (i, r) in robots.iter().enumerate() {
+                    let bytes = r.take();
+                    assert!(!bytes.is_empty(), "{what}: robot {i} was driven");
+                    assert!(
+                        ends_stopped(&bytes, Protocol::Epuck1Ascii),
+                        "{what}: robot {i} left moving"
+                    );
+                }
+            }
+            ["report", _, "--out", out] => {
+                ok(&run(root, &listener, None, args, None));
+                assert!(file(out).join("summary.json").is_file());
+            }
+            ["stop", ..] => {
+                ok(&run(root, &listener, None, args, None));
+                for (i, r) in robots.iter().enumerate() {
+                    assert!(
+                        ends_stopped(&r.take(), Protocol::Epuck1Ascii),
+                        "{what}: robot {i} was sent stop"
+                    );
+                }
+            }
+            _ => panic!("the lab guide runs `{what}`, which this test does not rehearse: add it here"),
+        }
+        ran.push(words[0].to_string());
+    }
+    for needed in [
+        "tags",
+        "camera",
+        "capture",
+        "calibrate",
+        "check-config",
+        "run",
+        "report",
+        "stop",
+    ] {
+        assert!(ran.iter().any(|r| r == needed), "the guide has no `swarmrig {needed}`");
+    }
+}
