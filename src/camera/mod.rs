@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 pub mod chessboard;
 pub mod import;
 mod references;
+pub use references::ReferenceError;
 pub mod validate;
 pub mod views;
 

@@ -9,11 +9,42 @@
 //! size = 0.1   # side of the black square, metres
 //! ```
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use super::{CameraError, ReferenceMarker};
+use super::ReferenceMarker;
+
+/// A reference-marker file that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ReferenceError {
+    /// It could not be read.
+    #[error("cannot read reference-marker file {}: {source}", path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// It is not TOML of the expected shape.
+    #[error("invalid reference-marker file {}: {message}", path.display())]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+    /// An entry cannot be right.
+    #[error("invalid reference-marker file {}: {field}: {message}", path.display())]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// The field (`marker[2].size`).
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+}
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -24,8 +55,8 @@ struct References {
 impl ReferenceMarker {
     /// Read and check a reference-marker file: at least one marker, finite
     /// positions, sizes in (0, 1] m, no id twice.
-    pub fn load_all(path: &Path) -> Result<Vec<ReferenceMarker>, CameraError> {
-        let text = std::fs::read_to_string(path).map_err(|source| CameraError::Read {
+    pub fn load_all(path: &Path) -> Result<Vec<ReferenceMarker>, ReferenceError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ReferenceError::Read {
             path: path.to_path_buf(),
             source,
         })?;
@@ -33,12 +64,12 @@ impl ReferenceMarker {
     }
 
     /// [`ReferenceMarker::load_all`] on text already read (`path` names it in errors).
-    pub fn parse_all(text: &str, path: &Path) -> Result<Vec<ReferenceMarker>, CameraError> {
-        let r: References = toml::from_str(text).map_err(|e| CameraError::Parse {
+    pub fn parse_all(text: &str, path: &Path) -> Result<Vec<ReferenceMarker>, ReferenceError> {
+        let r: References = toml::from_str(text).map_err(|e| ReferenceError::Parse {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
-        let invalid = |field: String, message: String| CameraError::Invalid {
+        let invalid = |field: String, message: String| ReferenceError::Invalid {
             path: path.to_path_buf(),
             field,
             message,
@@ -83,7 +114,10 @@ mod tests {
         assert_eq!(ReferenceMarker::parse_all(one, p).unwrap().len(), 1);
         let twice = format!("{one}{one}");
         let e = ReferenceMarker::parse_all(&twice, p).unwrap_err().to_string();
-        assert!(e.contains("marker[1].id: tag 1 is listed twice"), "{e}");
+        assert!(
+            e.contains("reference-marker file refs.toml: marker[1].id: tag 1 is listed twice"),
+            "{e}"
+        );
         let e = ReferenceMarker::parse_all(&one.replace("0.1", "0"), p)
             .unwrap_err()
             .to_string();

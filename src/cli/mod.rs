@@ -140,6 +140,7 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
 pub fn exit_code(err: &anyhow::Error) -> u8 {
     for cause in err.chain() {
         let bad = cause.is::<BadInput>()
+            || cause.is::<crate::camera::ReferenceError>()
             || cause.is::<crate::config::ConfigError>()
             || cause.is::<crate::fixture::ScenarioError>()
             || matches!(

@@ -39,6 +39,7 @@ pub(super) fn validate_cameras(
         }
         let mut camera = r.scoped(&format!("cameras[{i}]"), |p| c.validate(base, base, p));
         camera.fps = camera.fps.or(raw.camera.fps);
+        camera.table = format!("cameras[{i}]");
         cameras.push(NamedCamera {
             name,
             remote: c.remote.unwrap_or(false),

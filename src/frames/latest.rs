@@ -8,7 +8,7 @@
 //! an HTTP stream, seconds of frames in the socket buffers).
 
 use std::sync::{Arc, Condvar, Mutex};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use opencv::core::Mat;
 
@@ -48,11 +48,14 @@ struct Slot {
     stale: u64,
     unreadable: Vec<u64>,
     end: Option<FrameError>,
+    /// The thread has ended (and `end` may have been taken already).
+    ended: bool,
     stop: bool,
 }
 
 /// The consumer's side of the capture thread.
 pub(super) struct Latest {
+    desc: String,
     shared: Arc<(Mutex<Slot>, Condvar)>,
 }
 
@@ -80,6 +83,7 @@ impl Latest {
                         Ok(Grabbed::Unreadable) => Err(opencv::Error::new(0, "unreadable frame")),
                         Err(e) => {
                             slot.end = Some(e);
+                            slot.ended = true;
                             ready.notify_all();
                             return;
                         }
@@ -99,6 +103,7 @@ impl Latest {
                                     source_desc: desc,
                                     count: failures,
                                 });
+                                slot.ended = true;
                                 ready.notify_all();
                                 return;
                             }
@@ -111,21 +116,41 @@ impl Latest {
                 source_desc: name.to_string(),
                 reason: format!("cannot start its capture thread: {e}"),
             })?;
-        Ok(Self { shared })
+        Ok(Self {
+            desc: name.to_string(),
+            shared,
+        })
     }
 
-    /// Wait for the newest frame not yet taken; the source's end as an error.
-    pub fn take(&self) -> Result<Kept, FrameError> {
+    /// The newest frame not yet taken, waiting for one at most `wait`
+    /// (`None`: as long as it takes); `Ok(None)` when none came in time. The
+    /// source's end is an error, on this call and every later one.
+    pub fn take(&self, wait: Option<Duration>) -> Result<Option<Kept>, FrameError> {
         let (lock, ready) = &*self.shared;
+        let deadline = wait.map(|w| Instant::now() + w);
         let mut slot = lock.lock().expect("capture slot");
         loop {
             if let Some(kept) = slot.frame.take() {
-                return Ok(kept);
+                return Ok(Some(kept));
             }
             if let Some(e) = slot.end.take() {
                 return Err(e);
             }
-            slot = ready.wait(slot).expect("capture slot");
+            if slot.ended {
+                return Err(FrameError::Lost {
+                    source_desc: self.desc.clone(),
+                    count: 0,
+                });
+            }
+            slot = match deadline {
+                None => ready.wait(slot).expect("capture slot"),
+                Some(d) => {
+                    let Some(left) = d.checked_duration_since(Instant::now()) else {
+                        return Ok(None);
+                    };
+                    ready.wait_timeout(slot, left).expect("capture slot").0
+                }
+            };
         }
     }
 
@@ -141,9 +166,13 @@ impl Latest {
 }
 
 impl Drop for Latest {
-    /// The capture thread ends after its current read and releases the source.
+    /// The capture thread ends after its current read and releases the
+    /// source (it is not waited for: a stalled camera's read may block).
     fn drop(&mut self) {
-        self.shared.0.lock().expect("capture slot").stop = true;
+        if let Ok(mut slot) = self.shared.0.lock() {
+            slot.stop = true;
+        }
+        self.shared.1.notify_all();
     }
 }
 
@@ -152,7 +181,6 @@ mod tests {
     use super::*;
     use opencv::prelude::*;
     use std::sync::mpsc;
-    use std::time::Duration;
 
     /// A source the test feeds frame by frame.
     struct Fed(mpsc::Receiver<Option<u8>>);
@@ -195,18 +223,29 @@ mod tests {
             tx.send(Some(v)).unwrap();
         }
         wait_for(&latest, 3);
-        let kept = latest.take().unwrap();
+        let kept = latest.take(None).unwrap().unwrap();
         assert_eq!(kept.index, 2);
         assert_eq!(*kept.gray.at_2d::<u8>(0, 0).unwrap(), 30);
         assert_eq!(latest.stale(), 2);
         tx.send(None).unwrap();
         tx.send(Some(40)).unwrap();
-        assert_eq!(latest.take().unwrap().index, 4, "the unreadable frame 3 is skipped");
+        assert_eq!(
+            latest.take(None).unwrap().unwrap().index,
+            4,
+            "the unreadable frame 3 is skipped"
+        );
         assert_eq!(latest.unreadable(), [3]);
+        let nothing = latest.take(Some(Duration::from_millis(20))).unwrap();
+        assert!(nothing.is_none(), "nothing new: a bounded wait ends");
         drop(tx);
+        let end = latest.take(None);
         assert!(
-            matches!(latest.take(), Err(FrameError::Lost { .. })),
+            matches!(end, Err(FrameError::Lost { .. })),
             "the source's end reaches the reader"
+        );
+        assert!(
+            latest.take(None).is_err(),
+            "and every later call, instead of waiting forever"
         );
     }
 }

@@ -161,6 +161,9 @@ impl Grab for StreamGrab {
                 }
                 tracing::warn!(source = %self.desc, "stream ended; reopening");
                 self.cap = None;
+                if attempts > 0 {
+                    reason = "it opened again but gave no frame".into();
+                }
             }
             if attempts == STREAM_REOPENS {
                 return Err(FrameError::Gone {
@@ -216,7 +219,7 @@ pub(super) fn open(settings: &CameraSettings, desc: &str) -> Result<Opened, Fram
             return Err(FrameError::Refused {
                 source_desc: desc.to_string(),
                 mismatches: vec![super::device::Mismatch {
-                    field: "camera.width, camera.height".into(),
+                    field: format!("{0}.width, {0}.height", settings.table),
                     asked: format!("{aw}x{ah}"),
                     got: format!("gives {w}x{h}"),
                 }],
@@ -250,7 +253,7 @@ pub(super) fn open(settings: &CameraSettings, desc: &str) -> Result<Opened, Fram
             cap: &mut cap,
             controls: V4l2Device::open(&node),
         };
-        configure(&mut dev, &settings.mode(), &settings.controls)
+        configure(&mut dev, &settings.table, &settings.mode(), &settings.controls)
     }
     .map_err(|mismatches| FrameError::Refused {
         source_desc: desc.to_string(),

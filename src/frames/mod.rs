@@ -44,6 +44,17 @@ pub struct Frame {
     pub gray: Mat,
 }
 
+/// What a bounded wait for a frame gave ([`FrameSource::poll_frame`]).
+#[derive(Debug)]
+pub enum Polled {
+    /// A frame.
+    Frame(Frame),
+    /// None yet: a live source delivered nothing within the wait.
+    Waiting,
+    /// Recorded input ended.
+    Ended,
+}
+
 /// Frame source errors.
 #[derive(Debug, thiserror::Error)]
 pub enum FrameError {
@@ -344,6 +355,41 @@ impl FrameSource {
         tracing::warn!(source = %self.desc, frame = index, "frame could not be decoded; skipped");
     }
 
+    /// The next frame as [`FrameSource::next_frame`] gives it, but waiting
+    /// for a live source at most `wait`: [`Polled::Waiting`] when none came
+    /// (a stalled camera), so that the caller can look up.
+    pub fn poll_frame(&mut self, wait: Duration) -> Result<Polled, FrameError> {
+        let Backend::Latest(latest) = &self.backend else {
+            return Ok(match self.next_frame()? {
+                Some(f) => Polled::Frame(f),
+                None => Polled::Ended,
+            });
+        };
+        let taken = latest.take(Some(wait));
+        for i in latest.unreadable() {
+            self.skip(i);
+        }
+        Ok(match taken? {
+            Some(kept) => Polled::Frame(self.live_frame(kept)?),
+            None => Polled::Waiting,
+        })
+    }
+
+    /// A frame the capture thread kept, numbered and timed on this source.
+    fn live_frame(&mut self, kept: latest::Kept) -> Result<Frame, FrameError> {
+        self.index = kept.index + 1;
+        if self.size.is_none() {
+            let s = kept.gray.size()?;
+            self.size = Some((s.width as u32, s.height as u32));
+        }
+        Ok(Frame {
+            index: kept.index,
+            t: kept.at.saturating_duration_since(self.started),
+            image: kept.image,
+            gray: kept.gray,
+        })
+    }
+
     /// The next frame, `Ok(None)` at the end of recorded input.
     pub fn next_frame(&mut self) -> Result<Option<Frame>, FrameError> {
         let mut failures = 0;
@@ -352,22 +398,12 @@ impl FrameSource {
             let mut image = Mat::default();
             let ok = match &mut self.backend {
                 Backend::Latest(latest) => {
-                    let taken = latest.take();
+                    let taken = latest.take(None);
                     for i in latest.unreadable() {
                         self.skip(i);
                     }
-                    let kept = taken?;
-                    self.index = kept.index + 1;
-                    if self.size.is_none() {
-                        let s = kept.gray.size()?;
-                        self.size = Some((s.width as u32, s.height as u32));
-                    }
-                    return Ok(Some(Frame {
-                        index: kept.index,
-                        t: kept.at.saturating_duration_since(self.started),
-                        image: kept.image,
-                        gray: kept.gray,
-                    }));
+                    let Some(kept) = taken? else { continue };
+                    return self.live_frame(kept).map(Some);
                 }
                 Backend::Producer(p) => {
                     let Some((index, t, image)) = p.next()? else {

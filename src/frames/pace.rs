@@ -2,11 +2,13 @@
 //! session's vision thread, a camera node) applies to each frame it reads.
 //!
 //! - A live source skips the exposures nobody read while the loop was busy:
-//!   a gap in the frame indices counts as dropped frames.
-//! - At real time (or a multiple of it), frame `t` is due `t / speed` after
-//!   time zero. A frame read more than one frame period after it was due is
-//!   late: it is dropped, not processed, so that the loop does not fall further
-//!   behind.
+//!   a gap in the frame indices counts as dropped frames. Its frame is the
+//!   newest there is (the capture thread keeps only the latest), so it is
+//!   never dropped for its age: nothing newer would take its place.
+//! - At real time (or a multiple of it), recorded frame `t` is due
+//!   `t / speed` after time zero. A recorded frame read more than one frame
+//!   period after it was due is late: it is dropped, not processed, so that
+//!   the loop does not fall further behind.
 //!
 //! The pacer is pure: the caller says how much wall-clock time has passed
 //! since time zero, so that tests run on virtual time.
@@ -60,7 +62,7 @@ impl Pacer {
             return Pace::Process { due: None };
         };
         let due = t.div_f64(k);
-        if elapsed > due + self.period.div_f64(k) {
+        if !self.live && elapsed > due + self.period.div_f64(k) {
             self.dropped += 1;
             return Pace::Late;
         }
@@ -112,6 +114,10 @@ mod tests {
         assert_eq!(p.dropped(), 2);
         // A repeated or older index counts nothing.
         p.admit(3, 100 * MS, 100 * MS);
+        assert_eq!(p.dropped(), 2);
+        // The newest frame is processed however old: a V4L2 frame's capture
+        // time is the driver's, tens of milliseconds before it is read.
+        assert_eq!(p.admit(4, 133 * MS, 233 * MS), Pace::Process { due: Some(133 * MS) });
         assert_eq!(p.dropped(), 2);
     }
 

@@ -225,6 +225,7 @@ impl CameraSection {
             fps: self.fps,
             format,
             controls,
+            table: "camera".into(),
         }
     }
 }
@@ -244,6 +245,8 @@ pub struct CameraSettings {
     pub format: Option<FourCc>,
     /// The controls a camera is set to, in order.
     pub controls: Vec<ControlRequest>,
+    /// The config table these come from (`camera`, `cameras[1]`), for messages.
+    pub table: String,
 }
 
 impl CameraSettings {
@@ -256,6 +259,7 @@ impl CameraSettings {
             fps: None,
             format: None,
             controls: Vec::new(),
+            table: "camera".into(),
         }
     }
 

@@ -95,15 +95,17 @@ pub enum NodeError {
 impl NodeError {
     /// Whether the error is about bad input (exit code 2) rather than a failure.
     pub fn is_bad_input(&self) -> bool {
-        matches!(
-            self,
-            NodeError::UnknownCamera { .. }
-                | NodeError::NotRemote { .. }
-                | NodeError::SizeMismatch { .. }
-                | NodeError::Camera(_)
-                | NodeError::Credentials(_)
-                | NodeError::Frames(crate::frames::FrameError::Open { .. })
-        )
+        match self {
+            NodeError::Frames(e) => e.is_bad_input(),
+            e => matches!(
+                e,
+                NodeError::UnknownCamera { .. }
+                    | NodeError::NotRemote { .. }
+                    | NodeError::SizeMismatch { .. }
+                    | NodeError::Camera(_)
+                    | NodeError::Credentials(_)
+            ),
+        }
     }
 }
 

@@ -14,7 +14,7 @@ use super::msg::{HealthMsg, PoseMsg, PosesMsg};
 use super::{unix_ns_now, zenoh_config, zerr, NodeError, Role};
 use crate::camera::Calibration;
 use crate::config::Settings;
-use crate::frames::{FrameSource, Pace, Pacer};
+use crate::frames::{FrameSource, Pace, Pacer, Polled};
 use crate::vision::Vision;
 
 /// How a node runs.
@@ -139,7 +139,13 @@ impl CameraNode {
             }
         };
         while !opts.stop.load(Ordering::Relaxed) {
-            let Some(frame) = source.next_frame()? else { break };
+            // Bounded waits, so that a stalled camera does not keep the node
+            // (or the server's embedded camera thread) from stopping.
+            let frame = match source.poll_frame(Duration::from_millis(100))? {
+                Polled::Frame(f) => f,
+                Polled::Waiting => continue,
+                Polled::Ended => break,
+            };
             // A live source is stamped on its own clock; footage on the lab clock from `start`.
             let zero = if live { source.epoch() } else { start };
             let pace = pacer.admit(frame.index, frame.t, zero.elapsed());
@@ -149,7 +155,10 @@ impl CameraNode {
                 Pace::Process { due } => due,
             };
             let capture_ns = if live {
-                unix_ns_now()
+                // The frame's capture instant (a V4L2 camera's driver
+                // timestamp) on the lab clock.
+                let age = (source.epoch() + frame.t).elapsed();
+                unix_ns_now().saturating_sub(age.as_nanos() as u64)
             } else {
                 // Wait for the frame's time, keeping the health beat.
                 let due = start + due.unwrap_or_default();

@@ -137,9 +137,22 @@ const TOP: f64 = LABEL + MARK_OFFSET + MARK + 2.0;
 const BAR: f64 = 100.0;
 const BAR_BAND: f64 = 18.0;
 
+/// The families printed: those whose bitmap is a black square inside the
+/// white border the detector needs, the square's side a known fraction of
+/// the bitmap. (In the newer families, tagStandard41h12 and the like, the
+/// outer ring holds data bits and the detected square is an inner one.)
+pub const PRINTABLE: &[&str] = &["tag36h11", "tag25h9", "tag16h5"];
+
 /// Lay `cards` of `family` out on pages of `paper`, left to right and top
 /// to bottom, each page with a scale bar and a title line.
 pub fn layout(family: &str, cards: &[Card], paper: Paper, title: &str) -> Result<Vec<Page>, TagsError> {
+    if !PRINTABLE.contains(&family) {
+        return Err(TagsError::Family(format!(
+            "`{family}`: markers of this family are not printed (their size would not be the detector's); \
+             tags prints {}",
+            PRINTABLE.join(", ")
+        )));
+    }
     let usable_w = paper.width - 2.0 * MARGIN;
     let usable_h = paper.height - 2.0 * MARGIN - BAR_BAND - TOP;
     let fraction = black_fraction(family);
@@ -367,5 +380,7 @@ mod tests {
         let e = layout("tag36h11", &cards(3..4, f64::NAN), Paper::A4, "t").unwrap_err();
         assert!(matches!(e, TagsError::BadSize { id: 3, .. }));
         assert!(layout("tag99", &cards(0..1, 0.05), Paper::A4, "t").is_err());
+        let e = layout("tagStandard41h12", &cards(0..1, 0.05), Paper::A4, "t").unwrap_err();
+        assert!(e.to_string().contains("tags prints tag36h11, tag25h9, tag16h5"), "{e}");
     }
 }

@@ -52,6 +52,11 @@ fn a_real_camera_is_set_to_a_mode_it_lists_and_reads_it_back() {
     let fps = mode["fps"][0].as_f64().unwrap();
     let format = FourCc::parse(mode["format"].as_str().unwrap()).unwrap();
     let mut settings = CameraSettings::of(CameraSource::V4l2(PathBuf::from("/dev/video0")));
+    // A mode no camera has is refused, naming what it gives instead (first:
+    // a refused camera is released at once, an open one streams on).
+    settings.size = Some((123, 45));
+    let e = FrameSource::open_camera(&settings).err().expect("refused").to_string();
+    assert!(e.contains("asked 123x45, the camera gives"), "{e}");
     settings.size = Some((w, h));
     settings.fps = Some(fps);
     settings.format = Some(format);
@@ -60,8 +65,4 @@ fn a_real_camera_is_set_to_a_mode_it_lists_and_reads_it_back() {
     assert_eq!((applied.width, applied.height, applied.format), (w, h, format));
     let frame = source.next_frame().unwrap().unwrap();
     assert_eq!((frame.gray.cols() as u32, frame.gray.rows() as u32), (w, h));
-    // A mode no camera has is refused, naming what it gives instead.
-    settings.size = Some((123, 45));
-    let e = FrameSource::open_camera(&settings).err().expect("refused").to_string();
-    assert!(e.contains("asked 123x45, the camera gives"), "{e}");
 }

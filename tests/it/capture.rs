@@ -256,6 +256,29 @@ fn a_floor_image_from_the_stream_calibrates_the_floor_and_so_does_the_camera_its
     ]);
     server.join().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
+    // Without --intrinsics, a config whose calibration file is not there yet is refused.
+    let text = std::fs::read_to_string(&config).unwrap();
+    let missing = dir.path().join("missing.toml");
+    std::fs::write(
+        &config,
+        text.replace(&intrinsics.display().to_string(), &missing.display().to_string()),
+    )
+    .unwrap();
+    let args = [
+        "calibrate",
+        "floor",
+        "--config",
+        config.to_str().unwrap(),
+        "--reference",
+        reference.to_str().unwrap(),
+    ];
+    let o = swarmrig(&[&args[..], &["--out", dir.path().join("x.toml").to_str().unwrap()]].concat());
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("missing.toml") && stderr(&o).contains("pass --intrinsics"),
+        "{}",
+        stderr(&o)
+    );
     // Both agree with the calibration the footage was rendered through:
     // the camera centre within 2 cm.
     let truth = Calibration::load(&intrinsics).unwrap().pose.unwrap().centre();

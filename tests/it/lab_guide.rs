@@ -9,7 +9,9 @@
 //!   the V4L2 format and controls a real camera takes;
 //! - the twelve e-pucks are simulated firmware on pseudo-terminals
 //!   ([`crate::pty_robot`]) where `/dev/rfcommN` would be;
-//! - the reference markers are the footage's (`fixtures/default/reference.toml`).
+//! - the reference markers are the footage's (`fixtures/default/reference.toml`);
+//! - the camera node of the keys chapter runs on this computer, its camera
+//!   the same stream, its server on a free loopback port.
 //!
 //! A command the guide gains without a case here fails the test.
 
@@ -29,7 +31,7 @@ fn guide_commands() -> Vec<Vec<String>> {
     let text = std::fs::read_to_string(path("docs/lab-guide.md")).unwrap();
     let mut inside = false;
     let mut out = Vec::new();
-    for line in text.lines() {
+    for line in text.lines().map(str::trim_start) {
         if line.starts_with("```") {
             inside = line == "```console";
             continue;
@@ -116,6 +118,54 @@ fn run(
     out
 }
 
+/// The keys chapter's step 1: the lab file gains a remote camera `right`
+/// (here the stream again) and a TLS endpoint with its keys directory.
+fn add_camera_node(root: &Path, url: &str) {
+    let port = TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let lab = root.join("lab/lab.toml");
+    let mut config = std::fs::read_to_string(&lab).unwrap();
+    config.push_str(&format!(
+        "\n[[cameras]]\nname = \"right\"\nsource = \"{url}\"\ncalibration = \"calibration.toml\"\nremote = true\n\n\
+         [network]\nendpoint = \"tls/127.0.0.1:{port}\"\nkeys = \"keys\"\n"
+    ));
+    std::fs::write(lab, config).unwrap();
+}
+
+/// The node publishes to the lab's server: a dry run of the lab, which
+/// fuses the node's poses (its summary counts the frames the node published).
+fn camera_node(root: &Path, listener: &TcpListener, args: &[String]) {
+    let server = Command::new(env!("CARGO_BIN_EXE_swarmrig"))
+        .args([
+            "run",
+            "--config",
+            "lab/lab.toml",
+            "--dry-run",
+            "--no-view",
+            "--format",
+            "json",
+        ])
+        .current_dir(root)
+        .env("RUST_LOG", "warn")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let node = run(root, listener, Some(footage()), args, Some(Duration::from_secs(5)));
+    crate::camera_nodes::interrupt(&server);
+    let server = server.wait_with_output().unwrap();
+    assert!(node.status.success(), "camera-node: {}", stderr(&node));
+    assert!(server.status.success(), "the server: {}", stderr(&server));
+    let summary: serde_json::Value = serde_json::from_str(stdout(&server).lines().last().unwrap()).unwrap();
+    let right = &summary["cameras"][0];
+    assert_eq!(right["name"], "right", "{summary}");
+    assert!(
+        right["frames"].as_u64().unwrap() > 30,
+        "the node's frames reached the server: {summary}"
+    );
+}
+
 #[test]
 fn every_command_of_the_lab_guide_runs_on_a_rehearsal_of_the_lab() {
     let dir = tempfile::tempdir().unwrap();
@@ -149,7 +199,18 @@ fn every_command_of_the_lab_guide_runs_on_a_rehearsal_of_the_lab() {
                 let o = run(root, &listener, None, args, None);
                 ok(&o);
                 assert!(stdout(&o).contains("OK"), "{what}: {}", stdout(&o));
+                if file("lab/keys").is_dir() {
+                    assert!(stdout(&o).contains("camera-right: ok"), "{what}: {}", stdout(&o));
+                }
             }
+            ["keys", ..] => {
+                add_camera_node(root, &url);
+                ok(&run(root, &listener, None, args, None));
+                for f in ["ca.pem", "server.pem", "camera-right.pem", "camera-right.key"] {
+                    assert!(file("lab/keys").join(f).is_file(), "{what} wrote {f}");
+                }
+            }
+            ["camera-node", ..] => camera_node(root, &listener, args),
             ["capture", "chessboard", ..] => {
                 let frames = chessboard_stream(&root.join("rendered"));
                 let o = run(root, &listener, Some(frames), args, None);
@@ -216,6 +277,8 @@ fn every_command_of_the_lab_guide_runs_on_a_rehearsal_of_the_lab() {
         "run",
         "report",
         "stop",
+        "keys",
+        "camera-node",
     ] {
         assert!(ran.iter().any(|r| r == needed), "the guide has no `swarmrig {needed}`");
     }

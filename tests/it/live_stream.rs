@@ -155,8 +155,12 @@ fn a_live_stream_is_read_newest_first_stalls_stop_the_robots_and_its_end_ends_th
         "{accounted} frames accounted for, {sent} sent: {summary}"
     );
 
-    // No frame waited more than a frame period plus a localisation (and
-    // scheduling slack far below the seconds a queue of old frames adds).
+    // No frame waited between the capture thread and localisation for more
+    // than a frame period plus a localisation (and scheduling slack). A
+    // stream's frames are stamped when OpenCV returns them, so this bounds
+    // the hand-off only; that nothing queued before OpenCV (in the socket or
+    // FFmpeg) is what the stale count and the accounting above show: the
+    // burst was drained newest first while localisation kept its pace.
     let age = summary["frame_age"]["p99_ms"].as_f64().unwrap();
     let processing = summary["latency"]["max_ms"].as_f64().unwrap();
     assert!(

@@ -58,12 +58,8 @@ fn detect_refs(
     let mut det = TagDetector::new(&detector)?;
     let is_ref = |d: &Detection| refs.iter().any(|m| m.id == d.id);
     if let Some(settings) = settings {
-        let mut src = FrameSource::open_camera(&settings.camera)?;
-        let (mean, n) = src.average(args.frames)?;
-        tracing::info!(frames = n, source = %src.describe(), "floor image averaged");
-        let gray = crate::frames::to_gray(&mean)?;
-        let size = (gray.cols() as u32, gray.rows() as u32);
-        return Ok((det.detect(&gray)?.into_iter().filter(is_ref).collect(), size));
+        let floor = crate::cli::capture::floor_image(settings, refs, args.frames)?;
+        return Ok((floor.found, (floor.mean.cols() as u32, floor.mean.rows() as u32)));
     }
     if let Some(img) = &args.image {
         if !img.is_file() {
@@ -97,6 +93,26 @@ fn detect_refs(
     Ok((best, size))
 }
 
+/// The config's calibration file, when it holds intrinsics.
+fn config_intrinsics(settings: &Settings) -> Result<PathBuf> {
+    let Some(file) = settings.camera.calibration.clone() else {
+        return Err(BadInput(format!(
+            "--config {}: names no camera.calibration to take the intrinsics from; pass --intrinsics FILE",
+            settings.path.display()
+        ))
+        .into());
+    };
+    match Calibration::load(&file) {
+        Ok(c) if c.intrinsics.is_some() => Ok(file),
+        Ok(_) => Err(BadInput(format!(
+            "{}: has no intrinsics (a homography-only calibration); pass --intrinsics FILE (from `calibrate intrinsics` or `capture chessboard --calibrate`)",
+            file.display()
+        ))
+        .into()),
+        Err(e) => Err(BadInput(format!("{e}; pass --intrinsics FILE (from `calibrate intrinsics` or `capture chessboard --calibrate`)")).into()),
+    }
+}
+
 /// Run.
 pub fn run(args: Args) -> Result<()> {
     let refs = ReferenceMarker::load_all(&args.reference)?;
@@ -104,11 +120,14 @@ pub fn run(args: Args) -> Result<()> {
         Some(path) => Some(crate::config::load(path, &Default::default())?),
         None => None,
     };
-    // With a config and no --intrinsics: the intrinsics of its calibration file.
-    let intrinsics = args.intrinsics.clone().or_else(|| {
-        let file = settings.as_ref()?.camera.calibration.clone()?;
-        Calibration::load(&file).ok()?.intrinsics.is_some().then_some(file)
-    });
+    // With a config and no --intrinsics: the intrinsics of its calibration
+    // file, which must have them (the floor calibration's output is often
+    // that very file, written here for the first time).
+    let intrinsics = match (&args.intrinsics, &settings) {
+        (Some(i), _) => Some(i.clone()),
+        (None, Some(s)) => Some(config_intrinsics(s)?),
+        (None, None) => None,
+    };
     let camera = match &intrinsics {
         Some(path) => {
             let (c, format) = crate::camera::import::load_intrinsics(path).map_err(|e| BadInput(format!("{e:#}")))?;

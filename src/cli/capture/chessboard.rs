@@ -8,7 +8,6 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use opencv::core::Size;
-use opencv::imgcodecs;
 use opencv::prelude::*;
 
 use crate::camera::chessboard::{find_corners, Board, Limits};
@@ -126,8 +125,7 @@ pub fn run(args: Args) -> Result<()> {
         view.show(&shown, &advice(&verdict, picker, args.views))?;
         if let Verdict::Kept { views, coverage } = verdict {
             let file = args.out.join(format!("view-{:02}.png", views - 1));
-            imgcodecs::imwrite_def(file.to_str().unwrap_or_default(), &frame.image)
-                .with_context(|| format!("writing {}", file.display()))?;
+            super::write_image(&file, &frame.image)?;
             println!(
                 "kept view {views}/{}: {} (image covered {:.0} %)",
                 args.views,

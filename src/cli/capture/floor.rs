@@ -4,16 +4,14 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use opencv::core::{Point, Scalar, Vector};
-use opencv::imgcodecs;
 use opencv::imgproc;
 use opencv::prelude::*;
 
+use super::{floor_image, write_image, FloorImage};
 use crate::camera::ReferenceMarker;
 use crate::cli::BadInput;
-use crate::frames::FrameSource;
-use crate::vision::TagDetector;
 
 /// `capture floor`.
 #[derive(Debug, clap::Args)]
@@ -49,27 +47,13 @@ pub fn run(args: Args) -> Result<()> {
     }
     let settings = crate::config::load(&args.config, &Default::default())?;
     let refs = ReferenceMarker::load_all(&args.reference)?;
-    let mut source = FrameSource::open_camera(&settings.camera)?;
-    let (mean, n) = source.average(args.frames)?;
-    let gray = crate::frames::to_gray(&mean)?;
-    let mut det = TagDetector::new(&settings.detector)?;
-    let found: Vec<_> = det
-        .detect(&gray)?
-        .into_iter()
-        .filter(|d| refs.iter().any(|m| m.id == d.id))
-        .collect();
-    let write = |path: &Path, image: &Mat| -> Result<()> {
-        let ok = imgcodecs::imwrite_def(path.to_str().unwrap_or_default(), image)
-            .with_context(|| format!("writing {}", path.display()))?;
-        if !ok {
-            return Err(anyhow::anyhow!(
-                "{}: OpenCV could not write a PNG there",
-                path.display()
-            ));
-        }
-        Ok(())
-    };
-    write(&args.out, &mean)?;
+    let FloorImage {
+        mean,
+        frames: n,
+        source,
+        found,
+    } = floor_image(&settings, &refs, args.frames)?;
+    write_image(&args.out, &mean)?;
     let mut marked = mean.try_clone()?;
     for d in &found {
         let pts: Vector<Point> = d
@@ -98,12 +82,8 @@ pub fn run(args: Args) -> Result<()> {
         )?;
     }
     let annotated = annotated_path(&args.out);
-    write(&annotated, &marked)?;
-    println!(
-        "{}: the mean of {n} frames from {}",
-        args.out.display(),
-        source.describe()
-    );
+    write_image(&annotated, &marked)?;
+    println!("{}: the mean of {n} frames from {source}", args.out.display());
     for m in &refs {
         match found.iter().find(|d| d.id == m.id) {
             Some(d) => println!(

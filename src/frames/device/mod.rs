@@ -122,15 +122,18 @@ const FPS_TOLERANCE: f64 = 0.005;
 
 /// Set the mode and controls asked, read them back, and list every
 /// difference; `Ok` only when the camera gives exactly what was asked.
+/// `table` names the config table asked from in the mismatches (`camera`,
+/// `cameras[1]`).
 pub fn configure(
     dev: &mut dyn CameraDevice,
+    table: &str,
     mode: &ModeRequest,
     controls: &[ControlRequest],
 ) -> Result<Applied, Vec<Mismatch>> {
     let mut bad = Vec::new();
     if let Err(e) = dev.set_mode(mode) {
         bad.push(Mismatch {
-            field: "camera mode".into(),
+            field: format!("{table} mode"),
             asked: describe_mode(mode),
             got: format!("refused it: {e}"),
         });
@@ -139,7 +142,7 @@ pub fn configure(
         Ok(m) => m,
         Err(e) => {
             bad.push(Mismatch {
-                field: "camera mode".into(),
+                field: format!("{table} mode"),
                 asked: describe_mode(mode),
                 got: format!("could not say which mode it is in: {e}"),
             });
@@ -149,7 +152,7 @@ pub fn configure(
     if let Some((w, h)) = mode.size {
         if (got.width, got.height) != (w, h) {
             bad.push(Mismatch {
-                field: "camera.width, camera.height".into(),
+                field: format!("{table}.width, {table}.height"),
                 asked: format!("{w}x{h}"),
                 got: format!("gives {}x{}", got.width, got.height),
             });
@@ -158,7 +161,7 @@ pub fn configure(
     if let Some(fps) = mode.fps {
         if (got.fps - fps).abs() > FPS_TOLERANCE * fps {
             bad.push(Mismatch {
-                field: "camera.fps".into(),
+                field: format!("{table}.fps"),
                 asked: format!("{fps} fps"),
                 got: format!(
                     "gives {:.3} fps at {}x{} {}",
@@ -170,7 +173,7 @@ pub fn configure(
     if let Some(f) = mode.format {
         if got.format != f {
             bad.push(Mismatch {
-                field: "camera.format".into(),
+                field: format!("{table}.format"),
                 asked: f.to_string(),
                 got: format!("gives {}", got.format),
             });
@@ -181,14 +184,14 @@ pub fn configure(
         match dev.controls() {
             Ok(infos) => {
                 for req in controls {
-                    match set_one(dev, &infos, req) {
+                    match set_one(dev, &infos, req, table) {
                         Ok(done) => applied.push(done),
                         Err(m) => bad.push(m),
                     }
                 }
             }
             Err(e) => bad.push(Mismatch {
-                field: "camera.controls".into(),
+                field: format!("{table}.controls"),
                 asked: format!("{} controls", controls.len()),
                 got: format!("could not list its controls: {e}"),
             }),
@@ -223,9 +226,14 @@ fn describe_mode(m: &ModeRequest) -> String {
 }
 
 /// Find, check, set and read back one control.
-fn set_one(dev: &mut dyn CameraDevice, infos: &[ControlInfo], req: &ControlRequest) -> Result<(String, i64), Mismatch> {
+fn set_one(
+    dev: &mut dyn CameraDevice,
+    infos: &[ControlInfo],
+    req: &ControlRequest,
+    table: &str,
+) -> Result<(String, i64), Mismatch> {
     let mismatch = |asked: String, got: String| Mismatch {
-        field: req.field.clone(),
+        field: format!("{table}.{}", req.field),
         asked,
         got,
     };

@@ -3,11 +3,12 @@
 //! - `uvc_v4l2_try_format`: an unsupported pixel format falls back to the
 //!   default format; the frame size chosen is the supported one nearest the
 //!   request by `w·h + rw·rh − 2·min(w,rw)·min(h,rh)`; no error.
-//! - `uvc_v4l2_set_streamparm`: the nearest supported frame interval.
+//! - `uvc_v4l2_set_streamparm` (`uvc_try_frame_interval`): the supported
+//!   frame interval nearest the one asked.
 //! - `uvc_ctrl_set`: an integer is rounded to its step and clamped to its
 //!   range without an error; a menu value outside the menu is `-ERANGE`; an
 //!   unknown id `-EINVAL`; `uvc_ctrl_is_accessible`: a manual control while
-//!   its automatic master is on is `-EACCES`.
+//!   its automatic master is on is `-EACCES` (exposure, focus, white balance).
 //!
 //! The modes and controls are those a Logitech C920 lists (`v4l2-ctl
 //! --list-formats-ext --list-ctrls`, abridged).
@@ -118,10 +119,13 @@ impl Uvc {
 
 impl CameraDevice for Uvc {
     fn set_mode(&mut self, want: &ModeRequest) -> Result<(), DeviceError> {
-        let format = want
-            .format
-            .filter(|f| self.modes.iter().any(|m| m.0 == *f))
-            .unwrap_or(self.modes[0].0);
+        // OpenCV asks for a format only when the config names one; the
+        // driver falls back to its default for one it lacks.
+        let format = match want.format {
+            Some(f) if self.modes.iter().any(|m| m.0 == f) => f,
+            Some(_) => self.modes[0].0,
+            None => self.mode.format,
+        };
         let (rw, rh) = want.size.unwrap_or((self.mode.width, self.mode.height));
         let distance = |w: u32, h: u32| {
             let (w, h, rw, rh) = (w as i64, h as i64, rw as i64, rh as i64);
@@ -131,10 +135,9 @@ impl CameraDevice for Uvc {
         let &(_, w, h, _) = sizes.min_by_key(|m| distance(m.1, m.2)).expect("the format has sizes");
         let want_fps = want.fps.unwrap_or(self.mode.fps);
         let rates = self.modes.iter().filter(|m| (m.0, m.1, m.2) == (format, w, h));
-        let fps = rates
-            .map(|m| m.3)
-            .min_by(|a, b| (a - want_fps).abs().total_cmp(&(b - want_fps).abs()))
-            .unwrap();
+        // uvc_try_frame_interval: the nearest frame interval, not rate.
+        let gap = |fps: f64| (1.0 / fps - 1.0 / want_fps).abs();
+        let fps = rates.map(|m| m.3).min_by(|a, b| gap(*a).total_cmp(&gap(*b))).unwrap();
         self.mode = Mode {
             width: w,
             height: h,
@@ -156,6 +159,7 @@ impl CameraDevice for Uvc {
         let masters = [
             (cid::EXPOSURE_ABSOLUTE, cid::EXPOSURE_AUTO, 1),
             (cid::FOCUS_ABSOLUTE, cid::FOCUS_AUTO, 0),
+            (cid::WHITE_BALANCE_TEMPERATURE, cid::AUTO_WHITE_BALANCE, 0),
         ];
         for (slave, master, manual) in masters {
             if id == slave && self.value(master) != Some(manual) {
@@ -205,7 +209,7 @@ fn mode(w: u32, h: u32, fps: f64, format: &str) -> ModeRequest {
 }
 
 fn refusal(cam: &mut Uvc, m: ModeRequest, controls: &str) -> Vec<String> {
-    configure(cam, &m, &request(controls))
+    configure(cam, "camera", &m, &request(controls))
         .unwrap_err()
         .iter()
         .map(|m| m.to_string())
@@ -217,6 +221,7 @@ fn the_reference_mode_and_fixed_exposure_focus_and_white_balance_are_applied_and
     let mut cam = Uvc::c920();
     let applied = configure(
         &mut cam,
+        "camera",
         &mode(1280, 720, 30.0, "MJPG"),
         &request("exposure = 8.0\nfocus = 30\nwhite_balance = 4600\npower_line_frequency = 1"),
     )
@@ -238,7 +243,13 @@ fn the_reference_mode_and_fixed_exposure_focus_and_white_balance_are_applied_and
             ("power_line_frequency", 1),
         ]
     );
-    let auto = configure(&mut cam, &ModeRequest::default(), &request("exposure = \"auto\"")).unwrap();
+    let auto = configure(
+        &mut cam,
+        "camera",
+        &ModeRequest::default(),
+        &request("exposure = \"auto\""),
+    )
+    .unwrap();
     assert_eq!(
         auto.controls,
         [("auto_exposure".to_string(), 3)],
@@ -266,6 +277,12 @@ fn a_mode_the_camera_lacks_is_refused_with_what_it_gives_instead() {
         e.contains(&"camera.format: asked H264, the camera gives YUYV".to_string()),
         "{e:?}"
     );
+    // 21 fps: the nearest interval, 1/30 s (the nearest rate would be 15).
+    let e = refusal(&mut cam, mode(1280, 720, 21.0, "MJPG"), "");
+    assert_eq!(
+        e,
+        ["camera.fps: asked 21 fps, the camera gives 30.000 fps at 1280x720 MJPG"]
+    );
 }
 
 #[test]
@@ -276,17 +293,17 @@ fn a_control_the_camera_changes_or_refuses_is_refused_with_both_values() {
     let e = refusal(&mut cam, m, "focus = 33");
     assert_eq!(
         e,
-        ["controls.focus = 33: asked focus_absolute = 33, the camera gives focus_absolute = 35"]
+        ["camera.controls.focus = 33: asked focus_absolute = 33, the camera gives focus_absolute = 35"]
     );
     let e = refusal(&mut cam, m, "exposure = 500.0");
     assert_eq!(
         e,
-        ["controls.exposure = 500 ms: asked exposure_time_absolute = 5000, the camera takes 3..=2047 (step 1)"]
+        ["camera.controls.exposure = 500 ms: asked exposure_time_absolute = 5000, the camera takes 3..=2047 (step 1)"]
     );
     let e = refusal(&mut cam, m, "power_line_frequency = 5");
     assert_eq!(
         e,
-        ["controls.power_line_frequency = 5: asked power_line_frequency = 5, the camera offers 0 (Disabled), 1 (50 Hz), 2 (60 Hz)"]
+        ["camera.controls.power_line_frequency = 5: asked power_line_frequency = 5, the camera offers 0 (Disabled), 1 (50 Hz), 2 (60 Hz)"]
     );
     // Setting the manual value alone, with automatic exposure still on (a
     // fresh camera: the refusal above already switched this one to manual).
@@ -294,7 +311,7 @@ fn a_control_the_camera_changes_or_refuses_is_refused_with_both_values() {
     assert_eq!(e.len(), 1);
     assert!(e[0].contains("refused it: Permission denied (os error 13)"), "{e:?}");
     let e = refusal(&mut cam, m, "zoom_absolute = 100");
-    assert!(e[0].starts_with("controls.zoom_absolute = 100: asked control zoom_absolute, the camera has no such control (it has: gain, power_line_frequency"), "{e:?}");
+    assert!(e[0].starts_with("camera.controls.zoom_absolute = 100: asked control zoom_absolute, the camera has no such control (it has: gain, power_line_frequency"), "{e:?}");
 }
 
 #[test]
