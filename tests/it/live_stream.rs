@@ -89,6 +89,27 @@ fn a_stream_of_another_size_than_asked_is_refused_before_any_robot_moves() {
         stderr(&out)
     );
     assert!(!stdout(&out).contains(" drive"), "a robot moved: {}", stdout(&out));
+
+    // The same camera as one of `[[cameras]]` (embedded): refused the same way, naming its entry.
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let url = format!("http://127.0.0.1:{}/stream.mjpg", listener.local_addr().unwrap().port());
+    let calibration = path("fixtures/default/camera.toml");
+    let text = std::fs::read_to_string(&config).unwrap()
+        + &format!(
+            "\n[[cameras]]\nname = \"top\"\nsource = \"{url}\"\ncalibration = \"{}\"\nwidth = 640\nheight = 480\n",
+            calibration.display()
+        );
+    std::fs::write(&config, text).unwrap();
+    let server = std::thread::spawn(move || serve(listener, footage(), vec![Phase::Play(Duration::from_secs(5))]));
+    let out = run_on(&config);
+    server.join().unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("cameras[0].width, cameras[0].height: asked 640x480, the camera gives 1280x720"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!stdout(&out).contains(" drive"), "a robot moved: {}", stdout(&out));
 }
 
 #[test]

@@ -114,9 +114,10 @@ function setScene(scene) {
     // A camera view (capture): the image and what is being done; no arena,
     // robots or plots to show.
     $("camera").hidden = false;
-    for (const hide of [arena, document.querySelector(".controls"), document.querySelector("aside"), document.querySelector(".plots")]) {
-      hide.hidden = true;
-    }
+    const panes = [".controls", "aside", ".plots", ".clock", "#status"].map((q) => document.querySelector(q));
+    for (const hide of [arena, ...panes]) hide.hidden = true;
+    // "controller capture chessboard" → "capture chessboard".
+    $("controller").previousSibling.textContent = "";
     refreshCamera();
   }
   view.trails = scene.robots.map(() => []);
