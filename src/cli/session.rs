@@ -115,15 +115,20 @@ async fn start_view(
     };
     let scene = Scene::new(settings, controller, &source, v.rate_hz);
     let serve = serve_options(settings, &v, opts.refusals.clone())?;
-    let server = view::serve(serve, scene, rx, controls.clone()).await.map_err(|e| {
-        BadInput(format!(
-            "{e} (view.port in {}): pick another port (0 for any free one), or pass --view-port or --no-view",
-            settings.path.display()
-        ))
-    })?;
+    let server = view::serve(serve, scene, rx, controls.clone())
+        .await
+        .map_err(|e| bind_refused(e, settings))?;
     eprintln!("live view at {}", server.url());
     opts.view = Some(tx);
     Ok(server)
+}
+
+/// A live-view port that cannot be had, as the lab's input to change.
+pub(crate) fn bind_refused(e: view::server::BindError, settings: &Settings) -> BadInput {
+    BadInput(format!(
+        "{e} (view.port in {}): pick another port (0 for any free one), or pass --view-port or --no-view",
+        settings.path.display()
+    ))
 }
 
 /// How the live view of `settings` is served: its address, rate, host

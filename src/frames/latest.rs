@@ -44,12 +44,16 @@ pub(super) struct Kept {
 #[derive(Default)]
 struct Slot {
     frame: Option<Kept>,
+    /// Reads made (frames and unreadable ones).
+    reads: u64,
+    /// Frames delivered: the next frame's index. An unreadable frame takes
+    /// none, so that index gaps are exactly the frames replaced unread.
     delivered: u64,
     stale: u64,
     unreadable: Vec<u64>,
     end: Option<FrameError>,
-    /// The thread has ended (and `end` may have been taken already).
-    ended: bool,
+    /// The thread has ended (and `end` may have been taken already): why.
+    ended: Option<String>,
     stop: bool,
 }
 
@@ -76,14 +80,14 @@ impl Latest {
                     if slot.stop {
                         return;
                     }
+                    slot.reads += 1;
                     let index = slot.delivered;
-                    slot.delivered += 1;
                     let kept = match read {
                         Ok(Grabbed::Frame(image, at)) => to_gray(&image).map(|gray| Kept { index, at, image, gray }),
                         Ok(Grabbed::Unreadable) => Err(opencv::Error::new(0, "unreadable frame")),
                         Err(e) => {
+                            slot.ended = Some(e.to_string());
                             slot.end = Some(e);
-                            slot.ended = true;
                             ready.notify_all();
                             return;
                         }
@@ -91,6 +95,7 @@ impl Latest {
                     match kept {
                         Ok(kept) => {
                             failures = 0;
+                            slot.delivered += 1;
                             if slot.frame.replace(kept).is_some() {
                                 slot.stale += 1;
                             }
@@ -99,11 +104,12 @@ impl Latest {
                             failures += 1;
                             slot.unreadable.push(index);
                             if failures >= MAX_CONSECUTIVE_FAILURES {
-                                slot.end = Some(FrameError::Lost {
+                                let e = FrameError::Lost {
                                     source_desc: desc,
                                     count: failures,
-                                });
-                                slot.ended = true;
+                                };
+                                slot.ended = Some(e.to_string());
+                                slot.end = Some(e);
                                 ready.notify_all();
                                 return;
                             }
@@ -136,10 +142,10 @@ impl Latest {
             if let Some(e) = slot.end.take() {
                 return Err(e);
             }
-            if slot.ended {
-                return Err(FrameError::Lost {
+            if let Some(why) = &slot.ended {
+                return Err(FrameError::Produce {
                     source_desc: self.desc.clone(),
-                    count: 0,
+                    reason: format!("the source has ended ({why})"),
                 });
             }
             slot = match deadline {
@@ -209,7 +215,7 @@ mod tests {
 
     fn wait_for(latest: &Latest, delivered: u64) {
         let deadline = Instant::now() + Duration::from_secs(5);
-        while latest.shared.0.lock().unwrap().delivered < delivered {
+        while latest.shared.0.lock().unwrap().reads < delivered {
             assert!(Instant::now() < deadline, "capture thread stalled");
             std::thread::sleep(Duration::from_millis(1));
         }
@@ -229,12 +235,15 @@ mod tests {
         assert_eq!(latest.stale(), 2);
         tx.send(None).unwrap();
         tx.send(Some(40)).unwrap();
+        wait_for(&latest, 5);
+        let kept = latest.take(None).unwrap().unwrap();
         assert_eq!(
-            latest.take(None).unwrap().unwrap().index,
-            4,
-            "the unreadable frame 3 is skipped"
+            kept.index, 3,
+            "an unreadable read takes no index: gaps are stale frames only"
         );
+        assert_eq!(*kept.gray.at_2d::<u8>(0, 0).unwrap(), 40);
         assert_eq!(latest.unreadable(), [3]);
+        assert_eq!(latest.stale(), 2);
         let nothing = latest.take(Some(Duration::from_millis(20))).unwrap();
         assert!(nothing.is_none(), "nothing new: a bounded wait ends");
         drop(tx);
@@ -243,9 +252,10 @@ mod tests {
             matches!(end, Err(FrameError::Lost { .. })),
             "the source's end reaches the reader"
         );
+        let again = latest.take(None).err().expect("an error").to_string();
         assert!(
-            latest.take(None).is_err(),
-            "and every later call, instead of waiting forever"
+            again.contains("the source has ended (fed: "),
+            "and every later call, instead of waiting forever: {again}"
         );
     }
 }

@@ -189,11 +189,13 @@ impl FrameSource {
         let desc = settings.source.to_string();
         let opened = live::open(settings, &desc)?;
         let applied = opened.applied.clone();
+        // The clock starts before the first frame can be stamped.
+        let started = Instant::now();
         Ok(Self {
             backend: Backend::Latest(latest::Latest::start(&desc, opened.grab)?),
             desc,
             fps: opened.fps,
-            started: Instant::now(),
+            started,
             index: 0,
             skipped: 0,
             skipped_indices: Vec::new(),

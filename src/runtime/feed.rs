@@ -42,6 +42,9 @@ pub(super) struct FeedCounts {
     pub dropped: AtomicU64,
     /// Of those, the frames a newer one replaced before they were read.
     pub stale: AtomicU64,
+    /// Frames a live source could not decode (recorded input reports its
+    /// own at its end).
+    pub corrupt: AtomicU64,
     /// Each processed live frame's age when localisation began, ms.
     pub ages: std::sync::Mutex<Vec<f64>>,
 }
@@ -51,6 +54,7 @@ impl FeedCounts {
     pub fn fill(&self, summary: &mut super::Summary) {
         summary.frames_dropped = self.dropped.load(Ordering::Relaxed);
         summary.frames_stale = self.stale.load(Ordering::Relaxed);
+        summary.frames_corrupt = summary.frames_corrupt.max(self.corrupt.load(Ordering::Relaxed));
         let ages = std::mem::take(&mut *self.ages.lock().expect("ages"));
         summary.frame_age = super::summary::Latency::from_samples(ages);
     }
@@ -218,6 +222,7 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
         let read_at = Instant::now();
         if source.is_live() {
             counts.stale.store(source.stale(), Ordering::Relaxed);
+            counts.corrupt.store(source.skipped(), Ordering::Relaxed);
             let age = read_at.saturating_duration_since(source.epoch() + frame.t);
             counts.ages.lock().expect("ages").push(age.as_secs_f64() * 1e3);
         }

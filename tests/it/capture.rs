@@ -17,34 +17,7 @@ use swarmrig::camera::Calibration;
 
 use crate::common::{path, stderr, stdout, swarmrig};
 use crate::live_stream::stream_config;
-use crate::mjpeg::{footage, jpeg, serve, Phase, FPS};
-
-/// Each rendered view repeated for `hold` at the stream's rate.
-fn held_views(dir: &std::path::Path, n: usize, hold: Duration) -> Vec<Vec<u8>> {
-    let out = swarmrig(&[
-        "fixture",
-        "chessboard",
-        "--scenario",
-        "fixtures/scenarios/default.toml",
-        "--out",
-        dir.to_str().unwrap(),
-        "--views",
-        &n.to_string(),
-    ]);
-    assert!(out.status.success(), "{}", stderr(&out));
-    let repeat = (hold.as_secs_f64() * FPS).round() as usize;
-    let mut frames = Vec::new();
-    for k in 0..n {
-        let image = imgcodecs::imread(
-            dir.join(format!("view_{k:02}.png")).to_str().unwrap(),
-            imgcodecs::IMREAD_COLOR,
-        )
-        .unwrap();
-        let bytes = jpeg(&image);
-        frames.extend(std::iter::repeat_n(bytes, repeat));
-    }
-    frames
-}
+use crate::mjpeg::{footage, held_views, serve, Phase, FPS};
 
 /// A plain HTTP GET: status and body.
 fn get(addr: &str, path: &str) -> (u16, Vec<u8>) {

@@ -23,7 +23,7 @@ use std::time::Duration;
 use swarmrig::link::Protocol;
 
 use crate::common::{path, stderr, stdout};
-use crate::mjpeg::{footage, jpeg, serve, Phase, FPS};
+use crate::mjpeg::{footage, held_views, serve, Phase, FPS};
 use crate::pty_robot::{ends_stopped, SimRobot};
 
 /// The `$ swarmrig …` lines of the guide's `console` blocks, in order.
@@ -58,29 +58,6 @@ fn prepare_lab(root: &Path, url: &str, dev: &Path) {
         .replace("/dev/rfcomm", &format!("{}/rfcomm", dev.display()));
     std::fs::write(lab.join("lab.toml"), config).unwrap();
     std::fs::copy(path("fixtures/default/reference.toml"), lab.join("reference.toml")).unwrap();
-}
-
-/// Chessboard views rendered through the footage's camera, each held half
-/// a second: 18 of them, for the guide's 15 (a pose the renderer draws close
-/// to an earlier one is not kept, as a person's repeated pose is not).
-fn chessboard_stream(dir: &Path) -> Vec<Vec<u8>> {
-    let out = crate::common::swarmrig(&[
-        "fixture",
-        "chessboard",
-        "--scenario",
-        "fixtures/scenarios/default.toml",
-        "--out",
-        dir.to_str().unwrap(),
-        "--views",
-        "18",
-    ]);
-    assert!(out.status.success(), "{}", stderr(&out));
-    let mut frames = Vec::new();
-    for k in 0..18 {
-        let image = opencv::imgcodecs::imread(dir.join(format!("view_{k:02}.png")).to_str().unwrap(), 1).unwrap();
-        frames.extend(std::iter::repeat_n(jpeg(&image), (0.5 * FPS) as usize));
-    }
-    frames
 }
 
 /// Run one guide command in the rehearsal, the stream playing `frames`
@@ -198,21 +175,39 @@ fn every_command_of_the_lab_guide_runs_on_a_rehearsal_of_the_lab() {
             ["check-config", ..] => {
                 let o = run(root, &listener, None, args, None);
                 ok(&o);
-                assert!(stdout(&o).contains("OK"), "{what}: {}", stdout(&o));
+                let text = stdout(&o);
+                // After chapter 6: the camera's mode as asked, its calibration there.
+                assert!(
+                    text.contains("http://127.0.0.1") && text.contains("1280×720 @ 30 fps"),
+                    "{what}: {text}"
+                );
+                assert!(!text.contains("(missing!)"), "{what}: {text}");
                 if file("lab/keys").is_dir() {
-                    assert!(stdout(&o).contains("camera-right: ok"), "{what}: {}", stdout(&o));
+                    assert!(
+                        text.contains(": server ok") && text.contains("camera-right: ok"),
+                        "{what}: {text}"
+                    );
                 }
             }
             ["keys", ..] => {
                 add_camera_node(root, &url);
                 ok(&run(root, &listener, None, args, None));
-                for f in ["ca.pem", "server.pem", "camera-right.pem", "camera-right.key"] {
+                for f in [
+                    "ca.pem",
+                    "ca.key",
+                    "server.pem",
+                    "server.key",
+                    "camera-right.pem",
+                    "camera-right.key",
+                ] {
                     assert!(file("lab/keys").join(f).is_file(), "{what} wrote {f}");
                 }
             }
             ["camera-node", ..] => camera_node(root, &listener, args),
             ["capture", "chessboard", ..] => {
-                let frames = chessboard_stream(&root.join("rendered"));
+                // 18 views for the guide's 15: a pose the renderer draws close
+                // to an earlier one is not kept, as a person's repeated pose is not.
+                let frames = held_views(&root.join("rendered"), 18, Duration::from_millis(500));
                 let o = run(root, &listener, Some(frames), args, None);
                 ok(&o);
                 assert!(file("lab/intrinsics.toml").is_file());

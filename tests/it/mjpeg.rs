@@ -29,6 +29,31 @@ pub fn jpeg(image: &opencv::core::Mat) -> Vec<u8> {
     out.to_vec()
 }
 
+/// Chessboard views rendered through the default scenario's camera into
+/// `dir`, each repeated for `hold` at the stream's rate (held still, as a
+/// person holding a board would).
+pub fn held_views(dir: &std::path::Path, n: usize, hold: Duration) -> Vec<Vec<u8>> {
+    let out = crate::common::swarmrig(&[
+        "fixture",
+        "chessboard",
+        "--scenario",
+        "fixtures/scenarios/default.toml",
+        "--out",
+        dir.to_str().unwrap(),
+        "--views",
+        &n.to_string(),
+    ]);
+    assert!(out.status.success(), "{}", crate::common::stderr(&out));
+    let repeat = (hold.as_secs_f64() * FPS).round() as usize;
+    let mut frames = Vec::new();
+    for k in 0..n {
+        let file = dir.join(format!("view_{k:02}.png"));
+        let image = imgcodecs::imread(file.to_str().unwrap(), imgcodecs::IMREAD_COLOR).unwrap();
+        frames.extend(std::iter::repeat_n(jpeg(&image), repeat));
+    }
+    frames
+}
+
 /// What the stream does, in order.
 #[derive(Debug, Clone, Copy)]
 pub enum Phase {

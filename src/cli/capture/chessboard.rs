@@ -137,7 +137,8 @@ pub fn run(args: Args) -> Result<()> {
             }
         }
     }
-    view.stop();
+    let enough = picker.as_ref().is_some_and(Picker::enough);
+    view.finish(if enough { "enough views" } else { "the camera ended" });
     let Some(picker) = picker.take_if(|p| p.enough()) else {
         let kept = picker.as_ref().map_or(0, Picker::views);
         let covered = picker.as_ref().map_or(0.0, Picker::coverage);

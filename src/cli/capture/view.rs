@@ -42,7 +42,9 @@ impl CameraView {
                 let mut scene = Scene::new(settings, what, source, v.rate_hz);
                 scene.preview = true;
                 let controls = crate::operator::Controls::new(settings);
-                let server = runtime.block_on(view::serve(opts, scene, rx, controls))?;
+                let server = runtime
+                    .block_on(view::serve(opts, scene, rx, controls))
+                    .map_err(|e| crate::cli::session::bind_refused(e, settings))?;
                 eprintln!("live view at {}", server.url());
                 Some(server)
             }
@@ -100,10 +102,14 @@ impl CameraView {
         Ok(())
     }
 
-    /// Stop serving.
-    pub fn stop(self) {
-        if let Some(server) = self.server {
-            self.runtime.block_on(server.stop());
-        }
+    /// Tell the page the capture ended (`how`), close its stream, and stop serving.
+    pub fn finish(self, how: &str) {
+        let Some(server) = self.server else { return };
+        self.snapshots
+            .send_modify(|s| Arc::make_mut(s).ended = Some(how.to_string()));
+        // The page's stream closes after the last state, once no one can send more.
+        drop(self.snapshots);
+        drop(self.images);
+        self.runtime.block_on(server.stop());
     }
 }

@@ -99,6 +99,7 @@ function setStatus(kind, text) {
 // The live camera image (`capture`): fetched again as soon as one arrives,
 // at most every 150 ms; the server keeps only the latest.
 function refreshCamera() {
+  if (view.state && view.state.ended) return;
   const img = $("camera");
   view.cameraImages = (view.cameraImages || 0) + 1;
   const query = new URLSearchParams({ n: String(view.cameraImages) });
@@ -114,7 +115,7 @@ function setScene(scene) {
     // A camera view (capture): the image and what is being done; no arena,
     // robots or plots to show.
     $("camera").hidden = false;
-    const panes = [".controls", "aside", ".plots", ".clock", "#status"].map((q) => document.querySelector(q));
+    const panes = [".controls", "aside", ".plots", ".clock"].map((q) => document.querySelector(q));
     for (const hide of [arena, ...panes]) hide.hidden = true;
     // "controller capture chessboard" → "capture chessboard".
     $("controller").previousSibling.textContent = "";
@@ -200,6 +201,11 @@ function drawCameras(cameras) {
 
 function render() {
   const { scene, state } = view;
+  if (scene.preview) {
+    // A camera view: its image refreshes itself; only the status changes.
+    setStatus(state.ended ? "ended" : "running", state.ended ? `ended: ${state.ended}` : "capturing");
+    return;
+  }
   $("clock").textContent = `t = ${state.t.toFixed(1)} s`;
   $("frames").textContent = state.frames;
   $("rate").textContent = `${view.rateHz} Hz`;
