@@ -139,6 +139,8 @@ fn a_live_stream_is_read_newest_first_stalls_stop_the_robots_and_its_end_ends_th
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("the stream ended and could not be reopened"), "{err}");
     let summary: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    // The figures, for `cargo test --test it live_stream -- --nocapture`.
+    eprintln!("{sent} frames sent; summary: {summary}");
     let by_robot = commands(&text);
     assert_eq!(by_robot.len(), 12, "{text}");
     for (robot, cmds) in &by_robot {
