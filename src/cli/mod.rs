@@ -9,11 +9,13 @@ mod camera;
 mod camera_node;
 mod capture;
 mod check_config;
+mod completions;
 mod detect;
 mod fixture;
 mod guardian;
 mod keys;
 mod localize;
+mod man;
 mod replay;
 mod report;
 mod run;
@@ -55,6 +57,8 @@ pub enum Command {
     CameraNode(camera_node::Args),
     /// Validate a lab config and print a summary.
     CheckConfig(check_config::Args),
+    /// The completion script of a shell (bash, zsh, fish, …) on stdout.
+    Completions(completions::Args),
     /// Detect AprilTags in images or videos.
     Detect(detect::Args),
     /// Fixture tools: render synthetic footage with ground truth.
@@ -67,6 +71,8 @@ pub enum Command {
     Keys(keys::Args),
     /// Floor poses of every robot in every frame of a video.
     Localize(localize::Args),
+    /// Manual pages: the main one on stdout, or every command's into a folder.
+    Man(man::Args),
     /// Replay recorded footage (or a recording's poses) through the pipeline.
     Replay(replay::Args),
     /// Plots and a summary of a recorded session.
@@ -122,11 +128,13 @@ pub fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Capture(c) => capture::run(c),
         Command::CameraNode(a) => camera_node::run(a),
         Command::CheckConfig(a) => check_config::run(a),
+        Command::Completions(a) => completions::run(a),
         Command::Detect(a) => detect::run(a),
         Command::Fixture(c) => fixture::run(c),
         Command::Guardian(a) => guardian::run(a),
         Command::Keys(a) => keys::run(a),
         Command::Localize(a) => localize::run(a),
+        Command::Man(a) => man::run(a),
         Command::Replay(a) => replay::run(a),
         Command::Report(a) => report::run(a),
         Command::Run(a) => run::run(a),

@@ -311,3 +311,26 @@ fn a_camera_node_for_an_embedded_or_unknown_camera_and_a_fast_multi_camera_repla
     assert!(stderr(&out).contains("real time only"), "{}", stderr(&out));
     assert!(common::stdout(&out).is_empty(), "no robot line");
 }
+
+#[test]
+fn check_config_as_json_is_the_same_report() {
+    let out = swarmrig(&["check-config", "configs/lab-12-epuck.toml", "--format", "json"]);
+    assert!(out.status.success(), "{}", common::stderr(&out));
+    let r: serde_json::Value = serde_json::from_str(&common::stdout(&out)).unwrap();
+    assert_eq!(r["lab"], "reference-rig");
+    assert_eq!(r["robots"].as_array().unwrap().len(), 12);
+    assert_eq!(r["robots"][0]["link"], "serial /dev/rfcomm0 @115200", "{r}");
+    assert!(
+        r["camera"]["asked"]
+            .as_str()
+            .unwrap()
+            .starts_with("1280×720 @ 30 fps MJPG; controls exposure = 8 ms"),
+        "{r}"
+    );
+    assert_eq!(r["teams"][1]["robots"].as_array().unwrap().len(), 6);
+    let text = common::stdout(&swarmrig(&["check-config", "configs/lab-12-epuck.toml"]));
+    assert!(
+        text.contains("camera     camera device 0, 1280×720 @ 30 fps MJPG; controls exposure = 8 ms"),
+        "{text}"
+    );
+}

@@ -27,6 +27,7 @@ mod record;
 mod replay;
 mod rfcomm_link;
 mod serial_link;
+mod shell;
 mod shutdown;
 mod simulate;
 mod startup;
