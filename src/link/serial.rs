@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use tokio_serial::SerialPortBuilderExt;
+use tokio_serial::{SerialPort, SerialPortBuilderExt};
 
 use super::manager::{Connector, StreamTransport, Transport};
 
@@ -26,6 +26,13 @@ impl Connector for SerialConnector {
             .flow_control(tokio_serial::FlowControl::None)
             .open_native_async()
             .map_err(|e| std::io::Error::other(format!("{}: {e}", self.path.display())))?;
+        // Input queued before this open (late answers to an earlier
+        // connection's commands, kept by the tty while another process held
+        // it) would be paired with this connection's commands: a stale
+        // battery answer would mark this connection's stop as lost. The
+        // serialport crate flushes on open only on macOS.
+        port.clear(tokio_serial::ClearBuffer::Input)
+            .map_err(|e| std::io::Error::other(format!("{}: discarding stale input: {e}", self.path.display())))?;
         Ok(Box::new(StreamTransport(port)))
     }
 
