@@ -266,16 +266,6 @@ impl CameraSettings {
     /// What is asked of the camera, in words: `1280×720 @ 30 fps MJPG;
     /// controls exposure = 8 ms, gain = 0` (empty when nothing is).
     pub fn asked(&self) -> String {
-        let mut parts = Vec::new();
-        if let Some((w, h)) = self.size {
-            parts.push(format!("{w}×{h}"));
-        }
-        if let Some(fps) = self.fps {
-            parts.push(format!("@ {fps} fps"));
-        }
-        if let Some(f) = self.format {
-            parts.push(f.to_string());
-        }
         let mut controls: Vec<&str> = Vec::new();
         for c in &self.controls {
             let field = c.field.strip_prefix("controls.").unwrap_or(&c.field);
@@ -283,7 +273,7 @@ impl CameraSettings {
                 controls.push(field);
             }
         }
-        let mut text = parts.join(" ");
+        let mut text = self.mode().describe();
         if !controls.is_empty() {
             text.push_str(&format!("; controls {}", controls.join(", ")));
         }

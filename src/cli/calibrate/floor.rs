@@ -13,7 +13,7 @@ use crate::cli::BadInput;
 use crate::config::Settings;
 use crate::frames::FrameSource;
 use crate::vision::floor_calib::{calibrate_floor, FloorCalibError};
-use crate::vision::{Detection, TagDetector};
+use crate::vision::{Detection, DetectorSettings, TagDetector};
 
 /// `calibrate floor`.
 #[derive(Debug, clap::Args)]
@@ -54,13 +54,13 @@ fn detect_refs(
     refs: &[ReferenceMarker],
     settings: Option<&Settings>,
 ) -> Result<(Vec<Detection>, (u32, u32))> {
-    let detector = settings.map(|s| s.detector.clone()).unwrap_or_default();
-    let mut det = TagDetector::new(&detector)?;
-    let is_ref = |d: &Detection| refs.iter().any(|m| m.id == d.id);
     if let Some(settings) = settings {
+        // The configured camera, and the config's detector (floor_image's own).
         let floor = crate::cli::capture::floor_image(settings, refs, args.frames)?;
         return Ok((floor.found, (floor.mean.cols() as u32, floor.mean.rows() as u32)));
     }
+    let mut det = TagDetector::new(&DetectorSettings::default())?;
+    let is_ref = |d: &Detection| refs.iter().any(|m| m.id == d.id);
     if let Some(img) = &args.image {
         if !img.is_file() {
             return Err(BadInput(format!("{}: no such file", img.display())).into());

@@ -37,6 +37,23 @@ pub struct ModeRequest {
     pub format: Option<FourCc>,
 }
 
+impl ModeRequest {
+    /// What is asked, in words (`1280×720 @ 30 fps MJPG`); empty when nothing is.
+    pub fn describe(&self) -> String {
+        let mut parts = Vec::new();
+        if let Some((w, h)) = self.size {
+            parts.push(format!("{w}×{h}"));
+        }
+        if let Some(fps) = self.fps {
+            parts.push(format!("@ {fps} fps"));
+        }
+        if let Some(f) = self.format {
+            parts.push(f.to_string());
+        }
+        parts.join(" ")
+    }
+}
+
 /// The kind of a control.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ControlKind {
@@ -208,20 +225,11 @@ pub fn configure(
 }
 
 fn describe_mode(m: &ModeRequest) -> String {
-    let mut parts = Vec::new();
-    if let Some((w, h)) = m.size {
-        parts.push(format!("{w}x{h}"));
-    }
-    if let Some(f) = m.fps {
-        parts.push(format!("{f} fps"));
-    }
-    if let Some(f) = m.format {
-        parts.push(f.to_string());
-    }
-    if parts.is_empty() {
+    let d = m.describe();
+    if d.is_empty() {
         "its default mode".into()
     } else {
-        parts.join(" ")
+        d
     }
 }
 
