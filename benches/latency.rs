@@ -41,7 +41,7 @@ fn session(dir: &Path) -> swarmrig::runtime::Summary {
         .build()
         .expect("runtime");
     rt.block_on(async {
-        let sink: dry_run::Sink = std::sync::Arc::new(std::sync::Mutex::new(Box::new(std::io::sink())));
+        let sink = dry_run::Sink::new(Box::new(std::io::sink()), dry_run::LineFormat::Text);
         let mut links: Vec<Box<dyn Link>> = runtime::open_links(&settings, &sink, None).await.expect("links");
         let ctl = ShutdownController::new();
         let (sd, done) = ctl.subscribe();

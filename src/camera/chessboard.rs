@@ -163,6 +163,17 @@ pub fn calibrate_intrinsics(
     board: &Board,
     limits: &Limits,
 ) -> Result<IntrinsicsCalibration, IntrinsicsError> {
+    calibrate_intrinsics_with(views, board, limits, &|_| {})
+}
+
+/// [`calibrate_intrinsics`], calling `progress` with the number of views
+/// searched for the board so far.
+pub fn calibrate_intrinsics_with(
+    views: &[(PathBuf, Mat)],
+    board: &Board,
+    limits: &Limits,
+    progress: &dyn Fn(usize),
+) -> Result<IntrinsicsCalibration, IntrinsicsError> {
     let mut size: Option<Size> = None;
     let mut results = Vec::with_capacity(views.len());
     let mut object: Vector<Vector<Point3f>> = Vector::new();
@@ -184,6 +195,7 @@ pub fn calibrate_intrinsics(
             _ => {}
         }
         let corners = find_corners(gray, board)?;
+        progress(i + 1);
         results.push(ViewResult {
             path: path.clone(),
             found: corners.is_some(),

@@ -124,7 +124,9 @@ pub fn run(args: Args) -> Result<()> {
         w.write_record(["frame", "t", "tag", "robot", "x", "y", "theta", "seen", "age_ms"])?;
     }
     let mut frames = 0u64;
+    let bar = super::progress_bar(src.frame_count().unwrap_or(0), format!("localize {}", src.describe()));
     while let Some(frame) = src.next_frame()? {
+        bar.inc(1);
         let gray = &frame.gray;
         debug_assert_eq!(gray.typ(), opencv::core::CV_8UC1);
         let o = vision.step(gray, frame.t)?;
@@ -168,6 +170,7 @@ pub fn run(args: Args) -> Result<()> {
         }
         frames += 1;
     }
+    bar.finish_and_clear();
     if let Some(mut w) = csv {
         w.flush()?;
     }

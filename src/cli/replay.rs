@@ -1,7 +1,10 @@
 //! `swarmrig replay VIDEO --config FILE [--calibration FILE] [--speed 1|max] [--dry-run]
 //! [--record FILE.mcap]`: recorded footage through the same pipeline as a live session.
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
 
 use anyhow::Result;
 
@@ -114,25 +117,78 @@ pub fn run(args: Args) -> Result<()> {
         ..Default::default()
     };
     if let Some(path) = &args.log {
-        let recorded = crate::record::read::read(path).map_err(|e| BadInput(format!("{:#}", anyhow::Error::new(e))))?;
-        let names: Vec<String> = settings.robots.iter().map(|r| r.name.clone()).collect();
-        let frames = recorded
-            .frames
-            .iter()
-            .map(|(t, tracks)| crate::record::read::tracks_for(tracks, &names).map(|tr| (*t, tr)))
-            .collect::<Result<Vec<_>, String>>()
-            .map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
-        if frames.is_empty() {
-            return Err(BadInput(format!("{}: the recording holds no tracks", path.display())).into());
-        }
-        opts.log = Some(crate::runtime::TrackLog {
-            desc: format!("recording {}", path.display()),
-            frames: std::sync::Arc::new(frames),
-        });
+        opts.log = Some(track_log(path, &settings)?);
     }
     let outputs = session::Outputs {
         truth: None,
         record: args.record.clone(),
     };
-    session::run_blocking(settings, opts, args.format, &outputs)
+    // As fast as possible over footage: a progress bar (on a terminal).
+    let footage = match &settings.camera.source {
+        _ if !std::io::stderr().is_terminal() => None,
+        crate::frames::CameraSource::Video(_) | crate::frames::CameraSource::Images(_) => {
+            crate::frames::FrameSource::open(&settings.camera.source, None)
+                .ok()
+                .and_then(|s| s.frame_count())
+        }
+        _ => None,
+    };
+    let (Some(total), Speed::Max, None) = (footage, args.speed, &opts.log) else {
+        return session::run_blocking(settings, opts, args.format, &outputs);
+    };
+    let frames = Arc::new(AtomicU64::new(0));
+    opts.progress = Some(frames.clone());
+    let bar = super::progress_bar(total, "replay (frames)".into());
+    let done = Arc::new(AtomicBool::new(false));
+    let watcher = {
+        let (bar, done) = (bar.clone(), done.clone());
+        std::thread::spawn(move || {
+            while !done.load(Ordering::Relaxed) {
+                bar.set_position(frames.load(Ordering::Relaxed));
+                std::thread::sleep(std::time::Duration::from_millis(100));
+            }
+        })
+    };
+    let result = session::run_blocking(settings, opts, args.format, &outputs);
+    done.store(true, Ordering::Relaxed);
+    let _ = watcher.join();
+    bar.finish_and_clear();
+    result
+}
+
+/// The recorded tracks of `path` as the session reads them. The recording
+/// is read through once first, as a stream (never whole): a recording
+/// without tracks, with times out of order, or without a configured robot
+/// is refused before any robot moves. The session then streams it again.
+fn track_log(path: &std::path::Path, settings: &crate::config::Settings) -> Result<crate::runtime::TrackLog> {
+    let names: Vec<String> = settings.robots.iter().map(|r| r.name.clone()).collect();
+    let mut frames = 0u64;
+    for frame in recorded_frames(path, names.clone())? {
+        frame.map_err(BadInput)?;
+        frames += 1;
+    }
+    if frames == 0 {
+        return Err(BadInput(format!("{}: the recording holds no tracks", path.display())).into());
+    }
+    Ok(crate::runtime::TrackLog::new(
+        format!("recording {}", path.display()),
+        Box::new(recorded_frames(path, names)?),
+    ))
+}
+
+/// The frames of recording `path` as the tracks of `names`, streamed.
+fn recorded_frames(path: &std::path::Path, names: Vec<String>) -> Result<crate::runtime::TrackStream> {
+    use crate::record::read::{self, Item};
+    let shown = path.display().to_string();
+    let reader = read::open(path).map_err(|e| BadInput(format!("{shown}: {:#}", anyhow::Error::new(e))))?;
+    let frames = reader.filter_map(move |item| match item {
+        Ok(Item::Tracks(t, tracks)) => Some(
+            read::tracks_for(&tracks, &names)
+                .map(|tracks| (t, tracks))
+                .map_err(|e| format!("{shown}: at {:.3} s: {e}", t.as_secs_f64())),
+        ),
+        Ok(_) => None,
+        Err(e) => Some(Err(format!("{:#}", anyhow::Error::new(e)))),
+    });
+    Ok(Box::new(frames))
 }

@@ -13,7 +13,7 @@ use anyhow::{Context, Result};
 use super::{BadInput, Format};
 use crate::geometry::Vec2;
 use crate::record::read;
-use crate::record::report::report;
+use crate::record::report::ReportBuilder;
 use crate::sim::plot;
 
 /// Arguments.
@@ -32,16 +32,49 @@ pub struct Args {
 /// Run.
 pub fn run(args: Args) -> Result<()> {
     let bad = |m: String| BadInput(format!("{}: {m}", args.recording.display()));
-    let rec = read::read(&args.recording).map_err(|e| bad(format!("{:#}", anyhow::Error::new(e))))?;
-    let (_, toml) = rec
-        .config
-        .clone()
-        .ok_or_else(|| bad("the recording holds no /config".into()))?;
-    let roster = crate::config::roster(&toml).map_err(|e| bad(format!("recorded config: {e}")))?;
-    if rec.frames.is_empty() {
-        return Err(bad("the recording holds no tracks".into()).into());
+    let mcap = |e: crate::record::RecordError| bad(format!("{:#}", anyhow::Error::new(e)));
+    let size = std::fs::metadata(&args.recording).map(|m| m.len()).unwrap_or(0);
+    let bar = super::progress_bar(size, format!("reading {}", args.recording.display()));
+    let mut reader = read::open(&args.recording).map_err(mcap)?;
+    // The recording streams past: the report keeps its per-frame figures,
+    // and the first and last frames for the snapshots.
+    let (mut roster, mut builder) = (None, None);
+    let (mut first, mut last) = (None, None);
+    while let Some(item) = reader.next() {
+        bar.set_position(reader.bytes_read());
+        match item.map_err(mcap)? {
+            read::Item::Config(_, toml) => {
+                let r = crate::config::roster(&toml).map_err(|e| bad(format!("recorded config: {e}")))?;
+                builder = Some(ReportBuilder::new(&r));
+                roster = Some(r);
+            }
+            read::Item::Tracks(t, tracks) => {
+                let b = builder
+                    .as_mut()
+                    .ok_or_else(|| bad("tracks before the recording's /config".into()))?;
+                b.frame(t, &tracks);
+                if first.is_none() {
+                    first = Some(tracks);
+                } else {
+                    last = Some(tracks);
+                }
+            }
+            read::Item::Commands(_, commands) => {
+                if let Some(b) = builder.as_mut() {
+                    b.commands(&commands);
+                }
+            }
+        }
     }
-    let r = report(&rec, &roster);
+    bar.finish_and_clear();
+    let (Some(roster), Some(builder)) = (roster, builder) else {
+        return Err(bad("the recording holds no /config".into()).into());
+    };
+    let Some(first) = first else {
+        return Err(bad("the recording holds no tracks".into()).into());
+    };
+    let last = last.unwrap_or_else(|| first.clone());
+    let r = builder.finish(reader.complete());
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     // d_avg^{kl} over time for every pair of teams (k ≤ l), and M.
     let k = roster.teams.len();
@@ -72,7 +105,7 @@ pub fn run(args: Args) -> Result<()> {
         "square metres",
         &m,
     )?;
-    for (name, (_, tracks)) in [("start", &rec.frames[0]), ("end", rec.frames.last().expect("frames"))] {
+    for (name, tracks) in [("start", &first), ("end", &last)] {
         let (mut q, mut teams) = (Vec::new(), Vec::new());
         for tr in tracks {
             if let (Some(x), Some(y), Some(&team)) = (tr.x, tr.y, roster.robots.get(&tr.robot)) {

@@ -12,7 +12,7 @@ use super::{BadInput, Format};
 use crate::config::{Settings, ViewSettings, ViewToken};
 use crate::link::dry_run;
 use crate::operator::Controls;
-use crate::record::Recording;
+use crate::record::{self, Recording};
 use crate::rig::VirtualRig;
 use crate::runtime::control_loop::ControlLoop;
 use crate::runtime::{self, shutdown, RuntimeError, SessionOptions, ShutdownController, Summary};
@@ -80,9 +80,12 @@ pub fn run_blocking(settings: Settings, mut opts: SessionOptions, format: Format
         _ => {}
     }
     opts.rig = rig.clone();
-    let names: Vec<String> = settings.robots.iter().map(|r| r.name.clone()).collect();
     let recording = match &outputs.record.record {
-        Some(path) => Some(Recording::create(path, &names, outputs.record.record_frames)?),
+        Some(path) => Some(Recording::create(
+            path,
+            &recording_setup(&settings),
+            outputs.record.record_frames,
+        )?),
         None => None,
     };
     opts.recorder = recording.as_ref().map(Recording::recorder);
@@ -98,6 +101,58 @@ pub fn run_blocking(settings: Settings, mut opts: SessionOptions, format: Format
         }
     }
     result
+}
+
+/// What a recording says of the session: teams, robots, cameras and
+/// their calibrations, the lab file, and its start on the wall clock (now).
+fn recording_setup(settings: &Settings) -> record::Setup {
+    let calibration = |path: &Option<std::path::PathBuf>| {
+        path.as_ref().and_then(|p| match crate::camera::Calibration::load(p) {
+            Ok(c) => Some(c),
+            Err(error) => {
+                tracing::warn!(file = %p.display(), error = %format!("{error:#}"), "calibration not in the recording");
+                None
+            }
+        })
+    };
+    let camera = |name: &str, c: &crate::frames::CameraSettings| record::CameraInfo {
+        name: name.to_string(),
+        calibration_path: c.calibration.clone(),
+        calibration: calibration(&c.calibration),
+    };
+    let cameras = match settings.cameras.is_empty() {
+        true => vec![camera("camera", &settings.camera)],
+        false => settings.cameras.iter().map(|c| camera(&c.name, &c.camera)).collect(),
+    };
+    record::Setup {
+        lab: settings.lab.clone(),
+        config_path: settings.path.clone(),
+        config_text: std::fs::read_to_string(&settings.path).unwrap_or_default(),
+        arena: [settings.arena.width, settings.arena.height],
+        teams: settings
+            .teams
+            .iter()
+            .map(|t| record::TeamInfo {
+                name: t.name.clone(),
+                colour: t.colour.clone(),
+                goal: t.goal,
+                goal_radius: t.goal_radius,
+            })
+            .collect(),
+        robots: settings
+            .robots
+            .iter()
+            .map(|r| record::RobotInfo {
+                name: r.name.clone(),
+                tag: r.tag,
+                team: r.team,
+                radius: r.model.geometry().body_radius,
+            })
+            .collect(),
+        cameras,
+        controller: settings.controller.kind.as_str().to_string(),
+        start: std::time::SystemTime::now(),
+    }
 }
 
 /// Bind and serve the live view; its snapshots come from the session.
@@ -203,7 +258,10 @@ fn run_recorded(
             None => None,
         };
         guard_robots(&settings)?;
-        let sink = dry_run::stdout_sink();
+        let sink = dry_run::stdout_sink(match format {
+            Format::Text => dry_run::LineFormat::Text,
+            Format::Json => dry_run::LineFormat::Json,
+        });
         let mut links = runtime::open_links(&settings, &sink, rig.as_ref().map(|r| r.world())).await?;
         if std::io::IsTerminal::is_terminal(&std::io::stdin()) {
             eprintln!("type `e` + Enter to e-stop every robot, `r` to release, `p` to pause, `c` to continue");

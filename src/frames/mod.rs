@@ -338,6 +338,19 @@ impl FrameSource {
         &self.skipped_indices
     }
 
+    /// How many frames recorded footage holds, as its container says
+    /// (`None` for a live source or one that does not say).
+    pub fn frame_count(&self) -> Option<u64> {
+        match &self.backend {
+            Backend::Capture(cap) => {
+                let n = cap.get(videoio::CAP_PROP_FRAME_COUNT).ok()?;
+                (n.is_finite() && n >= 1.0).then_some(n as u64)
+            }
+            Backend::Images { files, .. } => Some(files.len() as u64),
+            Backend::Latest(_) | Backend::Producer(_) => None,
+        }
+    }
+
     /// Whether the source is live (camera, stream) rather than recorded.
     pub fn is_live(&self) -> bool {
         matches!(self.backend, Backend::Latest(_) | Backend::Producer(_))

@@ -1,5 +1,8 @@
-//! Session recording: an MCAP file (opens in Foxglove) with one JSON channel
-//! per kind of event, each with its JSON schema (`schemas.rs`).
+//! Session recording: an MCAP file that opens in Foxglove, written through
+//! the Foxglove SDK on a thread of its own (`writer.rs`).
+//!
+//! The project's own channels, JSON with schemas derived from the message
+//! structs (`msgs.rs`, `schemas.rs`):
 //!
 //! | topic | what, when |
 //! |---|---|
@@ -9,35 +12,49 @@
 //! | `/commands` | every tick's command per robot |
 //! | `/safety` | a robot entering a stop state (reason) or driving again |
 //! | `/links` | a hardware link's status, when it changes |
-//! | `/camera/image` | with `--record-frames`: every frame, JPEG (`foxglove.CompressedImage`) |
 //!
-//! Log times are the session's time (capture time of frames, tick times) in
-//! nanoseconds. The session hands entries to a writer thread over a bounded
-//! channel (an entry that does not fit is dropped and counted, never
-//! queued without bound); the writer writes messages straight into the
-//! data section (no chunks) and flushes whenever it has caught up, so a
-//! session that is killed leaves a file whose messages up to the last flush
-//! read back. A session that ends normally finishes the file with its
-//! summary and footer.
+//! Foxglove's well-known messages beside them (`scene.rs`): `/scene`
+//! (`foxglove.SceneUpdate`), `/poses` (`foxglove.PosesInFrame`), `/tf`
+//! (`foxglove.FrameTransform`, floor → each calibrated camera),
+//! `/camera/calibration` (`foxglove.CameraCalibration`; `/cameras/NAME/…`
+//! with `[[cameras]]`), and with `--record-frames` `/camera/image`
+//! (`foxglove.CompressedImage`, JPEG) with `/camera/annotations`
+//! (`foxglove.ImageAnnotations`: the tags outlined).
+//!
+//! Log times are UNIX nanoseconds: the session's start on the wall clock
+//! plus the session time (a live session's capture and tick times; a
+//! replay's start plus the footage's own time). A metadata record
+//! `swarmrig` (version, lab, config, calibrations, start, host, command
+//! line) and attachments (the lab file, each calibration file) say what the
+//! session was. The session hands entries to the writer over a bounded
+//! channel (an entry that does not fit is dropped and counted, never queued
+//! without bound); how a killed session's file reads back is in `writer.rs`.
 
 mod image;
+pub mod msgs;
 pub mod read;
 pub mod report;
+pub mod scene;
 mod schemas;
+pub mod setup;
+mod writer;
 
-use std::collections::BTreeMap;
-use std::fs::File;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::Duration;
 
-use serde::{Deserialize, Serialize};
+pub use msgs::{
+    CommandKind, CommandMsg, CommandsMsg, ConfigMsg, DetectionMsg, DetectionsMsg, LinkMsg, SafetyMsg, TrackMsg,
+    TracksMsg,
+};
+pub use setup::{CameraInfo, RobotInfo, Setup, TeamInfo};
+pub use writer::topics;
 
 use crate::link::manager::LinkStatus;
 use crate::link::{Command, StopReason};
 use crate::vision::{Detection, Track};
+use writer::{Entry, Payload};
 
 /// Recording errors.
 #[derive(Debug, thiserror::Error)]
@@ -88,8 +105,6 @@ pub enum Topic {
     Safety,
     /// `/links`.
     Links,
-    /// `/camera/image` (only when frames are recorded).
-    Frames,
 }
 
 impl Topic {
@@ -112,129 +127,8 @@ impl Topic {
             Topic::Commands => "/commands",
             Topic::Safety => "/safety",
             Topic::Links => "/links",
-            Topic::Frames => image::TOPIC,
         }
     }
-}
-
-/// `/config`.
-#[derive(Debug, Serialize, Deserialize)]
-pub struct ConfigMsg {
-    /// The lab file.
-    pub path: String,
-    /// Its text.
-    pub toml: String,
-}
-
-/// `/detections`.
-#[derive(Debug, Serialize)]
-pub struct DetectionsMsg {
-    /// Capture time, seconds.
-    pub t: f64,
-    /// The detections.
-    pub detections: Vec<DetectionMsg>,
-}
-
-/// One detection.
-#[derive(Debug, Serialize)]
-pub struct DetectionMsg {
-    /// Tag id.
-    pub id: u32,
-    /// Decision margin.
-    pub decision_margin: f32,
-    /// Corners, pixels (AprilTag convention).
-    pub corners: [[f64; 2]; 4],
-}
-
-/// `/tracks`.
-#[derive(Debug, Serialize, Deserialize)]
-pub struct TracksMsg {
-    /// Capture time, seconds.
-    pub t: f64,
-    /// One per robot.
-    pub tracks: Vec<TrackMsg>,
-}
-
-/// One robot's track.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct TrackMsg {
-    /// Robot name.
-    pub robot: String,
-    /// Floor position, metres (absent if never seen).
-    pub x: Option<f64>,
-    /// Floor position, metres.
-    pub y: Option<f64>,
-    /// Heading, radians.
-    pub theta: Option<f64>,
-    /// Seen in this frame.
-    pub seen: bool,
-    /// Lost (unseen for longer than the loss timeout).
-    pub lost: bool,
-    /// Velocity estimate, m/s.
-    pub vx: f64,
-    /// Velocity estimate, m/s.
-    pub vy: f64,
-}
-
-/// `/commands`.
-#[derive(Debug, Serialize)]
-pub struct CommandsMsg {
-    /// Tick time, seconds.
-    pub t: f64,
-    /// One per robot.
-    pub commands: Vec<CommandMsg>,
-}
-
-/// One robot's command.
-#[derive(Debug, Serialize)]
-pub struct CommandMsg {
-    /// Robot name.
-    pub robot: String,
-    /// `drive` or `stop`.
-    pub kind: &'static str,
-    /// Left wheel, steps/s.
-    pub left: i32,
-    /// Right wheel, steps/s.
-    pub right: i32,
-    /// Forward speed, m/s.
-    pub v: f64,
-    /// Turn rate, rad/s.
-    pub w: f64,
-    /// Why it is stopped (stops only).
-    pub reason: Option<&'static str>,
-}
-
-/// `/safety`.
-#[derive(Debug, Serialize)]
-pub struct SafetyMsg {
-    /// Tick time, seconds.
-    pub t: f64,
-    /// Robot name.
-    pub robot: String,
-    /// The stop reason it entered, or `driving` when it moves again.
-    pub state: &'static str,
-}
-
-/// `/links`.
-#[derive(Debug, Serialize)]
-pub struct LinkMsg {
-    /// Session time, seconds.
-    pub t: f64,
-    /// The status.
-    #[serde(flatten)]
-    pub status: LinkStatus,
-}
-
-struct Entry {
-    topic: Topic,
-    t: Duration,
-    payload: Payload,
-}
-
-/// What an entry carries: a message ready to write, or a frame to compress first.
-enum Payload {
-    Json(Vec<u8>),
-    Image(opencv::core::Mat),
 }
 
 /// A handle the session records through (cheap to clone).
@@ -264,91 +158,22 @@ pub struct Recording {
 const QUEUE: usize = 4096;
 
 impl Recording {
-    /// Create `path` and start writing; `robots` names the robots in order,
-    /// and `frames` adds the camera's frames (JPEG) to the recording.
-    pub fn create(path: &Path, robots: &[String], frames: bool) -> Result<Self, RecordError> {
-        let file = File::create(path).map_err(|source| RecordError::Create {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let mcap_err = |e: mcap::McapError| RecordError::Mcap {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        };
-        let mut writer = mcap::WriteOptions::new()
-            .use_chunks(false)
-            .profile("")
-            .create(BufWriter::new(file))
-            .map_err(mcap_err)?;
-        let mut ids = BTreeMap::new();
-        let extra = frames.then_some(Topic::Frames);
-        for topic in Topic::ALL.into_iter().chain(extra) {
-            let (name, schema) = schemas::schema(topic);
-            let schema_id = writer
-                .add_schema(name, "jsonschema", schema.as_bytes())
-                .map_err(mcap_err)?;
-            let id = writer
-                .add_channel(schema_id, topic.name(), "json", &BTreeMap::new())
-                .map_err(mcap_err)?;
-            ids.insert(topic, id);
-        }
-        writer.flush().map_err(mcap_err)?;
+    /// Create `path` and start writing the session `setup` describes;
+    /// `frames` adds the camera's frames (JPEG) to the recording.
+    pub fn create(path: &Path, setup: &Setup, frames: bool) -> Result<Self, RecordError> {
+        let writer = writer::Writer::create(path, setup, frames)?;
         let (tx, rx) = mpsc::sync_channel::<Entry>(QUEUE);
-        let file_path = path.to_path_buf();
         let in_flight = frames.then(image::InFlight::default);
         let writer_in_flight = in_flight.clone();
         let thread = std::thread::Builder::new()
             .name("recorder".into())
-            .spawn(move || {
-                let err = |e: mcap::McapError| RecordError::Mcap {
-                    path: file_path.clone(),
-                    message: e.to_string(),
-                };
-                let mut sequence = 0u32;
-                let mut written = 0u64;
-                while let Ok(first) = rx.recv() {
-                    let mut next = Some(first);
-                    // Write everything queued, then flush: the file is
-                    // readable up to here if the process dies.
-                    while let Some(e) = next {
-                        next = rx.try_recv().ok();
-                        let json = match e.payload {
-                            Payload::Json(json) => json,
-                            Payload::Image(mat) => {
-                                if let Some(f) = &writer_in_flight {
-                                    f.give();
-                                }
-                                match image::message(e.t, &mat) {
-                                    Ok(json) => json,
-                                    Err(error) => {
-                                        tracing::warn!(%error, "frame not recorded");
-                                        continue;
-                                    }
-                                }
-                            }
-                        };
-                        sequence = sequence.wrapping_add(1);
-                        let ns = e.t.as_nanos() as u64;
-                        let header = mcap::records::MessageHeader {
-                            channel_id: ids[&e.topic],
-                            sequence,
-                            log_time: ns,
-                            publish_time: ns,
-                        };
-                        writer.write_to_known_channel(&header, &json).map_err(err)?;
-                        written += 1;
-                    }
-                    writer.flush().map_err(err)?;
-                }
-                writer.finish().map_err(err)?;
-                Ok(written)
-            })
+            .spawn(move || writer::run(writer, rx, writer_in_flight))
             .map_err(RecordError::Thread)?;
         Ok(Self {
             recorder: Recorder {
                 tx,
                 dropped: Arc::new(AtomicU64::new(0)),
-                names: Arc::new(robots.to_vec()),
+                names: Arc::new(setup.names()),
                 frames: in_flight,
             },
             thread,
@@ -381,10 +206,8 @@ fn secs(t: Duration) -> f64 {
 }
 
 impl Recorder {
-    fn send<T: Serialize>(&self, topic: Topic, t: Duration, msg: &T) {
-        let Ok(json) = serde_json::to_vec(msg) else { return };
-        let payload = Payload::Json(json);
-        if self.tx.try_send(Entry { topic, t, payload }).is_err() {
+    fn send(&self, t: Duration, payload: Payload) {
+        if self.tx.try_send(Entry { t, payload }).is_err() {
             self.dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
@@ -413,7 +236,6 @@ impl Recorder {
             }
         };
         let entry = Entry {
-            topic: Topic::Frames,
             t,
             payload: Payload::Image(copy),
         };
@@ -434,7 +256,7 @@ impl Recorder {
             path: path.display().to_string(),
             toml,
         };
-        self.send(Topic::Config, Duration::ZERO, &msg);
+        self.send(Duration::ZERO, Payload::Config(msg));
     }
 
     /// One frame's detections and tracks.
@@ -450,7 +272,7 @@ impl Recorder {
                 })
                 .collect(),
         };
-        self.send(Topic::Detections, t, &d);
+        self.send(t, Payload::Detections(d));
         let tr = TracksMsg {
             t: secs(t),
             tracks: tracks
@@ -467,7 +289,7 @@ impl Recorder {
                 })
                 .collect(),
         };
-        self.send(Topic::Tracks, t, &tr);
+        self.send(t, Payload::Tracks(tr));
     }
 
     /// One tick's commands.
@@ -480,7 +302,7 @@ impl Recorder {
                 .map(|(i, c)| match c {
                     Command::Drive(w) => CommandMsg {
                         robot: self.name(i),
-                        kind: "drive",
+                        kind: CommandKind::Drive,
                         left: w.left,
                         right: w.right,
                         v: w.v,
@@ -489,7 +311,7 @@ impl Recorder {
                     },
                     Command::Stop(r) => CommandMsg {
                         robot: self.name(i),
-                        kind: "stop",
+                        kind: CommandKind::Stop,
                         left: 0,
                         right: 0,
                         v: 0.0,
@@ -499,7 +321,7 @@ impl Recorder {
                 })
                 .collect(),
         };
-        self.send(Topic::Commands, t, &msg);
+        self.send(t, Payload::Commands(msg));
     }
 
     /// Robot `i` entered a stop state (`Some`) or drives again (`None`).
@@ -509,7 +331,7 @@ impl Recorder {
             robot: self.name(i),
             state: state.map_or("driving", StopReason::as_str),
         };
-        self.send(Topic::Safety, t, &msg);
+        self.send(t, Payload::Safety(msg));
     }
 
     /// A link's status changed.
@@ -518,6 +340,6 @@ impl Recorder {
             t: secs(t),
             status: status.clone(),
         };
-        self.send(Topic::Links, t, &msg);
+        self.send(t, Payload::Link(msg));
     }
 }

@@ -1,6 +1,6 @@
-//! Reading a recording back: the recorded config, every frame's tracks and
-//! every tick's commands, from a finished file or from one a killed session
-//! left (read up to its last complete message).
+//! Reading a recording back as a stream: the recorded config, every
+//! frame's tracks and every tick's commands, from a finished file or from
+//! one a killed session left (read up to its last complete record).
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -51,108 +51,197 @@ const READ_STEP: usize = 64 * 1024;
 /// The latest time a recording may hold, seconds (about 115 days).
 pub const MAX_TIME_S: f64 = 1e7;
 
-/// Read a recording as a stream (the file is never held whole: camera
-/// frames are skipped as they pass). Times must be finite, within
-/// [0, [`MAX_TIME_S`]] and never go backwards on a channel; a file cut short
-/// (a killed session) is read up to its last complete message.
-pub fn read(path: &Path) -> Result<Recorded, RecordError> {
+/// One thing a recording holds, in file order.
+#[derive(Debug, Clone)]
+pub enum Item {
+    /// The lab file's path and text.
+    Config(PathBuf, String),
+    /// One frame: capture time (session time) and tracks.
+    Tracks(Duration, Vec<TrackMsg>),
+    /// One tick: time and commands.
+    Commands(Duration, Vec<RecordedCommand>),
+}
+
+/// A recording read as a stream, one [`Item`] at a time: the file is never
+/// held whole (a chunk at most, and camera frames pass unread). Times must
+/// be finite, within [0, [`MAX_TIME_S`]] and never go backwards on a
+/// channel; a file cut short (a killed session) reads up to its last
+/// complete record, then [`Reader::complete`] says so.
+pub struct Reader<R> {
+    file: R,
+    path: PathBuf,
+    reader: mcap::sans_io::linear_reader::LinearReader,
+    topics: std::collections::HashMap<u16, String>,
+    messages: usize,
+    clock: Clock,
+    complete: bool,
+    done: bool,
+    bytes: u64,
+}
+
+/// Open `path` to read as a stream.
+pub fn open(path: &Path) -> Result<Reader<std::io::BufReader<std::fs::File>>, RecordError> {
     let file = std::fs::File::open(path).map_err(|source| RecordError::Read {
         path: path.to_path_buf(),
         source,
     })?;
-    read_from(std::io::BufReader::new(file), path)
+    Ok(Reader::new(std::io::BufReader::new(file), path))
+}
+
+/// Read a whole recording into memory (tests and small files; the
+/// commands stream with [`open`]).
+pub fn read(path: &Path) -> Result<Recorded, RecordError> {
+    collect(open(path)?)
 }
 
 /// [`read`] from any reader; `path` names it in errors.
-pub fn read_from(mut file: impl std::io::Read, path: &Path) -> Result<Recorded, RecordError> {
-    use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
-    let bad = |message: String| RecordError::Mcap {
-        path: path.to_path_buf(),
-        message,
-    };
-    let io = |source| RecordError::Read {
-        path: path.to_path_buf(),
-        source,
-    };
-    let mut reader = LinearReader::new_with_options(
-        LinearReaderOptions::default()
-            .with_skip_end_magic(true)
-            .with_record_length_limit(MAX_RECORD),
-    );
-    let mut topics: std::collections::HashMap<u16, String> = Default::default();
+pub fn read_from(file: impl std::io::Read, path: &Path) -> Result<Recorded, RecordError> {
+    collect(Reader::new(file, path))
+}
+
+fn collect<R: std::io::Read>(mut reader: Reader<R>) -> Result<Recorded, RecordError> {
     let mut out = Recorded::default();
-    let mut messages = 0usize;
-    let mut clock = Clock::default();
-    loop {
-        let event = match reader.next_event() {
-            None => {
-                out.complete = true;
-                break;
-            }
-            Some(Err(e)) if messages == 0 && topics.is_empty() => {
-                return Err(bad(format!("not an MCAP file ({e})")));
-            }
-            Some(Err(e)) => {
-                tracing::warn!(file = %path.display(), message = messages, error = %e, "recording ends abruptly; read up to here");
-                break;
-            }
-            Some(Ok(event)) => event,
-        };
-        let (opcode, data) = match event {
-            LinearReadEvent::ReadRequest(need) => {
-                // The request is the reader's guess from a length field: a
-                // corrupt one asks for gigabytes (fuzz/fuzz_targets/mcap_read.rs).
-                // Read in bounded steps; it asks again while it needs more.
-                let buf = reader.insert(need.min(READ_STEP));
-                let n = file.read(buf).map_err(io)?;
-                reader.notify_read(n);
-                continue;
-            }
-            LinearReadEvent::Record { opcode, data } => (opcode, data),
-        };
-        // Only channels and messages are read, by hand: the mcap crate's
-        // record parser reserves whatever a string's length field says
-        // before reading it (a 600 MB reservation from a 60-byte schema
-        // record, found by fuzz/fuzz_targets/mcap_read.rs).
-        let (channel, body) = match parse(opcode, data) {
-            Ok(Parsed::Channel { id, topic }) => {
-                topics.insert(id, topic);
-                continue;
-            }
-            Ok(Parsed::Message { channel, data }) => (channel, data),
-            Ok(Parsed::Other) => continue,
-            Err(e) => {
-                tracing::warn!(file = %path.display(), message = messages, opcode, error = %e, "corrupt record; read up to here");
-                break;
-            }
-        };
-        let n = messages;
-        messages += 1;
-        let Some(topic) = topics.get(&channel) else {
-            return Err(bad(format!(
-                "message {n} is on channel {channel}, which was never declared"
-            )));
-        };
-        let at = |m: &dyn std::fmt::Display| bad(format!("message {n} on {topic}: {m}"));
-        match topic.as_str() {
-            "/config" => {
-                let c: ConfigMsg = serde_json::from_slice(body).map_err(|e| at(&e))?;
-                out.config = Some((PathBuf::from(c.path), c.toml));
-            }
-            "/tracks" => {
-                let f: TracksMsg = serde_json::from_slice(body).map_err(|e| at(&e))?;
-                let t = clock.tracks.advance(f.t).map_err(|m| at(&m))?;
-                out.frames.push((t, f.tracks));
-            }
-            "/commands" => {
-                let c: CommandsIn = serde_json::from_slice(body).map_err(|e| at(&e))?;
-                let t = clock.commands.advance(c.t).map_err(|m| at(&m))?;
-                out.commands.push((t, c.commands));
-            }
-            _ => {}
+    for item in reader.by_ref() {
+        match item? {
+            Item::Config(path, toml) => out.config = Some((path, toml)),
+            Item::Tracks(t, tracks) => out.frames.push((t, tracks)),
+            Item::Commands(t, commands) => out.commands.push((t, commands)),
         }
     }
+    out.complete = reader.complete();
     Ok(out)
+}
+
+impl<R: std::io::Read> Reader<R> {
+    /// Read `file`; `path` names it in errors.
+    pub fn new(file: R, path: &Path) -> Self {
+        use mcap::sans_io::linear_reader::{LinearReader, LinearReaderOptions};
+        Self {
+            file,
+            path: path.to_path_buf(),
+            reader: LinearReader::new_with_options(
+                LinearReaderOptions::default()
+                    .with_skip_end_magic(true)
+                    .with_record_length_limit(MAX_RECORD),
+            ),
+            topics: Default::default(),
+            messages: 0,
+            clock: Clock::default(),
+            complete: false,
+            done: false,
+            bytes: 0,
+        }
+    }
+
+    /// Whether the file read to its end (false: cut short, or not yet read).
+    pub fn complete(&self) -> bool {
+        self.complete
+    }
+
+    /// Bytes read from the file so far (for progress).
+    pub fn bytes_read(&self) -> u64 {
+        self.bytes
+    }
+
+    fn bad(&self, message: String) -> RecordError {
+        RecordError::Mcap {
+            path: self.path.clone(),
+            message,
+        }
+    }
+
+    /// The next item, `None` at the end (or where a cut-short file stops).
+    fn next_item(&mut self) -> Result<Option<Item>, RecordError> {
+        use mcap::sans_io::linear_reader::LinearReadEvent;
+        loop {
+            let event = match self.reader.next_event() {
+                None => {
+                    self.complete = true;
+                    return Ok(None);
+                }
+                Some(Err(e)) if self.messages == 0 && self.topics.is_empty() => {
+                    return Err(self.bad(format!("not an MCAP file ({e})")));
+                }
+                Some(Err(e)) => {
+                    tracing::warn!(file = %self.path.display(), message = self.messages, error = %e, "recording ends abruptly; read up to here");
+                    return Ok(None);
+                }
+                Some(Ok(event)) => event,
+            };
+            let (opcode, data) = match event {
+                LinearReadEvent::ReadRequest(need) => {
+                    // The request is the reader's guess from a length field: a
+                    // corrupt one asks for gigabytes (fuzz/fuzz_targets/mcap_read.rs).
+                    // Read in bounded steps; it asks again while it needs more.
+                    let buf = self.reader.insert(need.min(READ_STEP));
+                    let n = self.file.read(buf).map_err(|source| RecordError::Read {
+                        path: self.path.clone(),
+                        source,
+                    })?;
+                    self.reader.notify_read(n);
+                    self.bytes += n as u64;
+                    continue;
+                }
+                LinearReadEvent::Record { opcode, data } => (opcode, data),
+            };
+            // Only channels and messages are read, by hand: the mcap crate's
+            // record parser reserves whatever a string's length field says
+            // before reading it (a 600 MB reservation from a 60-byte schema
+            // record, found by fuzz/fuzz_targets/mcap_read.rs). Chunks are
+            // opened by the linear reader, which yields the records inside.
+            let (channel, body) = match parse(opcode, data) {
+                Ok(Parsed::Channel { id, topic }) => {
+                    self.topics.insert(id, topic);
+                    continue;
+                }
+                Ok(Parsed::Message { channel, data }) => (channel, data),
+                Ok(Parsed::Other) => continue,
+                Err(e) => {
+                    tracing::warn!(file = %self.path.display(), message = self.messages, opcode, error = %e, "corrupt record; read up to here");
+                    return Ok(None);
+                }
+            };
+            let n = self.messages;
+            self.messages += 1;
+            let Some(topic) = self.topics.get(&channel) else {
+                return Err(self.bad(format!("message {n} is on channel {channel}, which was never declared")));
+            };
+            let at = |m: &dyn std::fmt::Display| RecordError::Mcap {
+                path: self.path.clone(),
+                message: format!("message {n} on {topic}: {m}"),
+            };
+            match topic.as_str() {
+                "/config" => {
+                    let c: ConfigMsg = serde_json::from_slice(body).map_err(|e| at(&e))?;
+                    return Ok(Some(Item::Config(PathBuf::from(c.path), c.toml)));
+                }
+                "/tracks" => {
+                    let f: TracksMsg = serde_json::from_slice(body).map_err(|e| at(&e))?;
+                    let t = self.clock.tracks.advance(f.t).map_err(|m| at(&m))?;
+                    return Ok(Some(Item::Tracks(t, f.tracks)));
+                }
+                "/commands" => {
+                    let c: CommandsIn = serde_json::from_slice(body).map_err(|e| at(&e))?;
+                    let t = self.clock.commands.advance(c.t).map_err(|m| at(&m))?;
+                    return Ok(Some(Item::Commands(t, c.commands)));
+                }
+                _ => {}
+            }
+        }
+    }
+}
+
+impl<R: std::io::Read> Iterator for Reader<R> {
+    type Item = Result<Item, RecordError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.done {
+            return None;
+        }
+        let item = self.next_item().transpose();
+        self.done = !matches!(item, Some(Ok(_)));
+        item
+    }
 }
 
 /// The records a reading needs.
@@ -258,9 +347,14 @@ mod tests {
     /// A recording as the recorder writes it (unchunked): the config, then
     /// frames and commands at `times`.
     fn recording(times: &[f64]) -> Vec<u8> {
+        recording_with(times, mcap::WriteOptions::new().use_chunks(false))
+    }
+
+    /// [`recording`] with the writer's `options` (chunks, compression).
+    fn recording_with(times: &[f64], options: mcap::WriteOptions) -> Vec<u8> {
         let mut out = std::io::Cursor::new(Vec::new());
         {
-            let mut w = mcap::WriteOptions::new().use_chunks(false).create(&mut out).unwrap();
+            let mut w = options.create(&mut out).unwrap();
             let channel =
                 |w: &mut mcap::Writer<_>, topic: &str| w.add_channel(0, topic, "json", &Default::default()).unwrap();
             let (config, tracks, commands) = (
@@ -306,6 +400,25 @@ mod tests {
         assert!(e.contains("before the previous") && e.contains("/tracks"), "{e}");
         let e = read_bytes(&recording(&[0.0, 1e300])).unwrap_err().to_string();
         assert!(e.contains("not in [0"), "{e}");
+    }
+
+    /// Chunked and zstd-compressed, as the recorder writes: read through the
+    /// chunks; cut inside the last chunk, everything before it reads back.
+    #[test]
+    fn chunked_recordings_read_back_and_cut_ones_up_to_their_last_chunk() {
+        let times: Vec<f64> = (0..200).map(|i| i as f64 * 0.05).collect();
+        let options = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .chunk_size(Some(2_000));
+        let bytes = recording_with(&times, options);
+        let r = read_bytes(&bytes).unwrap();
+        assert!(r.complete);
+        assert_eq!((r.frames.len(), r.commands.len()), (200, 200));
+        assert_eq!(r.frames[199].0, Duration::from_secs_f64(199.0 * 0.05));
+        let cut = read_bytes(&bytes[..bytes.len() * 2 / 3]).unwrap();
+        assert!(!cut.complete);
+        assert!((50..200).contains(&cut.frames.len()), "{}", cut.frames.len());
+        assert_eq!(cut.frames[..], r.frames[..cut.frames.len()]);
     }
 
     /// An input the fuzzer found: a 60-byte schema record whose name claims

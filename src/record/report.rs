@@ -7,7 +7,10 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
-use super::read::Recorded;
+use std::time::Duration;
+
+use super::msgs::TrackMsg;
+use super::read::{Recorded, RecordedCommand};
 use crate::geometry::Vec2;
 use crate::sim::metrics::{average_distances, hull_overlap, kumar_margin};
 
@@ -93,16 +96,49 @@ pub struct Report {
     pub series: Vec<FrameMetrics>,
 }
 
-/// Compute the report of a recording.
+/// Compute the report of a recording held in memory.
 pub fn report(rec: &Recorded, roster: &Roster) -> Report {
-    let k = roster.teams.len();
-    let mut robots: BTreeMap<String, RobotReport> = BTreeMap::new();
-    let mut last: BTreeMap<String, Vec2> = BTreeMap::new();
-    let mut series = Vec::with_capacity(rec.frames.len());
+    let mut b = ReportBuilder::new(roster);
     for (t, tracks) in &rec.frames {
+        b.frame(*t, tracks);
+    }
+    for (_, commands) in &rec.commands {
+        b.commands(commands);
+    }
+    b.finish(rec.complete)
+}
+
+/// The report, computed as a recording streams past: one frame or tick at
+/// a time, holding only the per-frame figures.
+#[derive(Debug)]
+pub struct ReportBuilder {
+    roster: Roster,
+    robots: BTreeMap<String, RobotReport>,
+    last: BTreeMap<String, Vec2>,
+    series: Vec<FrameMetrics>,
+    ticks: usize,
+    span: Option<(Duration, Duration)>,
+}
+
+impl ReportBuilder {
+    /// A report over the robots and teams of `roster`.
+    pub fn new(roster: &Roster) -> Self {
+        Self {
+            roster: roster.clone(),
+            robots: BTreeMap::new(),
+            last: BTreeMap::new(),
+            series: Vec::new(),
+            ticks: 0,
+            span: None,
+        }
+    }
+
+    /// One frame's tracks at capture time `t`.
+    pub fn frame(&mut self, t: Duration, tracks: &[TrackMsg]) {
+        let k = self.roster.teams.len();
         let (mut q, mut teams) = (Vec::new(), Vec::new());
         for tr in tracks {
-            let r = robots.entry(tr.robot.clone()).or_default();
+            let r = self.robots.entry(tr.robot.clone()).or_default();
             r.frames_seen += usize::from(tr.seen);
             r.frames_lost += usize::from(tr.lost);
             let (Some(x), Some(y)) = (tr.x, tr.y) else { continue };
@@ -110,10 +146,10 @@ pub fn report(rec: &Recorded, roster: &Roster) -> Report {
                 continue;
             }
             let p = Vec2::new(x, y);
-            if let Some(prev) = last.insert(tr.robot.clone(), p) {
+            if let Some(prev) = self.last.insert(tr.robot.clone(), p) {
                 r.distance_m += (p - prev).norm();
             }
-            if let Some(&team) = roster.robots.get(&tr.robot) {
+            if let Some(&team) = self.roster.robots.get(&tr.robot) {
                 q.push(p);
                 teams.push(team);
             }
@@ -126,17 +162,24 @@ pub fn report(rec: &Recorded, roster: &Roster) -> Report {
                 min_sep = min_sep.min((q[i] - q[j]).norm());
             }
         }
-        series.push(FrameMetrics {
+        self.series.push(FrameMetrics {
             t: t.as_secs_f64(),
             m: hull_overlap(&q, &teams, k),
             margin: (k >= 2 && all_teams).then(|| kumar_margin(&d)),
             d_avg: d,
             min_separation: min_sep,
         });
+        self.span = Some(match self.span {
+            Some((first, _)) => (first, t),
+            None => (t, t),
+        });
     }
-    for (_, commands) in &rec.commands {
+
+    /// One tick's commands.
+    pub fn commands(&mut self, commands: &[RecordedCommand]) {
+        self.ticks += 1;
         for c in commands {
-            let r = robots.entry(c.robot.clone()).or_default();
+            let r = self.robots.entry(c.robot.clone()).or_default();
             if c.kind == "drive" {
                 r.drives += 1;
             } else {
@@ -144,28 +187,34 @@ pub fn report(rec: &Recorded, roster: &Roster) -> Report {
             }
         }
     }
-    let margins: Vec<f64> = series.iter().filter_map(|s| s.margin).collect();
-    let seps: Vec<f64> = series
-        .iter()
-        .map(|s| s.min_separation)
-        .filter(|s| s.is_finite())
-        .collect();
-    let (first, end) = (rec.frames.first().map(|f| f.0), rec.frames.last().map(|f| f.0));
-    Report {
-        frames: rec.frames.len(),
-        ticks: rec.commands.len(),
-        duration_s: match (first, end) {
-            (Some(a), Some(b)) => b.saturating_sub(a).as_secs_f64(),
-            _ => 0.0,
-        },
-        complete: rec.complete,
-        teams: roster.teams.clone(),
-        eq_4_16_held_frames: margins.iter().filter(|&&m| m > 0.0).count(),
-        eq_4_16_frames: margins.len(),
-        eq_4_16_min_margin_m: margins.iter().copied().reduce(f64::min),
-        min_separation_m: seps.iter().copied().reduce(f64::min),
-        robots,
-        series,
+
+    /// Frames seen so far.
+    pub fn frames(&self) -> usize {
+        self.series.len()
+    }
+
+    /// The report; `complete` says whether the recording read to its end.
+    pub fn finish(self, complete: bool) -> Report {
+        let margins: Vec<f64> = self.series.iter().filter_map(|s| s.margin).collect();
+        let seps: Vec<f64> = self
+            .series
+            .iter()
+            .map(|s| s.min_separation)
+            .filter(|s| s.is_finite())
+            .collect();
+        Report {
+            frames: self.series.len(),
+            ticks: self.ticks,
+            duration_s: self.span.map_or(0.0, |(a, b)| b.saturating_sub(a).as_secs_f64()),
+            complete,
+            teams: self.roster.teams.clone(),
+            eq_4_16_held_frames: margins.iter().filter(|&&m| m > 0.0).count(),
+            eq_4_16_frames: margins.len(),
+            eq_4_16_min_margin_m: margins.iter().copied().reduce(f64::min),
+            min_separation_m: seps.iter().copied().reduce(f64::min),
+            robots: self.robots,
+            series: self.series,
+        }
     }
 }
 
@@ -217,9 +266,6 @@ impl std::fmt::Display for Report {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::record::read::RecordedCommand;
-    use crate::record::TrackMsg;
-    use std::time::Duration;
 
     fn track(robot: &str, x: f64, y: f64) -> TrackMsg {
         TrackMsg {

@@ -15,7 +15,7 @@ use super::RuntimeError;
 use crate::camera::Calibration;
 use crate::config::Settings;
 use crate::frames::{FrameSource, Pace, Pacer};
-use crate::vision::{Track, Vision, VisionOutput};
+use crate::vision::{Vision, VisionOutput};
 
 /// What the feed hands to the control task.
 pub(super) enum VisionMsg {
@@ -69,7 +69,7 @@ type Pacing = Option<(tokio::time::Instant, f64)>;
 /// paced like footage.
 pub(super) fn start_log(
     desc: &str,
-    frames: Arc<Vec<(Duration, Vec<Track>)>>,
+    frames: super::TrackStream,
     speed: Speed,
 ) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
     let (tx, rx) = mpsc::channel(2);
@@ -77,7 +77,14 @@ pub(super) fn start_log(
     let thread = std::thread::Builder::new()
         .name("log".into())
         .spawn(move || {
-            for (t, tracks) in frames.iter() {
+            for frame in frames {
+                let (t, tracks) = match frame {
+                    Ok(f) => f,
+                    Err(e) => {
+                        let _ = tx.blocking_send(VisionMsg::Failed(RuntimeError::Log(e)));
+                        return;
+                    }
+                };
                 if let Speed::Realtime(k) = speed {
                     let due = epoch.into_std() + t.div_f64(k);
                     if let Some(wait) = due.checked_duration_since(Instant::now()) {
@@ -85,10 +92,10 @@ pub(super) fn start_log(
                     }
                 }
                 let out = VisionOutput {
-                    t: *t,
+                    t,
                     detections: Vec::new(),
                     markers: Vec::new(),
-                    tracks: tracks.clone(),
+                    tracks,
                     events: Default::default(),
                 };
                 if tx

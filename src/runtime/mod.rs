@@ -10,10 +10,12 @@ mod feed;
 pub mod pipeline;
 pub mod shutdown;
 pub mod summary;
+mod track_log;
 
-pub use pipeline::{run_session, SessionOptions, Speed, StartupChecks, TrackLog};
+pub use pipeline::{run_session, SessionOptions, Speed, StartupChecks};
 pub use shutdown::{Shutdown, ShutdownController, ShutdownKind};
 pub use summary::Summary;
+pub use track_log::{TrackLog, TrackStream};
 
 use crate::config::Settings;
 use crate::link::{dry_run, InProcess, Link, Opened};
@@ -54,6 +56,12 @@ pub enum RuntimeError {
     /// A thread could not be started.
     #[error("cannot start a thread")]
     Thread(#[source] std::io::Error),
+    /// A recording's tracks (`replay --log`) went wrong part-way.
+    #[error("{0}")]
+    Log(String),
+    /// A track log's frames were already read by another session.
+    #[error("the recorded tracks were already replayed by another session")]
+    LogTaken,
     /// The session stopped on an error after robots were stopped.
     #[error("session aborted after {} frames; every robot was sent stop", summary.frames)]
     Aborted {
@@ -70,6 +78,7 @@ impl RuntimeError {
     pub fn is_bad_input(&self) -> bool {
         match self {
             RuntimeError::NoCalibration | RuntimeError::SizeMismatch(_) => true,
+            RuntimeError::Log(_) => true,
             RuntimeError::Link(_) => true,
             RuntimeError::StartupRefused { .. } => true,
             RuntimeError::Camera(_) => true,

@@ -58,13 +58,15 @@ pub struct SessionOptions {
     /// Where detections, tracks, commands, safety and link events are recorded.
     pub recorder: Option<crate::record::Recorder>,
     /// Recorded tracks to run the controller on instead of a camera (`replay --log`).
-    pub log: Option<TrackLog>,
+    pub log: Option<super::TrackLog>,
     /// With camera nodes: the session's time zero on the lab clock (UNIX
     /// ns); default now.
     pub start_ns: Option<u64>,
     /// Where input refused at the edges (camera nodes, live view) is
     /// counted; the summary reports it.
     pub refusals: crate::refusals::Refusals,
+    /// Frames the session has taken so far, for a progress display.
+    pub progress: Option<Arc<std::sync::atomic::AtomicU64>>,
 }
 
 /// A multi-camera session's time zero when none is given: now, plus a lead
@@ -76,16 +78,6 @@ fn default_start() -> u64 {
 
 /// See [`default_start`].
 const RECORDED_LEAD: Duration = Duration::from_millis(500);
-
-/// Recorded tracks: a description of the recording, and its frames (capture
-/// time, one track per configured robot).
-#[derive(Debug, Clone)]
-pub struct TrackLog {
-    /// Where they come from, for the summary.
-    pub desc: String,
-    /// The frames.
-    pub frames: Arc<Vec<(Duration, Vec<Track>)>>,
-}
 
 /// Start-up checks: every configured robot visible and every hardware link
 /// connected. Until they pass, every robot is held stopped.
@@ -141,6 +133,7 @@ impl Default for SessionOptions {
             log: None,
             start_ns: None,
             refusals: Default::default(),
+            progress: None,
         }
     }
 }
@@ -236,7 +229,7 @@ pub async fn run_session(
 ) -> Result<Summary, RuntimeError> {
     let counts = Arc::new(FeedCounts::default());
     let (started, mut rx) = match &opts.log {
-        Some(log) => start_log(&log.desc, log.frames.clone(), opts.speed)?,
+        Some(log) => start_log(&log.desc, log.take().ok_or(RuntimeError::LogTaken)?, opts.speed)?,
         None if !settings.cameras.is_empty() => start_remote(
             settings,
             opts.start_ns.unwrap_or_else(default_start),
@@ -395,6 +388,9 @@ pub async fn run_session(
                     rec.frame(out.t, &out.detections, &out.tracks);
                 }
                 books.summary.frames += 1;
+                if let Some(p) = &opts.progress {
+                    p.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                }
                 tracks = out.tracks;
                 last_frame = Some(out.t);
                 if let Some(checks) = startup {

@@ -3,8 +3,9 @@
 //! d_avg within and between teams over time (Fig. 4.5), and snapshots of
 //! initial and final configurations coloured by team.
 //!
-//! Text is drawn with DejaVu Sans from Debian's `fonts-dejavu-core`
-//! (installed by `scripts/setup`), loaded once at run time.
+//! Text is drawn with DejaVu Sans, embedded in the binary
+//! (`src/sim/fonts/`, under its own free licence there), so plots look the
+//! same on every machine and need no system font.
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -17,8 +18,8 @@ use crate::geometry::Vec2;
 /// Plot errors.
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
-    /// No font to draw text with.
-    #[error("no font for plots: install fonts-dejavu-core (scripts/setup does)")]
+    /// The embedded font could not be loaded.
+    #[error("the plots' embedded font (DejaVu Sans) could not be loaded")]
     NoFont,
     /// Drawing failed.
     #[error("drawing {path}: {message}")]
@@ -30,24 +31,12 @@ pub enum PlotError {
     },
 }
 
-const FONT_PATHS: &[&str] = &[
-    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-];
+/// DejaVu Sans (Debian's fonts-dejavu-core 2.37; licence in `fonts/LICENSE`).
+const FONT: &[u8] = include_bytes!("fonts/DejaVuSans.ttf");
 
 fn ensure_font() -> Result<(), PlotError> {
-    static FONT: OnceLock<bool> = OnceLock::new();
-    let ok = *FONT.get_or_init(|| {
-        for p in FONT_PATHS {
-            if let Ok(bytes) = std::fs::read(p) {
-                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
-                    return true;
-                }
-            }
-        }
-        false
-    });
+    static REGISTERED: OnceLock<bool> = OnceLock::new();
+    let ok = *REGISTERED.get_or_init(|| plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok());
     if ok {
         Ok(())
     } else {

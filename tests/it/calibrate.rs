@@ -21,6 +21,35 @@ fn floor_calibration_reports_residuals_and_writes_a_usable_file() {
         assert!(text.contains(&format!("marker   {id}: residual")), "{text}");
     }
     assert!(text.contains("RMS"), "{text}");
+    // The same as JSON.
+    let json_path = dir.path().join("floor-json.toml");
+    let out = swarmrig(&[
+        "calibrate",
+        "floor",
+        "--video",
+        "fixtures/default/video.avi",
+        "--reference",
+        "fixtures/default/reference.toml",
+        "--intrinsics",
+        "fixtures/default/camera.toml",
+        "--out",
+        json_path.to_str().unwrap(),
+        "--format",
+        "json",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r: serde_json::Value = serde_json::from_str(stdout(&out).trim()).expect("one JSON object");
+    let ids: Vec<u64> = r["markers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["id"].as_u64().unwrap())
+        .collect();
+    assert_eq!(ids, [20, 21, 22, 23], "{r}");
+    assert!(
+        r["rms_mm"].as_f64().unwrap() < 5.0 && r["homography_only"] == false,
+        "{r}"
+    );
     let cal = swarmrig::camera::Calibration::load(&out_path).unwrap();
     assert!(cal.pose.is_some() && cal.homography.is_some());
     assert_eq!(cal.references.len(), 4);

@@ -30,8 +30,13 @@ fn views() -> &'static Path {
             views.to_str().unwrap(),
             "--views",
             "12",
+            "--format",
+            "json",
         ]);
         assert!(out.status.success(), "{}", stderr(&out));
+        let r: serde_json::Value = serde_json::from_str(stdout(&out).trim()).expect("one JSON object");
+        assert_eq!(r["views"].as_array().map(Vec::len), Some(12), "{r}");
+        assert_eq!(r["board"]["cols"], 9);
         (dir, views)
     })
     .1
@@ -173,6 +178,24 @@ fn ros_and_opencv_files_are_imported_and_usable_for_the_floor() {
         ]);
         assert!(out.status.success(), "{}", stderr(&out));
         assert!(stdout(&out).contains(kind), "{}", stdout(&out));
+        // The same report as JSON.
+        let out = swarmrig(&[
+            "calibrate",
+            "intrinsics",
+            "--from",
+            src.to_str().unwrap(),
+            "--out",
+            converted.to_str().unwrap(),
+            "--format",
+            "json",
+        ]);
+        let r: serde_json::Value = serde_json::from_str(stdout(&out).trim()).expect("one JSON object");
+        assert!(r["imported_as"].as_str().unwrap().starts_with(kind), "{r}");
+        assert_eq!(
+            (r["image_width"].as_u64(), r["intrinsics"]["fx"].as_f64()),
+            (Some(1280), Some(820.0))
+        );
+        assert_eq!(r["wrote"], converted.to_str().unwrap());
         assert_eq!(Calibration::load(&converted).unwrap().intrinsics.unwrap().fx, 820.0);
         // `calibrate floor` takes the foreign file directly.
         let floor = dir.path().join("floor.toml");

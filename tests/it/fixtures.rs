@@ -193,8 +193,16 @@ fn fresh_render_detects_every_visible_tag_including_leaving_view() {
         scen_path.to_str().unwrap(),
         "--out",
         out_dir.to_str().unwrap(),
+        "--format",
+        "json",
     ]);
     assert!(out.status.success(), "{}", common::stderr(&out));
+    let r: serde_json::Value = serde_json::from_str(common::stdout(&out).trim()).expect("one JSON object");
+    assert_eq!(
+        (r["frames"].as_u64(), r["out"].as_str()),
+        (Some(8), out_dir.to_str()),
+        "{r}"
+    );
     for f in [
         "video.avi",
         "truth.csv",

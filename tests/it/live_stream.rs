@@ -10,23 +10,20 @@ use std::time::Duration;
 use crate::common::{path, root, stderr, stdout};
 use crate::mjpeg::{footage, serve, Phase, FPS};
 
-/// Per robot, its dry-run commands in order: `(t, "stop" reason or "drive")`.
+/// Per robot, its dry-run commands in order: `(t, "stop" reason or "drive")`,
+/// from a `--format json` session's stdout.
 fn commands(out: &str) -> std::collections::BTreeMap<String, Vec<(f64, String)>> {
     let mut by_robot: std::collections::BTreeMap<String, Vec<(f64, String)>> = Default::default();
-    for line in out.lines().filter(|l| l.starts_with("t=")) {
-        let field = |k: &str| {
-            line.split_whitespace()
-                .find_map(|w| w.strip_prefix(k))
-                .map(str::to_string)
-        };
-        let (Some(t), Some(robot)) = (field("t="), field("robot=")) else {
-            continue;
-        };
-        let what = match field("reason=") {
-            Some(reason) if line.contains(" stop ") => format!("stop {reason}"),
+    for c in crate::common::json_commands(out) {
+        let what = match c["kind"].as_str() {
+            Some("stop") => format!("stop {}", c["reason"].as_str().unwrap()),
             _ => "drive".to_string(),
         };
-        by_robot.entry(robot).or_default().push((t.parse().unwrap(), what));
+        let robot = c["robot"].as_str().unwrap().to_string();
+        by_robot
+            .entry(robot)
+            .or_default()
+            .push((c["t"].as_f64().unwrap(), what));
     }
     by_robot
 }

@@ -45,8 +45,9 @@ impl Server {
         let lines = |r: Box<dyn std::io::Read + Send>| {
             let (tx, rx) = mpsc::channel();
             std::thread::spawn(move || {
+                // Dry-run commands are JSON lines (`--format json`): read as text lines.
                 for l in BufReader::new(r).lines().map_while(Result::ok) {
-                    let _ = tx.send((Instant::now(), l));
+                    let _ = tx.send((Instant::now(), crate::common::as_text(&l)));
                 }
             });
             rx

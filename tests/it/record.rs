@@ -1,7 +1,11 @@
-//! Session recording: `replay --record FILE.mcap` writes an MCAP file with
-//! JSON-schema'd channels that reads back with the `mcap` crate, and a
+//! Session recording: `replay --record FILE.mcap` writes an MCAP file that
+//! reads back with the `mcap` crate (not the writer's): the project's JSON
+//! channels, each message valid against its channel's schema, and
+//! Foxglove's well-known messages, each decoding with the protobuf schema in
+//! the file (Foxglove's own `.proto` definitions, as the SDK embeds them);
+//! chunked with an index and summary, with metadata and attachments. A
 //! session killed mid-run (SIGKILL: no chance to finish the file) still
-//! leaves every message up to its last flush readable.
+//! leaves every chunk up to its last flush readable.
 
 use std::process::Stdio;
 use std::time::{Duration, Instant};
@@ -12,10 +16,24 @@ use crate::common;
 fn a_replay_records_every_kind_of_event() {
     let dir = tempfile::tempdir().expect("tempdir");
     let file = dir.path().join("session.mcap");
+    let before = unix_ns();
     let out = record_replay(None, &file, &["--format", "json"]);
+    let after = unix_ns();
     assert!(out.status.success(), "{}", common::stderr(&out));
     let stdout = common::stdout(&out);
-    let summary: serde_json::Value = serde_json::from_str(stdout.lines().last().expect("summary")).expect("json");
+    // JSON lines: one object per dry-run command, the summary last.
+    let lines: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}")))
+        .collect();
+    let (summary, commands) = lines.split_last().expect("output");
+    let summary = summary.clone();
+    assert!(summary["frames"].is_u64(), "{summary}");
+    assert!(commands.iter().all(|c| c["robot"].is_string() && c["t"].is_f64()));
+    assert!(commands.iter().any(|c| c["kind"] == "drive" && c["left"].is_i64()));
+    assert!(commands
+        .iter()
+        .any(|c| c["kind"] == "stop" && c["reason"] == "end-of-input"));
     let bytes = std::fs::read(&file).expect("recording");
     let (topics, complete) = common::read_mcap(&bytes, false);
     assert!(complete, "a finished recording reads to its end");
@@ -46,12 +64,120 @@ fn a_replay_records_every_kind_of_event() {
     assert!(safety.iter().any(|s| s["state"] == "driving"));
     // Dry-run links have no status to record.
     assert_eq!(count("/links"), 0);
+    // Log times: the replay's start plus the footage's time (3 s of footage,
+    // replayed faster than real time).
+    let footage_ns = 3_000_000_000;
+    foxglove_view(
+        &bytes,
+        (before, after + footage_ns),
+        summary["frames"].as_u64().expect("frames"),
+    );
+}
+
+fn unix_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .expect("after 1970")
+        .as_nanos() as u64
+}
+
+/// What Foxglove needs of a recording of the demo fixture: scene, poses,
+/// transform and calibration, each decoding with its schema; log times in
+/// `[before, after]` (UNIX ns); the index, metadata and attachments.
+fn foxglove_view(bytes: &[u8], (before, after): (u64, u64), frames: u64) {
+    use prost_reflect::{DynamicMessage, Value};
+    let fox = common::read_foxglove(bytes);
+    let field = |m: &DynamicMessage, name: &str| m.get_field_by_name(name).expect(name).into_owned();
+    let list = |v: Value| v.as_list().expect("a list").to_vec();
+    let msg = |v: Value| v.as_message().expect("a message").clone();
+    let text = |v: Value| v.as_str().expect("a string").to_string();
+    // Every robot drawn, each in its team's colour, with a heading arrow and its name.
+    let mut robots = std::collections::BTreeSet::new();
+    let mut lost_marked = false;
+    for d in &fox["/scene"] {
+        for e in list(field(&d.msg, "entities")) {
+            let e = msg(e);
+            let id = text(field(&e, "id"));
+            assert_eq!(text(field(&e, "frame_id")), "floor");
+            if let Some(name) = id.strip_prefix("robot/") {
+                robots.insert(name.to_string());
+                assert_eq!(list(field(&e, "arrows")).len(), 1, "{id}");
+                assert_eq!(list(field(&e, "cylinders")).len(), 1, "{id}");
+                let label = text(field(&msg(list(field(&e, "texts"))[0].clone()), "text"));
+                assert!(label.starts_with(name), "{label}");
+                lost_marked |= label.ends_with("(lost)");
+            }
+        }
+    }
+    let names: Vec<String> = (1..=12).map(|i| format!("epuck-{i:02}")).collect();
+    assert_eq!(robots.into_iter().collect::<Vec<_>>(), names);
+    assert!(lost_marked, "the fixture's hand hides epuck-07: drawn as lost");
+    let entity_ids: std::collections::BTreeSet<String> = fox["/scene"]
+        .iter()
+        .flat_map(|d| list(field(&d.msg, "entities")))
+        .map(|e| text(field(&msg(e), "id")))
+        .collect();
+    for id in ["arena", "goal/A", "goal/B", "trail/epuck-01"] {
+        assert!(entity_ids.contains(id), "{id} in {entity_ids:?}");
+    }
+    assert_eq!(fox["/poses"].len() as u64, frames);
+    assert_eq!(list(field(&fox["/poses"][5].msg, "poses")).len(), 12);
+    // The camera above the floor, from the fixture's calibration.
+    let tf = &fox["/tf"][0].msg;
+    assert_eq!(
+        (text(field(tf, "parent_frame_id")), text(field(tf, "child_frame_id"))),
+        ("floor".into(), "camera".into())
+    );
+    let z = field(&msg(field(tf, "translation")), "z").as_f64().expect("z");
+    assert!((1.0..3.0).contains(&z), "camera height {z} m");
+    let k = &fox["/camera/calibration"][0].msg;
+    assert_eq!(field(k, "width").as_u32(), Some(1280));
+    assert_eq!(list(field(k, "K"))[0].as_f64(), Some(820.0));
+    // Log times: the session's wall clock.
+    for (topic, msgs) in &fox {
+        for d in msgs {
+            assert!(
+                (before..=after).contains(&d.log_time),
+                "{topic}: {} not in [{before}, {after}]",
+                d.log_time
+            );
+        }
+    }
+    for m in mcap::MessageStream::new(bytes).expect("mcap") {
+        let t = m.expect("message").log_time;
+        assert!((before..=after).contains(&t), "{t} not in [{before}, {after}]");
+    }
+    // Chunked and indexed, so Foxglove seeks; metadata and attachments say what the session was.
+    let summary = mcap::Summary::read(bytes).expect("summary").expect("a summary section");
+    assert!(!summary.chunk_indexes.is_empty(), "chunked");
+    assert!(summary.chunk_indexes.iter().all(|c| c.compression == "zstd"));
+    assert!(summary
+        .chunk_indexes
+        .iter()
+        .all(|c| !c.message_index_offsets.is_empty()));
+    assert!(summary.stats.as_ref().is_some_and(|s| s.message_count > 0));
+    let meta = summary
+        .metadata_indexes
+        .iter()
+        .find(|m| m.name == "swarmrig")
+        .expect("a swarmrig metadata record");
+    let meta = mcap::read::metadata(bytes, meta).expect("metadata");
+    assert_eq!(meta.metadata["swarmrig_version"], env!("CARGO_PKG_VERSION"));
+    assert!(meta.metadata["calibration.camera"].ends_with("camera.toml"));
+    let start: u64 = meta.metadata["start_unix_ns"].parse().expect("ns");
+    assert!((before..=after).contains(&start));
+    assert!(fox["/tf"][0].log_time >= start, "nothing before the start");
+    assert!(meta.metadata["start_utc"].ends_with('Z') && meta.metadata.contains_key("host"));
+    let attached: Vec<&str> = summary.attachment_indexes.iter().map(|a| a.name.as_str()).collect();
+    assert!(attached.iter().any(|a| a.ends_with("demo.toml")), "{attached:?}");
+    assert!(attached.iter().any(|a| a.ends_with("camera.toml")), "{attached:?}");
 }
 
 #[test]
 fn a_killed_session_leaves_a_readable_recording() {
     let dir = tempfile::tempdir().expect("tempdir");
     let file = dir.path().join("killed.mcap");
+    let started = unix_ns();
     let mut child = common::demo_replay("fixtures/default", "1")
         .arg("--record")
         .arg(&file)
@@ -59,17 +185,22 @@ fn a_killed_session_leaves_a_readable_recording() {
         .stderr(Stdio::null())
         .spawn()
         .expect("start replay");
-    // The 3 s fixture at real time: wait until about half of it is recorded.
+    // The 3 s fixture at real time. The file starts with its header,
+    // metadata and attachments; a chunk is closed once a second: wait for
+    // the file to grow past its start (about a second recorded).
     let deadline = Instant::now() + Duration::from_secs(20);
-    loop {
-        let len = std::fs::metadata(&file).map(|m| m.len()).unwrap_or(0);
-        if len > 100_000 || Instant::now() > deadline {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(20));
+    let len = || std::fs::metadata(&file).map(|m| m.len()).unwrap_or(0);
+    while len() == 0 && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    std::thread::sleep(Duration::from_millis(100));
+    let start = len();
+    while len() <= start && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(5));
     }
     // SIGKILL: the process gets no chance to finish the file.
     child.kill().expect("kill");
+    let killed = unix_ns();
     child.wait().expect("reap");
     let bytes = std::fs::read(&file).expect("recording");
     let (topics, complete) = common::read_mcap(&bytes, true);
@@ -78,6 +209,20 @@ fn a_killed_session_leaves_a_readable_recording() {
     assert_eq!(topics.get("/config").map_or(0, Vec::len), 1);
     assert!(frames >= 5, "only {frames} frames readable");
     assert!(topics.get("/commands").map_or(0, Vec::len) >= 5);
+    // At real time, log times are when it happened: from the start to the kill.
+    let stream =
+        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into()).expect("mcap");
+    for m in stream.map_while(Result::ok) {
+        assert!(
+            (started..=killed).contains(&m.log_time),
+            "{} not in [{started}, {killed}]",
+            m.log_time
+        );
+    }
+    // The project's own reader recovers as much, and says the file is cut.
+    let recorded = swarmrig::record::read::read(&file).expect("readable");
+    assert_eq!(recorded.frames.len(), frames);
+    assert!(!recorded.complete);
 }
 
 /// Replay the default fixture (or, with `log`, a recording) at full speed, recording to `out`.
@@ -209,9 +354,10 @@ fn frames_are_recorded_as_foxglove_compressed_images() {
         serde_json::from_str(common::stdout(&out).lines().last().expect("summary")).expect("json");
     let frames = summary["frames"].as_u64().expect("frames");
     let bytes = std::fs::read(&file).expect("recording");
-    let (topics, complete) = common::read_mcap(&bytes, false);
+    let (_, complete) = common::read_mcap(&bytes, false);
     assert!(complete);
-    let images = &topics["/camera/image"];
+    let fox = common::read_foxglove(&bytes);
+    let images = &fox["/camera/image"];
     // The writer keeps at most a few frames waiting; at full speed some may
     // be dropped, and the end of the session says how many.
     let err = common::stderr(&out);
@@ -223,11 +369,11 @@ fn frames_are_recorded_as_foxglove_compressed_images() {
         .unwrap_or(0);
     assert_eq!(images.len() as u64 + dropped, frames, "{err}");
     assert!(images.len() as u64 >= frames / 2, "{} of {frames}", images.len());
-    let first = &images[0];
-    assert_eq!(first["format"], "jpeg");
-    assert_eq!(first["frame_id"], "camera");
-    assert!(first["timestamp"]["sec"].is_u64() && first["timestamp"]["nsec"].is_u64());
-    let jpeg = common::base64_decode(first["data"].as_str().expect("data"));
+    let field = |m: &prost_reflect::DynamicMessage, name: &str| m.get_field_by_name(name).expect(name).into_owned();
+    let first = &images[0].msg;
+    assert_eq!(field(first, "format").as_str(), Some("jpeg"));
+    assert_eq!(field(first, "frame_id").as_str(), Some("camera"));
+    let jpeg = field(first, "data").as_bytes().expect("bytes").to_vec();
     let img = opencv::imgcodecs::imdecode(
         &opencv::core::Vector::<u8>::from_slice(&jpeg),
         opencv::imgcodecs::IMREAD_UNCHANGED,
@@ -240,6 +386,20 @@ fn frames_are_recorded_as_foxglove_compressed_images() {
         .and_then(|v| v.trim().parse().ok())
         .expect("image_width");
     assert_eq!(img.cols(), width);
+    // Each frame's tags outlined on it: an annotation with the image's timestamp.
+    let stamp = |m: &prost_reflect::DynamicMessage| {
+        let ts = field(m, "timestamp");
+        let ts = ts.as_message().expect("timestamp");
+        (field(ts, "seconds").as_i64(), field(ts, "nanos").as_i32())
+    };
+    let annotations = &fox["/camera/annotations"];
+    assert_eq!(annotations.len() as u64, frames);
+    let of_first = annotations
+        .iter()
+        .find(|a| stamp(&a.msg) == stamp(first))
+        .expect("the first image's annotations");
+    let outlines = field(&of_first.msg, "points");
+    assert!(outlines.as_list().expect("points").len() >= 11, "tags outlined");
     // Foxglove knows the channel by its schema name.
     let stream = mcap::MessageStream::new(&bytes).expect("MCAP");
     let schema = stream
@@ -252,8 +412,8 @@ fn frames_are_recorded_as_foxglove_compressed_images() {
     let plain = dir.path().join("plain.mcap");
     let out = record_replay(None, &plain, &[]);
     assert!(out.status.success());
-    let (topics, _) = common::read_mcap(&std::fs::read(&plain).expect("recording"), false);
-    assert!(!topics.contains_key("/camera/image"));
+    let fox = common::read_foxglove(&std::fs::read(&plain).expect("recording"));
+    assert!(!fox.contains_key("/camera/image") && !fox.contains_key("/camera/annotations"));
 }
 
 /// A copy of recording `from` with message `n` of `/tracks` stamped at `t`.

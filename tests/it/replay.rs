@@ -162,9 +162,14 @@ fn every_swarm_controller_drives_the_rig_in_replay() {
             assert!(r["commands"].as_u64().unwrap() > 20, "{c}: {name} barely driven: {r}");
         }
         // Commands stay within the e-puck's wheel limit.
-        for l in text.lines().filter(|l| l.contains(" left=")) {
-            let f = fields(l);
-            assert!(f["left"].parse::<i32>().unwrap().abs() <= 1000, "{l}");
+        let drives: Vec<_> = common::json_commands(&text)
+            .into_iter()
+            .filter(|c| c["kind"] == "drive")
+            .collect();
+        assert!(!drives.is_empty(), "{c}: no drive command");
+        for d in drives {
+            let (left, right) = (d["left"].as_i64().unwrap(), d["right"].as_i64().unwrap());
+            assert!(left.abs() <= 1000 && right.abs() <= 1000, "{d}");
         }
     }
 }
@@ -187,11 +192,14 @@ fn frames_that_fall_behind_real_time_are_dropped_and_counted() {
         "every frame processed or counted as dropped: {summary}"
     );
     // And every robot still ends stopped.
+    let commands = common::json_commands(&text);
     for r in 1..=12 {
-        let last = text
-            .lines()
-            .rfind(|l| l.contains(&format!("robot=epuck-{r:02} ")))
-            .unwrap();
-        assert!(last.contains("stop reason=end-of-input"), "{last}");
+        let name = format!("epuck-{r:02}");
+        let last = commands.iter().rfind(|c| c["robot"] == name.as_str()).unwrap();
+        assert_eq!(
+            (&last["kind"], &last["reason"]),
+            (&"stop".into(), &"end-of-input".into()),
+            "{last}"
+        );
     }
 }

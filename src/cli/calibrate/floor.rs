@@ -7,9 +7,10 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use opencv::imgcodecs;
 use opencv::prelude::*;
+use serde::Serialize;
 
 use crate::camera::{Calibration, ReferenceMarker};
-use crate::cli::BadInput;
+use crate::cli::{BadInput, Format};
 use crate::config::Settings;
 use crate::frames::FrameSource;
 use crate::vision::floor_calib::{calibrate_floor, FloorCalibError};
@@ -46,6 +47,46 @@ pub struct Args {
     /// Refuse when the RMS residual exceeds this, mm.
     #[arg(long, default_value_t = 5.0)]
     pub max_rms_mm: f64,
+    /// Report format on stdout.
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+/// One reference marker's residual.
+#[derive(Debug, Serialize)]
+pub struct MarkerResidual {
+    /// Tag id.
+    pub id: u32,
+    /// Distance between its known and its estimated floor position, mm.
+    pub residual_mm: f64,
+}
+
+/// What `calibrate floor` did.
+#[derive(Debug, Serialize)]
+pub struct FloorReport {
+    /// The image, video or camera read.
+    pub source: String,
+    /// Each reference marker used.
+    pub markers: Vec<MarkerResidual>,
+    /// RMS residual, mm.
+    pub rms_mm: f64,
+    /// Whether only the homography was estimated (no intrinsics).
+    pub homography_only: bool,
+    /// The file written.
+    pub wrote: String,
+}
+
+impl std::fmt::Display for FloorReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        for m in &self.markers {
+            writeln!(f, "marker {:>4}: residual {:.2} mm", m.id, m.residual_mm)?;
+        }
+        writeln!(f, "RMS {:.2} mm over {} markers", self.rms_mm, self.markers.len())?;
+        if self.homography_only {
+            writeln!(f, "homography only: distortion and parallax stay uncorrected")?;
+        }
+        writeln!(f, "wrote {}", self.wrote)
+    }
 }
 
 /// Detections of the reference markers, and the image size.
@@ -176,17 +217,27 @@ pub fn run(args: Args) -> Result<()> {
         ) => return Err(BadInput(format!("floor calibration refused: {e}")).into()),
         Err(e) => return Err(e.into()),
     };
-    for r in &result.residuals {
-        println!("marker {:>4}: residual {:.2} mm", r.id, r.mm);
-    }
-    println!("RMS {:.2} mm over {} markers", result.rms_mm, result.residuals.len());
-    if result.calibration.intrinsics.is_none() {
-        println!("homography only: distortion and parallax stay uncorrected");
-    }
     result
         .calibration
         .save(&args.out)
         .with_context(|| format!("writing {}", args.out.display()))?;
-    println!("wrote {}", args.out.display());
+    let report = FloorReport {
+        source,
+        markers: result
+            .residuals
+            .iter()
+            .map(|r| MarkerResidual {
+                id: r.id,
+                residual_mm: r.mm,
+            })
+            .collect(),
+        rms_mm: result.rms_mm,
+        homography_only: result.calibration.intrinsics.is_none(),
+        wrote: args.out.display().to_string(),
+    };
+    match args.format {
+        Format::Text => print!("{report}"),
+        Format::Json => println!("{}", serde_json::to_string(&report)?),
+    }
     Ok(())
 }

@@ -7,11 +7,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use opencv::imgcodecs;
 use opencv::prelude::*;
+use serde::Serialize;
 
-use crate::camera::chessboard::{calibrate_intrinsics, Board, IntrinsicsError, Limits};
+use crate::camera::chessboard::{calibrate_intrinsics_with, Board, IntrinsicsError, Limits};
 use crate::camera::import::load_intrinsics;
 use crate::camera::Calibration;
-use crate::cli::BadInput;
+use crate::cli::{BadInput, Format};
 use crate::frames::is_image_path;
 
 /// `calibrate intrinsics`.
@@ -38,42 +39,112 @@ pub struct Args {
     /// Refuse when the RMS reprojection error exceeds this, pixels.
     #[arg(long, default_value_t = 1.0)]
     pub max_rms_px: f64,
+    /// Report format on stdout.
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+/// One view's part in the calibration.
+#[derive(Debug, Serialize)]
+pub struct ViewReport {
+    /// The image file.
+    pub file: String,
+    /// Whether the board was found in it.
+    pub found: bool,
+    /// Its RMS reprojection error, pixels (views that were used).
+    pub rms_px: Option<f64>,
+}
+
+/// What `calibrate intrinsics` did.
+#[derive(Debug, Serialize)]
+pub struct IntrinsicsReport {
+    /// Where the intrinsics came from: the folder, or the imported file.
+    pub source: String,
+    /// The imported file's format (`--from`).
+    pub imported_as: Option<String>,
+    /// Each view (chessboard calibrations).
+    pub views: Vec<ViewReport>,
+    /// Overall RMS reprojection error, pixels (chessboard calibrations).
+    pub rms_px: Option<f64>,
+    /// Image size, pixels.
+    pub image_width: u32,
+    /// Image size, pixels.
+    pub image_height: u32,
+    /// The intrinsics.
+    pub intrinsics: Option<crate::camera::Intrinsics>,
+    /// The file written.
+    pub wrote: String,
+}
+
+impl std::fmt::Display for IntrinsicsReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if let Some(format) = &self.imported_as {
+            writeln!(f, "read {} as {format}", self.source)?;
+        }
+        for v in &self.views {
+            match v.rms_px {
+                Some(e) => writeln!(f, "{:<32} {e:.3} px", v.file)?,
+                None => writeln!(f, "{:<32} board not found (skipped)", v.file)?,
+            }
+        }
+        if let Some(rms) = self.rms_px {
+            let used = self.views.iter().filter(|v| v.found).count();
+            writeln!(f, "RMS {rms:.3} px over {used} of {} views", self.views.len())?;
+        }
+        if let Some(i) = &self.intrinsics {
+            writeln!(
+                f,
+                "{}×{}: fx {:.2} fy {:.2} cx {:.2} cy {:.2} dist [{}]",
+                self.image_width,
+                self.image_height,
+                i.fx,
+                i.fy,
+                i.cx,
+                i.cy,
+                i.dist.map(|d| format!("{d:.5}")).join(", ")
+            )?;
+        }
+        writeln!(f, "wrote {}", self.wrote)
+    }
+}
+
+impl IntrinsicsReport {
+    /// Print as `format` asks.
+    pub fn print(&self, format: Format) -> Result<()> {
+        match format {
+            Format::Text => print!("{self}"),
+            Format::Json => println!("{}", serde_json::to_string(self)?),
+        }
+        Ok(())
+    }
 }
 
 fn save(c: &Calibration, out: &std::path::Path) -> Result<()> {
-    c.save(out).with_context(|| format!("writing {}", out.display()))?;
-    println!("wrote {}", out.display());
-    Ok(())
-}
-
-fn print_intrinsics(c: &Calibration) {
-    if let Some(i) = &c.intrinsics {
-        println!(
-            "{}×{}: fx {:.2} fy {:.2} cx {:.2} cy {:.2} dist [{}]",
-            c.image_width,
-            c.image_height,
-            i.fx,
-            i.fy,
-            i.cx,
-            i.cy,
-            i.dist.map(|d| format!("{d:.5}")).join(", ")
-        );
-    }
+    c.save(out).with_context(|| format!("writing {}", out.display()))
 }
 
 /// Run.
 pub fn run(args: Args) -> Result<()> {
     if let Some(from) = &args.from {
-        let (c, format) = load_intrinsics(from).map_err(|e| BadInput(format!("{e:#}")))?;
-        println!("read {} as {format}", from.display());
-        print_intrinsics(&c);
+        let (c, imported_as) = load_intrinsics(from).map_err(|e| BadInput(format!("{e:#}")))?;
         let c = Calibration {
             pose: None,
             homography: None,
             references: Vec::new(),
             ..c
         };
-        return save(&c, &args.out);
+        save(&c, &args.out)?;
+        return IntrinsicsReport {
+            source: from.display().to_string(),
+            imported_as: Some(imported_as.to_string()),
+            views: Vec::new(),
+            rms_px: None,
+            image_width: c.image_width,
+            image_height: c.image_height,
+            intrinsics: c.intrinsics,
+            wrote: args.out.display().to_string(),
+        }
+        .print(args.format);
     }
     let dir = args.images.as_ref().expect("clap requires --images");
     let board = Board::parse(
@@ -85,12 +156,12 @@ pub fn run(args: Args) -> Result<()> {
         min_views: args.min_views,
         max_rms_px: args.max_rms_px,
     };
-    calibrate_folder(dir, &board, &limits, &args.out)
+    calibrate_folder(dir, &board, &limits, &args.out)?.print(args.format)
 }
 
-/// Calibrate from every image in `dir`, print each view's error and the
-/// result, and write the calibration to `out`.
-pub(crate) fn calibrate_folder(dir: &Path, board: &Board, limits: &Limits, out: &Path) -> Result<()> {
+/// Calibrate from every image in `dir` and write the calibration to `out`;
+/// the report says each view's error and the result.
+pub(crate) fn calibrate_folder(dir: &Path, board: &Board, limits: &Limits, out: &Path) -> Result<IntrinsicsReport> {
     let entries = std::fs::read_dir(dir).map_err(|e| BadInput(format!("{}: {e}", dir.display())))?;
     let mut paths: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -100,15 +171,20 @@ pub(crate) fn calibrate_folder(dir: &Path, board: &Board, limits: &Limits, out: 
     if paths.is_empty() {
         return Err(BadInput(format!("{}: no images", dir.display())).into());
     }
+    let bar = crate::cli::progress_bar(2 * paths.len() as u64, "chessboard views".into());
     let mut views = Vec::with_capacity(paths.len());
     for p in paths {
+        bar.inc(1);
         let gray = imgcodecs::imread(p.as_os_str(), imgcodecs::IMREAD_GRAYSCALE)?;
         if gray.empty() {
             return Err(BadInput(format!("{}: not an image OpenCV can read", p.display())).into());
         }
         views.push((p, gray));
     }
-    let result = match calibrate_intrinsics(&views, board, limits) {
+    let read = views.len() as u64;
+    let result = calibrate_intrinsics_with(&views, board, limits, &|n| bar.set_position(read + n as u64));
+    bar.finish_and_clear();
+    let result = match result {
         Ok(r) => r,
         Err(
             e @ (IntrinsicsError::TooFewViews { .. }
@@ -117,22 +193,26 @@ pub(crate) fn calibrate_folder(dir: &Path, board: &Board, limits: &Limits, out: 
         ) => return Err(BadInput(format!("intrinsic calibration refused: {e}")).into()),
         Err(e) => return Err(e.into()),
     };
-    for v in &result.views {
-        let name = v
-            .path
-            .file_name()
-            .map_or_else(|| v.path.display().to_string(), |n| n.to_string_lossy().into());
-        match v.rms_px {
-            Some(e) => println!("{name:<32} {e:.3} px"),
-            None => println!("{name:<32} board not found (skipped)"),
-        }
-    }
-    let used = result.views.iter().filter(|v| v.found).count();
-    println!(
-        "RMS {:.3} px over {used} of {} views",
-        result.rms_px,
-        result.views.len()
-    );
-    print_intrinsics(&result.calibration);
-    save(&result.calibration, out)
+    save(&result.calibration, out)?;
+    Ok(IntrinsicsReport {
+        source: dir.display().to_string(),
+        imported_as: None,
+        views: result
+            .views
+            .iter()
+            .map(|v| ViewReport {
+                file: v
+                    .path
+                    .file_name()
+                    .map_or_else(|| v.path.display().to_string(), |n| n.to_string_lossy().into()),
+                found: v.found,
+                rms_px: v.rms_px,
+            })
+            .collect(),
+        rms_px: Some(result.rms_px),
+        image_width: result.calibration.image_width,
+        image_height: result.calibration.image_height,
+        intrinsics: result.calibration.intrinsics,
+        wrote: out.display().to_string(),
+    })
 }

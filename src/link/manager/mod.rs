@@ -134,7 +134,7 @@ impl Default for Timing {
 }
 
 /// What one robot's link is doing, for summaries and the live view.
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, schemars::JsonSchema)]
 pub struct LinkStatus {
     /// Robot name.
     pub robot: String,
