@@ -124,7 +124,7 @@ pub fn run(args: Args) -> Result<()> {
         w.write_record(["frame", "t", "tag", "robot", "x", "y", "theta", "seen", "age_ms"])?;
     }
     let mut frames = 0u64;
-    let bar = super::progress_bar(src.frame_count().unwrap_or(0), format!("localize {}", src.describe()));
+    let bar = super::progress_bar_beside_output(src.frame_count().unwrap_or(0), format!("localize {}", src.describe()));
     while let Some(frame) = src.next_frame()? {
         bar.inc(1);
         let gray = &frame.gray;

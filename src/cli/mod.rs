@@ -103,7 +103,33 @@ pub enum Format {
 #[error("{0}")]
 pub struct BadInput(pub String);
 
-/// A progress bar on stderr, hidden unless stderr is a terminal.
+/// Whether `a` and `b` name the same existing file (device and inode).
+pub(crate) fn same_file(a: &std::path::Path, b: &std::path::Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    match (std::fs::metadata(a), std::fs::metadata(b)) {
+        (Ok(x), Ok(y)) => x.dev() == y.dev() && x.ino() == y.ino(),
+        _ => false,
+    }
+}
+
+/// Refuse to write `output` (named by `flag`) over one of the command's `inputs`.
+pub(crate) fn refuse_overwriting(
+    flag: &str,
+    output: &std::path::Path,
+    inputs: &[&std::path::Path],
+) -> Result<(), BadInput> {
+    match inputs.iter().find(|i| same_file(output, i)) {
+        Some(i) => Err(BadInput(format!(
+            "{flag} {} is {}, an input of this session: it would be overwritten; record to another file",
+            output.display(),
+            i.display()
+        ))),
+        None => Ok(()),
+    }
+}
+
+/// A progress bar on stderr, hidden unless stderr is a terminal; of
+/// unknown length (`len` 0), a spinner with the count.
 pub(crate) fn progress_bar(len: u64, msg: String) -> indicatif::ProgressBar {
     use std::io::IsTerminal;
     let bar = if std::io::stderr().is_terminal() {
@@ -111,13 +137,26 @@ pub(crate) fn progress_bar(len: u64, msg: String) -> indicatif::ProgressBar {
     } else {
         indicatif::ProgressBar::hidden()
     };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({eta})")
+    let style = match len {
+        0 => indicatif::ProgressStyle::with_template("{spinner} {msg} {pos}").expect("valid template"),
+        _ => indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({eta})")
             .expect("valid template")
             .progress_chars("=> "),
-    );
+    };
+    bar.set_style(style);
     bar.set_message(msg);
     bar
+}
+
+/// [`progress_bar`] for a command that prints results on stdout as it
+/// goes: hidden too when stdout is the same terminal (the bar would be
+/// redrawn through the results); shown when they go to a file or a pipe.
+pub(crate) fn progress_bar_beside_output(len: u64, msg: String) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    match std::io::stdout().is_terminal() {
+        true => indicatif::ProgressBar::hidden(),
+        false => progress_bar(len, msg),
+    }
 }
 
 /// Run the parsed command.

@@ -117,6 +117,9 @@ pub fn run(args: Args) -> Result<()> {
         ..Default::default()
     };
     if let Some(path) = &args.log {
+        if let Some(record) = &args.record.record {
+            super::refuse_overwriting("--record", record, &[path])?;
+        }
         opts.log = Some(track_log(path, &settings)?);
     }
     let outputs = session::Outputs {
@@ -125,7 +128,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     // As fast as possible over footage: a progress bar (on a terminal).
     let footage = match &settings.camera.source {
-        _ if !std::io::stderr().is_terminal() => None,
+        _ if !std::io::stderr().is_terminal() || std::io::stdout().is_terminal() => None,
         crate::frames::CameraSource::Video(_) | crate::frames::CameraSource::Images(_) => {
             crate::frames::FrameSource::open(&settings.camera.source, None)
                 .ok()
@@ -138,7 +141,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     let frames = Arc::new(AtomicU64::new(0));
     opts.progress = Some(frames.clone());
-    let bar = super::progress_bar(total, "replay (frames)".into());
+    let bar = super::progress_bar_beside_output(total, "replay (frames)".into());
     let done = Arc::new(AtomicBool::new(false));
     let watcher = {
         let (bar, done) = (bar.clone(), done.clone());
@@ -170,9 +173,10 @@ fn track_log(path: &std::path::Path, settings: &crate::config::Settings) -> Resu
     if frames == 0 {
         return Err(BadInput(format!("{}: the recording holds no tracks", path.display())).into());
     }
+    // No more than were checked, should the file have grown since.
     Ok(crate::runtime::TrackLog::new(
         format!("recording {}", path.display()),
-        Box::new(recorded_frames(path, names)?),
+        Box::new(recorded_frames(path, names)?.take(frames as usize)),
     ))
 }
 

@@ -80,6 +80,17 @@ pub fn run_blocking(settings: Settings, mut opts: SessionOptions, format: Format
         _ => {}
     }
     opts.rig = rig.clone();
+    if let Some(path) = &outputs.record.record {
+        let mut inputs: Vec<&std::path::Path> = vec![&settings.path];
+        let cameras = std::iter::once(&settings.camera).chain(settings.cameras.iter().map(|c| &c.camera));
+        for c in cameras {
+            inputs.extend(c.calibration.as_deref());
+            if let crate::frames::CameraSource::Video(v) = &c.source {
+                inputs.push(v);
+            }
+        }
+        super::refuse_overwriting("--record", path, &inputs)?;
+    }
     let recording = match &outputs.record.record {
         Some(path) => Some(Recording::create(
             path,
@@ -97,7 +108,15 @@ pub fn run_blocking(settings: Settings, mut opts: SessionOptions, format: Format
                 "recorded {written} messages to {} ({dropped} dropped: the disk did not keep up)",
                 path.display()
             ),
-            Err(e) => eprintln!("error: {:#}", anyhow::Error::new(e)),
+            // The session's own error comes first; a recording that failed
+            // fails a session that did not.
+            Err(e) => {
+                let e = anyhow::Error::new(e).context(format!("the recording {} is incomplete", path.display()));
+                if result.is_ok() {
+                    return Err(e);
+                }
+                eprintln!("error: {e:#}");
+            }
         }
     }
     result

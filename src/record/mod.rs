@@ -161,7 +161,7 @@ impl Recording {
     /// Create `path` and start writing the session `setup` describes;
     /// `frames` adds the camera's frames (JPEG) to the recording.
     pub fn create(path: &Path, setup: &Setup, frames: bool) -> Result<Self, RecordError> {
-        let writer = writer::Writer::create(path, setup, frames)?;
+        let writer = writer::Writer::create(path, setup)?;
         let (tx, rx) = mpsc::sync_channel::<Entry>(QUEUE);
         let in_flight = frames.then(image::InFlight::default);
         let writer_in_flight = in_flight.clone();
@@ -189,9 +189,12 @@ impl Recording {
     /// Write what is queued, then the summary and footer. Returns the
     /// messages written and the entries dropped because the writer fell behind.
     pub fn finish(self) -> Result<(u64, u64), RecordError> {
-        let dropped = self.recorder.dropped.load(Ordering::Relaxed);
+        let dropped = self.recorder.dropped.clone();
         drop(self.recorder);
-        match self.thread.join() {
+        // Every handle is gone once the thread ends: no entry is dropped after.
+        let joined = self.thread.join();
+        let dropped = dropped.load(Ordering::Relaxed);
+        match joined {
             Ok(r) => r.map(|n| (n, dropped)),
             Err(_) => Err(RecordError::Mcap {
                 path: self.path,
@@ -247,6 +250,16 @@ impl Recorder {
 
     fn name(&self, i: usize) -> String {
         self.names.get(i).cloned().unwrap_or_else(|| format!("#{i}"))
+    }
+
+    /// The session's time zero is `start` on the wall clock (its source is
+    /// open): every log time is this plus session time. Waits for room in
+    /// the queue rather than drop it.
+    pub fn start(&self, start: std::time::SystemTime) {
+        let _ = self.tx.send(Entry {
+            t: Duration::ZERO,
+            payload: Payload::Start(start),
+        });
     }
 
     /// The lab file.

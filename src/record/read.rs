@@ -75,6 +75,8 @@ pub struct Reader<R> {
     messages: usize,
     clock: Clock,
     complete: bool,
+    /// A data-end or footer record was read: the writer finished the file.
+    ended: bool,
     done: bool,
     bytes: u64,
 }
@@ -128,6 +130,7 @@ impl<R: std::io::Read> Reader<R> {
             messages: 0,
             clock: Clock::default(),
             complete: false,
+            ended: false,
             done: false,
             bytes: 0,
         }
@@ -156,7 +159,13 @@ impl<R: std::io::Read> Reader<R> {
         loop {
             let event = match self.reader.next_event() {
                 None => {
-                    self.complete = true;
+                    // The end of the bytes: of the file only if the writer
+                    // finished it (a killed session's file can also end
+                    // between two records).
+                    self.complete = self.ended;
+                    if !self.ended {
+                        tracing::warn!(file = %self.path.display(), message = self.messages, "recording ends before its data end (the session was killed); read up to here");
+                    }
                     return Ok(None);
                 }
                 Some(Err(e)) if self.messages == 0 && self.topics.is_empty() => {
@@ -195,6 +204,10 @@ impl<R: std::io::Read> Reader<R> {
                     continue;
                 }
                 Ok(Parsed::Message { channel, data }) => (channel, data),
+                Ok(Parsed::End) => {
+                    self.ended = true;
+                    continue;
+                }
                 Ok(Parsed::Other) => continue,
                 Err(e) => {
                     tracing::warn!(file = %self.path.display(), message = self.messages, opcode, error = %e, "corrupt record; read up to here");
@@ -246,8 +259,16 @@ impl<R: std::io::Read> Iterator for Reader<R> {
 
 /// The records a reading needs.
 enum Parsed<'a> {
-    Channel { id: u16, topic: String },
-    Message { channel: u16, data: &'a [u8] },
+    Channel {
+        id: u16,
+        topic: String,
+    },
+    Message {
+        channel: u16,
+        data: &'a [u8],
+    },
+    /// Data end (0x0F) or footer (0x02): the writer finished the file.
+    End,
     Other,
 }
 
@@ -276,6 +297,7 @@ fn parse(opcode: u8, data: &[u8]) -> Result<Parsed<'_>, String> {
             let data = data.get(22..).ok_or_else(short)?;
             Ok(Parsed::Message { channel, data })
         }
+        0x0F | 0x02 => Ok(Parsed::End),
         _ => Ok(Parsed::Other),
     }
 }

@@ -137,7 +137,13 @@ impl ReportBuilder {
     pub fn frame(&mut self, t: Duration, tracks: &[TrackMsg]) {
         let k = self.roster.teams.len();
         let (mut q, mut teams) = (Vec::new(), Vec::new());
+        // One track per roster robot counts (a file from elsewhere may
+        // repeat one a million times: the pair loops below are quadratic).
+        let mut counted = std::collections::HashSet::new();
         for tr in tracks {
+            if !self.roster.robots.contains_key(&tr.robot) || !counted.insert(tr.robot.as_str()) {
+                continue;
+            }
             let r = self.robots.entry(tr.robot.clone()).or_default();
             r.frames_seen += usize::from(tr.seen);
             r.frames_lost += usize::from(tr.lost);
@@ -149,10 +155,8 @@ impl ReportBuilder {
             if let Some(prev) = self.last.insert(tr.robot.clone(), p) {
                 r.distance_m += (p - prev).norm();
             }
-            if let Some(&team) = self.roster.robots.get(&tr.robot) {
-                q.push(p);
-                teams.push(team);
-            }
+            q.push(p);
+            teams.push(self.roster.robots[&tr.robot]);
         }
         let all_teams = (0..k).all(|team| teams.iter().filter(|&&x| x == team).count() >= 2);
         let d = average_distances(&q, &teams, k);

@@ -94,7 +94,13 @@ impl Setup {
             ("start_utc".into(), utc(start_ns)),
             ("host".into(), host.to_string()),
             ("robots".into(), self.robots.len().to_string()),
-            ("command_line".into(), std::env::args().collect::<Vec<_>>().join(" ")),
+            (
+                "command_line".into(),
+                std::env::args_os()
+                    .map(|a| a.to_string_lossy().into_owned())
+                    .collect::<Vec<_>>()
+                    .join(" "),
+            ),
         ]);
         for c in &self.cameras {
             let file = c

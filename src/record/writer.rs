@@ -4,9 +4,15 @@
 //! beside them Foxglove's well-known messages (`scene.rs`).
 //!
 //! The file is chunked (zstd) with a message index and summary, so Foxglove
-//! seeks in it. A chunk is closed and written at least once a second, so a
-//! session that is killed loses at most its last second: every complete
-//! chunk reads back (`read.rs`), and `mcap recover` rebuilds the index.
+//! seeks in it. While entries come, a chunk is closed, written and synced to
+//! the disk at least once a second, so a session that is killed (or loses
+//! power) loses what it had not yet handed over plus at most about a second:
+//! every complete chunk reads back (`read.rs`), and `mcap recover` rebuilds
+//! the index.
+//!
+//! Times: the session says where its time zero is on the wall clock
+//! (`Payload::Start`) once its source is open; the writer holds the first
+//! entries until then, so every log time is that start plus session time.
 
 use std::borrow::Cow;
 use std::collections::BTreeMap;
@@ -29,6 +35,8 @@ use super::{image, schemas, RecordError, Topic};
 
 /// What the session hands the writer.
 pub(super) enum Payload {
+    /// The session's time zero on the wall clock.
+    Start(std::time::SystemTime),
     Config(ConfigMsg),
     Detections(DetectionsMsg),
     Tracks(TracksMsg),
@@ -46,6 +54,9 @@ pub(super) struct Entry {
 
 /// How often a chunk is closed (the most a killed session loses).
 pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
+/// Entries held until the session's start is known; beyond this (a
+/// session that never says), the start taken when the file was created is used.
+const PENDING_MAX: usize = 4096;
 /// Target chunk size, bytes (before compression).
 const CHUNK_SIZE: u64 = 1 << 20;
 /// Session time between repeats of what does not change (arena, goals,
@@ -77,6 +88,27 @@ pub mod topics {
     }
 }
 
+/// The file, synced to the disk whenever the writer flushes (a chunk closed
+/// is a chunk kept, power cut or not).
+pub(super) struct Synced(File);
+
+impl Write for Synced {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0.write(buf)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.0.flush()?;
+        self.0.sync_data()
+    }
+}
+
+impl std::io::Seek for Synced {
+    fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+        self.0.seek(pos)
+    }
+}
+
 struct Channels {
     own: BTreeMap<Topic, Arc<RawChannel>>,
     scene: Channel<SceneUpdate>,
@@ -90,24 +122,29 @@ struct Channels {
 /// The writer: the file, its channels and the scene's state.
 pub(super) struct Writer {
     // The context outlives its channels and the file's handle.
-    handle: Option<foxglove::McapWriterHandle<BufWriter<File>>>,
+    handle: Option<foxglove::McapWriterHandle<BufWriter<Synced>>>,
     channels: Channels,
     _context: Arc<Context>,
     scene: Scene,
     setup: Setup,
     path: PathBuf,
-    /// Whether tag outlines go on the image: frames are recorded, from the
-    /// one camera (several cameras' frames are not recorded).
-    annotate: bool,
+    /// The log time of the last camera image written: a frame's tag
+    /// outlines go on its image, so only a frame whose image was written
+    /// gets them.
+    last_image: Option<u64>,
     last_statics: Option<f64>,
     last_trails: Option<f64>,
     written: u64,
+    /// Whether the session's start is known (metadata and statics written).
+    started: bool,
+    /// Entries that came before it.
+    pending: Vec<Entry>,
 }
 
 impl Writer {
-    /// Create `path` and write the metadata, attachments and first statics;
-    /// `frames`: the camera's frames are recorded.
-    pub fn create(path: &Path, setup: &Setup, frames: bool) -> Result<Self, RecordError> {
+    /// Create `path` for the session `setup` describes (its metadata,
+    /// attachments and first statics follow once its start is known).
+    pub fn create(path: &Path, setup: &Setup) -> Result<Self, RecordError> {
         let mcap = |e: foxglove::FoxgloveError| RecordError::Mcap {
             path: path.to_path_buf(),
             message: e.to_string(),
@@ -117,13 +154,16 @@ impl Writer {
             source,
         })?;
         let context = Context::new();
+        // One compression thread (the writer's own): the default is one per
+        // core, which the vision pipeline needs.
         let options = McapWriteOptions::new()
             .profile("")
             .compression(Some(McapCompression::Zstd))
+            .compression_threads(0)
             .chunk_size(Some(CHUNK_SIZE));
         let handle = context
             .mcap_writer_with_options(options)
-            .create(BufWriter::new(file))
+            .create(BufWriter::new(Synced(file)))
             .map_err(mcap)?;
         let mut own = BTreeMap::new();
         for topic in Topic::ALL {
@@ -149,6 +189,34 @@ impl Writer {
                 .collect(),
             image: build(topics::IMAGE).build(),
             annotations: build(topics::ANNOTATIONS).build(),
+        };
+        Ok(Self {
+            handle: Some(handle),
+            channels,
+            _context: context,
+            scene: Scene::new(setup),
+            setup: setup.clone(),
+            path: path.to_path_buf(),
+            last_image: None,
+            last_statics: None,
+            last_trails: None,
+            written: 0,
+            started: false,
+            pending: Vec::new(),
+        })
+    }
+
+    /// The session starts at `start` on the wall clock: the metadata record,
+    /// the attachments, the first statics, then the entries held until now.
+    fn begin(&mut self, start: std::time::SystemTime) -> Result<(), RecordError> {
+        self.setup.start = start;
+        self.started = true;
+        let setup = &self.setup;
+        let handle = self.handle.as_ref().expect("open until finished");
+        let path = &self.path;
+        let mcap = |e: foxglove::FoxgloveError| RecordError::Mcap {
+            path: path.to_path_buf(),
+            message: e.to_string(),
         };
         let host = nix::unistd::gethostname()
             .map(|h| h.to_string_lossy().into_owned())
@@ -180,21 +248,12 @@ impl Writer {
                 }
             }
         }
-        let mut w = Self {
-            handle: Some(handle),
-            channels,
-            _context: context,
-            scene: Scene::new(setup),
-            setup: setup.clone(),
-            path: path.to_path_buf(),
-            annotate: frames && setup.cameras.len() <= 1,
-            last_statics: None,
-            last_trails: None,
-            written: 0,
-        };
-        w.statics(0.0);
-        w.flush()?;
-        Ok(w)
+        self.statics(0.0);
+        for e in std::mem::take(&mut self.pending) {
+            self.write(e)?;
+        }
+        // What the session is, on the disk before its first second is.
+        self.flush()
     }
 
     fn err(&self, e: foxglove::FoxgloveError) -> RecordError {
@@ -235,15 +294,29 @@ impl Writer {
         self.last_statics = Some(t);
     }
 
-    /// Write one entry.
-    pub fn write(&mut self, e: Entry) {
+    /// Write one entry (hold it, before the session's start is known).
+    pub fn write(&mut self, e: Entry) -> Result<(), RecordError> {
+        if let Payload::Start(start) = e.payload {
+            return match self.started {
+                true => Ok(()),
+                false => self.begin(start),
+            };
+        }
+        if !self.started {
+            if self.pending.len() < PENDING_MAX {
+                self.pending.push(e);
+                return Ok(());
+            }
+            let provisional = self.setup.start;
+            self.begin(provisional)?;
+        }
         let ns = self.setup.unix_ns(e.t);
         let ts = scene::stamp(ns);
         match e.payload {
             Payload::Config(m) => self.own(Topic::Config, ns, &m),
             Payload::Detections(m) => {
                 self.own(Topic::Detections, ns, &m);
-                if self.annotate {
+                if self.last_image == Some(ns) {
                     let a = scene::annotations(ts, &self.setup, &m);
                     Self::log(&self.channels.annotations, ns, &a, &mut self.written);
                 }
@@ -265,10 +338,15 @@ impl Writer {
             Payload::Safety(m) => self.own(Topic::Safety, ns, &m),
             Payload::Link(m) => self.own(Topic::Links, ns, &m),
             Payload::Image(mat) => match image::message(ts, "camera", &mat) {
-                Ok(msg) => Self::log(&self.channels.image, ns, &msg, &mut self.written),
+                Ok(msg) => {
+                    Self::log(&self.channels.image, ns, &msg, &mut self.written);
+                    self.last_image = Some(ns);
+                }
                 Err(error) => tracing::warn!(%error, "frame not recorded"),
             },
+            Payload::Start(_) => unreachable!("handled above"),
         }
+        Ok(())
     }
 
     /// Close the open chunk and flush the file.
@@ -277,8 +355,12 @@ impl Writer {
         handle.flush().map_err(|e| self.err(e))
     }
 
-    /// Write the summary and footer; returns the messages written.
+    /// Write what is held, the summary and footer; returns the messages written.
     pub fn finish(mut self) -> Result<u64, RecordError> {
+        if !self.started {
+            let provisional = self.setup.start;
+            self.begin(provisional)?;
+        }
         let handle = self.handle.take().expect("open until finished");
         let mut file = handle.close().map_err(|e| self.err(e))?;
         file.flush().map_err(|source| RecordError::Create {
@@ -293,6 +375,26 @@ impl Writer {
 /// once a second while they keep coming (and when they pause), finish the
 /// file when every sender is gone.
 pub(super) fn run(
+    writer: Writer,
+    rx: mpsc::Receiver<Entry>,
+    in_flight: Option<image::InFlight>,
+) -> Result<u64, RecordError> {
+    let path = writer.path.clone();
+    let result = write_all(writer, rx, in_flight);
+    if let Err(e) = &result {
+        // Said at once: the session goes on, unrecorded, and fails at its end.
+        let mut chain = e.to_string();
+        let mut source = std::error::Error::source(e);
+        while let Some(s) = source {
+            chain = format!("{chain}: {s}");
+            source = s.source();
+        }
+        tracing::error!(file = %path.display(), error = %chain, "recording failed; the session is no longer recorded");
+    }
+    result
+}
+
+fn write_all(
     mut writer: Writer,
     rx: mpsc::Receiver<Entry>,
     in_flight: Option<image::InFlight>,
@@ -303,10 +405,11 @@ pub(super) fn run(
         match rx.recv_timeout(FLUSH_EVERY) {
             Ok(e) => {
                 let image = matches!(e.payload, Payload::Image(_));
-                writer.write(e);
+                let written = writer.write(e);
                 if let (true, Some(f)) = (image, &in_flight) {
                     f.give();
                 }
+                written?;
                 dirty = true;
             }
             Err(mpsc::RecvTimeoutError::Timeout) => {}
@@ -319,4 +422,87 @@ pub(super) fn run(
         }
     }
     writer.finish()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::msgs::TrackMsg;
+    use std::time::{SystemTime, UNIX_EPOCH};
+
+    fn setup(start: SystemTime) -> Setup {
+        Setup {
+            lab: "test".into(),
+            config_path: "lab.toml".into(),
+            config_text: "[lab]\n".into(),
+            arena: [1.0, 1.0],
+            teams: Vec::new(),
+            robots: Vec::new(),
+            cameras: Vec::new(),
+            controller: "go-to-goal".into(),
+            start,
+        }
+    }
+
+    /// Entries that come before the session's start wait for it: their log
+    /// times, and the metadata's start, are the start the session gave.
+    #[test]
+    fn log_times_count_from_the_start_the_session_gives() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.mcap");
+        let created = UNIX_EPOCH + Duration::from_secs(1_000);
+        let start = UNIX_EPOCH + Duration::from_secs(2_000);
+        let mut w = Writer::create(&path, &setup(created)).unwrap();
+        let tracks = |t: f64| Entry {
+            t: Duration::from_secs_f64(t),
+            payload: Payload::Tracks(TracksMsg {
+                t,
+                tracks: vec![TrackMsg {
+                    robot: "a".into(),
+                    x: Some(0.5),
+                    y: Some(0.5),
+                    theta: Some(0.0),
+                    seen: true,
+                    lost: false,
+                    vx: 0.0,
+                    vy: 0.0,
+                }],
+            }),
+        };
+        w.write(tracks(0.5)).unwrap();
+        w.write(Entry {
+            t: Duration::ZERO,
+            payload: Payload::Start(start),
+        })
+        .unwrap();
+        w.write(tracks(1.5)).unwrap();
+        w.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let times: Vec<u64> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(Result::unwrap)
+            .filter(|m| m.channel.topic == "/tracks")
+            .map(|m| m.log_time)
+            .collect();
+        assert_eq!(times, [2_000_500_000_000, 2_001_500_000_000]);
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        let meta = mcap::read::metadata(&bytes, &summary.metadata_indexes[0]).unwrap();
+        assert_eq!(meta.metadata["start_unix_ns"], "2000000000000");
+        assert!(summary.chunk_indexes.iter().all(|c| c.compression == "zstd"));
+    }
+
+    /// A session that never says when it started: the file still finishes,
+    /// on the start taken when it was created.
+    #[test]
+    fn without_a_start_the_creation_time_is_used() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.mcap");
+        let created = UNIX_EPOCH + Duration::from_secs(1_000);
+        let w = Writer::create(&path, &setup(created)).unwrap();
+        w.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        let meta = mcap::read::metadata(&bytes, &summary.metadata_indexes[0]).unwrap();
+        assert_eq!(meta.metadata["start_unix_ns"], "1000000000000");
+    }
 }

@@ -228,14 +228,13 @@ pub async fn run_session(
     mut shutdown: Shutdown,
 ) -> Result<Summary, RuntimeError> {
     let counts = Arc::new(FeedCounts::default());
-    let (started, mut rx) = match &opts.log {
-        Some(log) => start_log(&log.desc, log.take().ok_or(RuntimeError::LogTaken)?, opts.speed)?,
-        None if !settings.cameras.is_empty() => start_remote(
-            settings,
-            opts.start_ns.unwrap_or_else(default_start),
-            opts.refusals.clone(),
-        )?,
-        None => start_vision(
+    // With camera nodes, time zero is agreed on the lab clock (UNIX ns).
+    let remote_start =
+        (opts.log.is_none() && !settings.cameras.is_empty()).then(|| opts.start_ns.unwrap_or_else(default_start));
+    let (started, mut rx) = match (&opts.log, remote_start) {
+        (Some(log), _) => start_log(&log.desc, log.take().ok_or(RuntimeError::LogTaken)?, opts.speed)?,
+        (None, Some(start_ns)) => start_remote(settings, start_ns, opts.refusals.clone())?,
+        (None, None) => start_vision(
             settings,
             opts.speed,
             opts.rig.as_deref(),
@@ -243,6 +242,13 @@ pub async fn run_session(
             opts.recorder.clone(),
         )?,
     };
+    if let Some(rec) = &opts.recorder {
+        // The recording's times: time zero on the wall clock.
+        rec.start(match remote_start {
+            Some(ns) => std::time::UNIX_EPOCH + Duration::from_nanos(ns),
+            None => std::time::SystemTime::now() - started.epoch.elapsed(),
+        });
+    }
     let wall_start = started.epoch;
     let mut control = ControlLoop::new(settings);
     let mut books = Books::new(

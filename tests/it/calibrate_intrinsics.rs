@@ -63,13 +63,20 @@ fn intrinsics(extra: &[&str], out: &Path) -> std::process::Output {
 fn recovers_the_rendered_camera_and_reports_every_view() {
     let dir = tempfile::tempdir().unwrap();
     let out_path = dir.path().join("intrinsics.toml");
-    let out = intrinsics(&[], &out_path);
+    // The report as JSON (its text form: tests/it/capture.rs, `capture chessboard --calibrate`).
+    let out = intrinsics(&["--format", "json"], &out_path);
     assert!(out.status.success(), "{}", stderr(&out));
-    let text = stdout(&out);
-    for k in 0..12 {
-        assert!(text.contains(&format!("view_{k:02}.png")), "{text}");
+    let r: serde_json::Value = serde_json::from_str(stdout(&out).trim()).expect("one JSON object");
+    let reported = r["views"].as_array().expect("views");
+    for (k, v) in reported.iter().enumerate() {
+        assert_eq!(v["file"], format!("view_{k:02}.png"), "{r}");
+        assert!(
+            v["found"] == true && v["rms_px"].as_f64().is_some_and(|e| e < 1.0),
+            "{v}"
+        );
     }
-    assert!(text.contains("RMS") && text.contains("over 12 of 12 views"), "{text}");
+    assert_eq!(reported.len(), 12);
+    assert!(r["rms_px"].as_f64().is_some_and(|e| e < 0.3), "{r}");
     let got = Calibration::load(&out_path).unwrap();
     let truth = Calibration::load(&views().join("camera.toml")).unwrap();
     let (g, t) = (got.intrinsics.unwrap(), truth.intrinsics.unwrap());

@@ -128,8 +128,24 @@ fn foxglove_view(bytes: &[u8], (before, after): (u64, u64), frames: u64) {
         (text(field(tf, "parent_frame_id")), text(field(tf, "child_frame_id"))),
         ("floor".into(), "camera".into())
     );
-    let z = field(&msg(field(tf, "translation")), "z").as_f64().expect("z");
-    assert!((1.0..3.0).contains(&z), "camera height {z} m");
+    // The fixture's camera (fixtures/scenarios/default.toml): 1.6 m above
+    // (1.02, 0.62) on the floor, looking down.
+    let t = msg(field(tf, "translation"));
+    let xyz: Vec<f64> = ["x", "y", "z"]
+        .iter()
+        .map(|k| field(&t, k).as_f64().expect(k))
+        .collect();
+    assert!(
+        (xyz[0] - 1.02).abs() < 0.05 && (xyz[1] - 0.62).abs() < 0.05,
+        "camera position: {xyz:?}"
+    );
+    assert!((xyz[2] - 1.6).abs() < 0.05, "camera height: {xyz:?}");
+    let r = msg(field(tf, "rotation"));
+    let [qx, qy, qz, qw] = ["x", "y", "z", "w"].map(|k| field(&r, k).as_f64().expect(k));
+    // The optical axis (camera +z) in the floor's frame: the rotation's third column.
+    let axis_z = 1.0 - 2.0 * (qx * qx + qy * qy);
+    let (axis_x, axis_y) = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx));
+    assert!(axis_z < -0.98, "looking down: ({axis_x:.3}, {axis_y:.3}, {axis_z:.3})");
     let k = &fox["/camera/calibration"][0].msg;
     assert_eq!(field(k, "width").as_u32(), Some(1280));
     assert_eq!(list(field(k, "K"))[0].as_f64(), Some(820.0));
@@ -185,18 +201,12 @@ fn a_killed_session_leaves_a_readable_recording() {
         .stderr(Stdio::null())
         .spawn()
         .expect("start replay");
-    // The 3 s fixture at real time. The file starts with its header,
-    // metadata and attachments; a chunk is closed once a second: wait for
-    // the file to grow past its start (about a second recorded).
+    // The 3 s fixture at real time: kill it once its file holds at least
+    // 5 frames (read as it grows; a chunk is closed once a second).
     let deadline = Instant::now() + Duration::from_secs(20);
-    let len = || std::fs::metadata(&file).map(|m| m.len()).unwrap_or(0);
-    while len() == 0 && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    std::thread::sleep(Duration::from_millis(100));
-    let start = len();
-    while len() <= start && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(5));
+    let readable = || swarmrig::record::read::read(&file).map_or(0, |r| r.frames.len());
+    while readable() < 5 && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
     }
     // SIGKILL: the process gets no chance to finish the file.
     child.kill().expect("kill");
@@ -267,6 +277,16 @@ fn replay_log_reruns_the_controller_on_the_recorded_poses() {
     let (ca, cb) = (commands(&a), commands(&b));
     assert_eq!(ca.len(), cb.len());
     assert_eq!(ca, cb, "same poses, same controller: same commands");
+    // Recording over the recording replayed is refused before anything is written.
+    let before = std::fs::read(&a).expect("a");
+    let out = record_replay(Some(&a), &a, &[]);
+    assert_eq!(out.status.code(), Some(2), "{}", common::stderr(&out));
+    assert!(
+        common::stderr(&out).contains("would be overwritten"),
+        "{}",
+        common::stderr(&out)
+    );
+    assert_eq!(std::fs::read(&a).expect("a"), before, "the recording is untouched");
     // Another controller decides anew.
     let out = record_replay(Some(&a), &c, &["--controller", "go-to-goal"]);
     assert!(out.status.success(), "{}", common::stderr(&out));
@@ -393,7 +413,7 @@ fn frames_are_recorded_as_foxglove_compressed_images() {
         (field(ts, "seconds").as_i64(), field(ts, "nanos").as_i32())
     };
     let annotations = &fox["/camera/annotations"];
-    assert_eq!(annotations.len() as u64, frames);
+    assert_eq!(annotations.len(), images.len(), "one per recorded image");
     let of_first = annotations
         .iter()
         .find(|a| stamp(&a.msg) == stamp(first))
