@@ -77,6 +77,13 @@ pub struct ClusteringArgs {
     /// Side of the initial square (cube), in units of d_AA.
     #[arg(long, default_value_t = 12.0)]
     pub spread: f64,
+    /// Smallest distance between two robots at the start, in units of d_AA.
+    #[arg(long, default_value_t = 0.25)]
+    pub min_spacing: f64,
+    /// Body radius, in units of d_AA: robots closer than twice this are in
+    /// contact (counted as collisions).
+    #[arg(long, default_value_t = 0.05)]
+    pub body_radius: f64,
     /// Seed of the first run; run r uses seed + r.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -234,6 +241,9 @@ fn print_report<P: Serialize>(
                     r.min_kumar_margin.map_or("-".into(), |m| format!("{m:.3}")),
                 );
             }
+            for r in runs.iter().filter(|r| r.invalid.is_some()) {
+                println!("  seed {}: no verdict, {}", r.seed, r.invalid.as_deref().unwrap_or(""));
+            }
         }
     }
     Ok(())
@@ -287,6 +297,8 @@ pub fn run(cmd: Command) -> Result<()> {
                 steps: a.steps,
                 dt: a.dt,
                 spread: a.spread,
+                min_spacing: a.min_spacing,
+                body_radius: a.body_radius,
                 params: SegCluParams {
                     alpha: a.alpha,
                     d_aa: a.d_aa,

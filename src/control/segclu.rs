@@ -5,8 +5,19 @@
 //! `U_ij = α(½(‖q_ij‖ − d_ij)² + ln‖q_ij‖ + d_ij/‖q_ij‖)` (ours, eq. 3.3) or
 //! `U'_ij = α(ln‖q_ij‖ + d_ij/‖q_ij‖)` (Kumar et al., eq. 3.16), and
 //! `d_ij = d_AA` for robots of the same type, `d_AB` otherwise (eq. 3.5).
-//! Sensing is all-to-all. Integration follows the author's code:
-//! `q += v·dt + ½·u·dt²`, then `v += u·dt`.
+//! Sensing is all-to-all.
+//!
+//! Integration. The damping term is `−Σ_j (v_i − v_j) = −n (v_i − v̄)`: it
+//! leaves the mean velocity v̄ alone and pulls each robot's velocity
+//! relative to it, w_i, towards zero at rate n, the number of robots. The
+//! author's scheme (`q += v·dt + ½·u·dt²`, `v += u·dt`) multiplies w by
+//! (1 − n·dt) each step and diverges once n·dt > 2 (about 200 robots at
+//! dt = 0.01). Here the damping is integrated exactly, with the potential's
+//! force f held over the step (an exponential integrator): with x = n·dt,
+//! `w ← w·e^{−x} + f·dt·φ₁(x)` and `q ← q + v̄·dt + w·dt·φ₁(x) + f·dt²·φ₂(x)`,
+//! `φ₁ = (1 − e^{−x})/x`, `φ₂ = (x − 1 + e^{−x})/x²`. As x → 0 this is the
+//! author's scheme; for large n it is the overdamped limit. Either way a
+//! step never amplifies w.
 
 use rayon::prelude::*;
 
@@ -83,7 +94,8 @@ pub struct Particles {
     pub types: Vec<usize>,
 }
 
-/// Control inputs u_i of eq. 3.2 for every robot.
+/// Control inputs u_i of eq. 3.2 for every robot: the potential's force
+/// and the damping `−n (v_i − v̄)`.
 pub fn accelerations(s: &Particles, p: &SegCluParams) -> Vec<[f64; 3]> {
     let n = s.q.len();
     let mut vsum = [0.0; 3];
@@ -92,41 +104,119 @@ pub fn accelerations(s: &Particles, p: &SegCluParams) -> Vec<[f64; 3]> {
             vsum[k] += v[k];
         }
     }
-    (0..n)
+    let mut u = forces(s, p);
+    for (u, v) in u.iter_mut().zip(&s.v) {
+        for k in 0..3 {
+            u[k] -= n as f64 * v[k] - vsum[k];
+        }
+    }
+    u
+}
+
+/// `φ₁(x) = (1 − e^{−x})/x` and `φ₂(x) = (x − 1 + e^{−x})/x²`, accurate
+/// for small x too.
+fn phi(x: f64) -> (f64, f64) {
+    if x < 1e-4 {
+        (1.0 - x / 2.0 + x * x / 6.0, 0.5 - x / 6.0 + x * x / 24.0)
+    } else {
+        let e = (-x).exp();
+        ((1.0 - e) / x, (x - 1.0 + e) / (x * x))
+    }
+}
+
+/// Pairs closer than a contact distance, and the smallest distance, from one
+/// step's force pass.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Proximity {
+    /// Pairs `(i, j)`, `i < j`, closer than the contact distance.
+    pub contacts: Vec<(usize, usize)>,
+    /// Smallest distance between any two robots.
+    pub min_distance: f64,
+}
+
+/// One integration step of `dt`: the potential's force explicitly, the
+/// damping exactly (module docs).
+pub fn step(s: &mut Particles, p: &SegCluParams, dt: f64) {
+    step_with(s, p, dt, 0.0);
+}
+
+/// [`step`], reporting the pairs closer than `contact` at the step's start.
+pub fn step_with(s: &mut Particles, p: &SegCluParams, dt: f64, contact: f64) -> Proximity {
+    let (u, proximity) = forces_with(s, p, contact);
+    let n = s.q.len();
+    if n == 0 {
+        return proximity;
+    }
+    let mut mean = [0.0; 3];
+    for v in &s.v {
+        for k in 0..3 {
+            mean[k] += v[k] / n as f64;
+        }
+    }
+    let x = n as f64 * dt;
+    let (phi1, phi2) = phi(x);
+    let decay = (-x).exp();
+    for ((q, v), f) in s.q.iter_mut().zip(s.v.iter_mut()).zip(&u) {
+        for k in 0..3 {
+            let w = v[k] - mean[k];
+            q[k] += mean[k] * dt + w * dt * phi1 + f[k] * dt * dt * phi2;
+            v[k] = mean[k] + w * decay + f[k] * dt * phi1;
+        }
+    }
+    proximity
+}
+
+/// The pairs closer than `contact` and the smallest distance, without stepping.
+pub fn proximity(s: &Particles, contact: f64) -> Proximity {
+    forces_with(s, &SegCluParams::default(), contact).1
+}
+
+/// The potential's part of eq. 3.2 for every robot: `−Σ_{j≠i} ∇U_ij`.
+pub fn forces(s: &Particles, p: &SegCluParams) -> Vec<[f64; 3]> {
+    forces_with(s, p, 0.0).0
+}
+
+/// [`forces`], and the pairs closer than `contact` (one pass over the pairs).
+fn forces_with(s: &Particles, p: &SegCluParams, contact: f64) -> (Vec<[f64; 3]>, Proximity) {
+    let n = s.q.len();
+    let per_robot: Vec<([f64; 3], Vec<usize>, f64)> = (0..n)
         .into_par_iter()
         .map(|i| {
             let qi = s.q[i];
             let mut u = [0.0; 3];
+            let mut close = Vec::new();
+            let mut nearest = f64::INFINITY;
             for j in 0..n {
                 if j == i {
                     continue;
                 }
                 let d = [qi[0] - s.q[j][0], qi[1] - s.q[j][1], qi[2] - s.q[j][2]];
-                let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-9);
+                let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                nearest = nearest.min(r);
+                if r < contact && j > i {
+                    close.push(j);
+                }
+                let r = r.max(1e-9);
                 let dij = if s.types[i] == s.types[j] { p.d_aa } else { p.d_ab };
                 let f = p.force(r, dij) / r;
                 for k in 0..3 {
                     u[k] -= f * d[k];
                 }
             }
-            // Damping: −Σ_j (v_i − v_j) = −(n v_i − Σ_j v_j).
-            for k in 0..3 {
-                u[k] -= n as f64 * s.v[i][k] - vsum[k];
-            }
-            u
+            (u, close, nearest)
         })
-        .collect()
-}
-
-/// One integration step.
-pub fn step(s: &mut Particles, p: &SegCluParams, dt: f64) {
-    let u = accelerations(s, p);
-    for ((q, v), a) in s.q.iter_mut().zip(s.v.iter_mut()).zip(&u) {
-        for k in 0..3 {
-            q[k] += v[k] * dt + 0.5 * a[k] * dt * dt;
-            v[k] += a[k] * dt;
-        }
+        .collect();
+    let mut proximity = Proximity {
+        contacts: Vec::new(),
+        min_distance: f64::INFINITY,
+    };
+    let mut u = Vec::with_capacity(n);
+    for (i, (ui, close, nearest)) in per_robot.into_iter().enumerate() {
+        u.push(ui);
+        proximity.contacts.extend(close.into_iter().map(|j| (i, j)));
+        proximity.min_distance = proximity.min_distance.min(nearest);
     }
+    (u, proximity)
 }
 
 #[cfg(test)]
@@ -156,6 +246,65 @@ mod tests {
         }
         let r = (s2.q[1][0] - s2.q[0][0]).abs();
         assert!((r - 5.0).abs() < 1e-3, "{r}");
+    }
+
+    /// The damping mode (velocities relative to the mean) decays as
+    /// e^{−n t} whatever n·dt: 1000 robots at dt = 0.01 (n·dt = 10, where the
+    /// author's scheme multiplies it by −9 a step) and at dt = 1.
+    #[test]
+    fn damping_decays_exactly_for_any_robot_count_and_step() {
+        // No potential: the damping alone.
+        let p = SegCluParams {
+            alpha: 0.0,
+            ..Default::default()
+        };
+        for (n, dt) in [(2usize, 0.01), (1000, 0.01), (1000, 1.0)] {
+            // Velocities ±1 about a mean of 0.5 along x.
+            let mut s = Particles {
+                q: (0..n).map(|i| [i as f64 * 100.0, 0.0, 0.0]).collect(),
+                v: (0..n)
+                    .map(|i| [0.5 + if i % 2 == 0 { 1.0 } else { -1.0 }, 0.0, 0.0])
+                    .collect(),
+                types: vec![0; n],
+            };
+            let q0 = s.q.clone();
+            step(&mut s, &p, dt);
+            let x = n as f64 * dt;
+            let expect = (-x).exp();
+            for (i, v) in s.v.iter().enumerate() {
+                let w0 = if i % 2 == 0 { 1.0 } else { -1.0 };
+                assert!((v[0] - (0.5 + w0 * expect)).abs() < 1e-9, "n {n} dt {dt}: {v:?}");
+                // Travelled: the mean's dt, and ∫ w₀e^{−ns} ds.
+                let dq = s.q[i][0] - q0[i][0];
+                let expect_dq = 0.5 * dt + w0 * (1.0 - expect) / n as f64;
+                assert!((dq - expect_dq).abs() < 1e-9, "n {n} dt {dt}: {dq} vs {expect_dq}");
+            }
+        }
+    }
+
+    /// For small n·dt the step is the author's `q += v dt + ½ u dt²`, `v += u dt`.
+    #[test]
+    fn small_steps_are_the_authors_scheme() {
+        let p = SegCluParams::default();
+        let s0 = Particles {
+            q: vec![[0.0, 0.0, 0.0], [3.0, 0.5, 0.0], [1.0, 2.0, 0.0]],
+            v: vec![[0.1, 0.0, 0.0], [0.0, -0.2, 0.0], [0.05, 0.05, 0.0]],
+            types: vec![0, 0, 1],
+        };
+        let dt = 1e-5;
+        let u = accelerations(&s0, &p);
+        let mut s = s0.clone();
+        step(&mut s, &p, dt);
+        for (i, ui) in u.iter().enumerate() {
+            for (k, uk) in ui.iter().enumerate().take(2) {
+                let q = s0.q[i][k] + s0.v[i][k] * dt + 0.5 * uk * dt * dt;
+                let v = s0.v[i][k] + uk * dt;
+                // The schemes differ by O(n·dt²) in v (~1e-9 here, of a
+                // change ~1e-4) and O(n·dt³) in q.
+                assert!((s.q[i][k] - q).abs() < 1e-12, "q[{i}][{k}]");
+                assert!((s.v[i][k] - v).abs() < 1e-8, "v[{i}][{k}]");
+            }
+        }
     }
 
     #[test]

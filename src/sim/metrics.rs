@@ -130,6 +130,32 @@ mod tests {
         assert!(kumar_margin(&d) < 0.0);
     }
 
+    /// Eq. 4.16 compares d_AB with the larger of d_AA and d_BB: teams of
+    /// different spreads, with known averages.
+    #[test]
+    fn kumar_margin_takes_the_wider_team() {
+        // A spans 4 m, B 1 m, 6–11 m apart: d_AB = (10 + 11 + 6 + 7)/4 = 8.5.
+        let q = [
+            Vec2::new(0.0, 0.0),
+            Vec2::new(4.0, 0.0),
+            Vec2::new(10.0, 0.0),
+            Vec2::new(11.0, 0.0),
+        ];
+        let d = average_distances(&q, &[0, 0, 1, 1], 2);
+        assert_eq!((d[0][0], d[1][1], d[0][1]), (4.0, 1.0, 8.5));
+        assert!((kumar_margin(&d) - 4.5).abs() < 1e-12);
+        // B inside A's span: d_AB = (4 + 5 + 6 + 5)/4 = 5, above d_BB = 1
+        // but below d_AA = 10: the test fails, by 5 m.
+        let q = [
+            Vec2::new(0.0, 0.0),
+            Vec2::new(10.0, 0.0),
+            Vec2::new(4.0, 0.0),
+            Vec2::new(5.0, 0.0),
+        ];
+        let d = average_distances(&q, &[0, 0, 1, 1], 2);
+        assert!((kumar_margin(&d) + 5.0).abs() < 1e-12);
+    }
+
     #[test]
     fn contacts_and_separation() {
         let q = [Vec2::new(0.0, 0.0), Vec2::new(0.9, 0.0), Vec2::new(5.0, 0.0)];

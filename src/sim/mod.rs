@@ -35,6 +35,9 @@ pub struct RunResult {
     pub min_kumar_margin: Option<f64>,
     /// Fraction of robots within their goal radius at the end (navigation).
     pub final_at_goal: Option<f64>,
+    /// Why the run makes no verdict (its state diverged or the swarm flew
+    /// apart), if it does not; such a run never counts as segregated.
+    pub invalid: Option<String>,
 }
 
 /// Per-step series of a run, for CSV and plots, with the initial and final
@@ -114,6 +117,8 @@ pub struct Aggregate {
     pub runs: usize,
     /// Fraction with `segregated == Some(true)`.
     pub fraction_segregated: f64,
+    /// Runs that make no verdict (`RunResult::invalid`).
+    pub invalid: usize,
     /// Final M.
     pub final_m: Option<MeanStd>,
     /// Collisions.
@@ -150,6 +155,7 @@ impl Aggregate {
             series,
             runs: runs.len(),
             fraction_segregated: runs.iter().filter(|r| r.segregated == Some(true)).count() as f64 / n,
+            invalid: runs.iter().filter(|r| r.invalid.is_some()).count(),
             final_m: MeanStd::of(runs.iter().filter_map(|r| r.final_m)),
             collisions: MeanStd::of(runs.iter().map(|r| r.collisions as f64)),
             min_separation: MeanStd::of(runs.iter().map(|r| r.min_separation)),

@@ -226,6 +226,7 @@ pub fn run(
         all_at_goal_step: at_goal,
         min_kumar_margin: setup.team_metrics.then_some(min_margin),
         final_at_goal: Some((0..s.len()).filter(|&i| arrived(setup, &s, i)).count() as f64 / s.len().max(1) as f64),
+        invalid: None,
     };
     (result, series)
 }
