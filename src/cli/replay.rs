@@ -3,8 +3,6 @@
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::Arc;
 
 use anyhow::Result;
 
@@ -122,12 +120,10 @@ pub fn run(args: Args) -> Result<()> {
         }
         opts.log = Some(track_log(path, &settings)?);
     }
-    let outputs = session::Outputs {
-        truth: None,
-        record: args.record.clone(),
-    };
-    // As fast as possible over footage: a progress bar (on a terminal).
+    // As fast as possible over footage: a progress bar over its frames (on
+    // a terminal that is not also showing the commands).
     let footage = match &settings.camera.source {
+        _ if args.speed != Speed::Max || opts.log.is_some() => None,
         _ if !std::io::stderr().is_terminal() || std::io::stdout().is_terminal() => None,
         crate::frames::CameraSource::Video(_) | crate::frames::CameraSource::Images(_) => {
             crate::frames::FrameSource::open(&settings.camera.source, None)
@@ -136,27 +132,12 @@ pub fn run(args: Args) -> Result<()> {
         }
         _ => None,
     };
-    let (Some(total), Speed::Max, None) = (footage, args.speed, &opts.log) else {
-        return session::run_blocking(settings, opts, args.format, &outputs);
+    let outputs = session::Outputs {
+        truth: None,
+        record: args.record.clone(),
+        progress: footage,
     };
-    let frames = Arc::new(AtomicU64::new(0));
-    opts.progress = Some(frames.clone());
-    let bar = super::progress_bar_beside_output(total, "replay (frames)".into());
-    let done = Arc::new(AtomicBool::new(false));
-    let watcher = {
-        let (bar, done) = (bar.clone(), done.clone());
-        std::thread::spawn(move || {
-            while !done.load(Ordering::Relaxed) {
-                bar.set_position(frames.load(Ordering::Relaxed));
-                std::thread::sleep(std::time::Duration::from_millis(100));
-            }
-        })
-    };
-    let result = session::run_blocking(settings, opts, args.format, &outputs);
-    done.store(true, Ordering::Relaxed);
-    let _ = watcher.join();
-    bar.finish_and_clear();
-    result
+    session::run_blocking(settings, opts, args.format, &outputs)
 }
 
 /// The recorded tracks of `path` as the session reads them. The recording

@@ -70,6 +70,7 @@ pub fn run(args: Args) -> Result<()> {
     let outputs = session::Outputs {
         truth: args.truth.clone(),
         record: args.record.clone(),
+        progress: None,
     };
     session::run_blocking(settings, opts, args.format, &outputs)
 }

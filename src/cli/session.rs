@@ -63,6 +63,45 @@ pub struct Outputs {
     pub truth: Option<PathBuf>,
     /// The session recording (MCAP).
     pub record: RecordArgs,
+    /// The frames the source holds, for a progress bar (`None`: no bar).
+    pub progress: Option<u64>,
+}
+
+/// A progress bar over the frames a session takes, redrawn from the
+/// session's counter on a thread of its own; finished before the summary
+/// is printed, so it never draws over it.
+struct FrameProgress {
+    bar: indicatif::ProgressBar,
+    done: Arc<std::sync::atomic::AtomicBool>,
+    watcher: std::thread::JoinHandle<()>,
+}
+
+impl FrameProgress {
+    /// A bar over `total` frames, fed by `opts.progress`.
+    fn start(total: u64, opts: &mut SessionOptions) -> Self {
+        use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+        let frames = Arc::new(AtomicU64::new(0));
+        opts.progress = Some(frames.clone());
+        let bar = super::progress_bar_beside_output(total, "frames".into());
+        let done = Arc::new(AtomicBool::new(false));
+        let watcher = {
+            let (bar, done) = (bar.clone(), done.clone());
+            std::thread::spawn(move || {
+                while !done.load(Ordering::Relaxed) {
+                    bar.set_position(frames.load(Ordering::Relaxed));
+                    std::thread::sleep(std::time::Duration::from_millis(100));
+                }
+            })
+        };
+        Self { bar, done, watcher }
+    }
+
+    /// Stop redrawing and clear the bar.
+    fn finish(self) {
+        self.done.store(true, std::sync::atomic::Ordering::Relaxed);
+        let _ = self.watcher.join();
+        self.bar.finish_and_clear();
+    }
 }
 
 /// Run one session to its end and print the summary. A virtual camera in
@@ -74,23 +113,13 @@ pub fn run_blocking(settings: Settings, mut opts: SessionOptions, format: Format
     let rig = VirtualRig::from_settings(&settings)
         .map_err(RuntimeError::from)?
         .map(Arc::new);
+    refuse_overwriting_inputs(&settings, outputs)?;
     match (&rig, &outputs.truth) {
         (Some(rig), Some(path)) => rig.record_truth(path).map_err(RuntimeError::from)?,
         (None, Some(_)) => anyhow::bail!("--truth needs a virtual camera (camera.source = \"virtual:SCENARIO\")"),
         _ => {}
     }
     opts.rig = rig.clone();
-    if let Some(path) = &outputs.record.record {
-        let mut inputs: Vec<&std::path::Path> = vec![&settings.path];
-        let cameras = std::iter::once(&settings.camera).chain(settings.cameras.iter().map(|c| &c.camera));
-        for c in cameras {
-            inputs.extend(c.calibration.as_deref());
-            if let crate::frames::CameraSource::Video(v) = &c.source {
-                inputs.push(v);
-            }
-        }
-        super::refuse_overwriting("--record", path, &inputs)?;
-    }
     let recording = match &outputs.record.record {
         Some(path) => Some(Recording::create(
             path,
@@ -100,7 +129,8 @@ pub fn run_blocking(settings: Settings, mut opts: SessionOptions, format: Format
         None => None,
     };
     opts.recorder = recording.as_ref().map(Recording::recorder);
-    let result = run_recorded(settings, opts, format, rig);
+    let progress = outputs.progress.map(|total| FrameProgress::start(total, &mut opts));
+    let result = run_recorded(settings, opts, format, rig, progress);
     if let (Some(recording), Some(path)) = (recording, &outputs.record.record) {
         match recording.finish() {
             Ok((written, 0)) => eprintln!("recorded {written} messages to {}", path.display()),
@@ -120,6 +150,31 @@ pub fn run_blocking(settings: Settings, mut opts: SessionOptions, format: Format
         }
     }
     result
+}
+
+/// Refuse a `--record` or `--truth` file that is one of the session's
+/// inputs (the config, a calibration, the footage, the view's token file)
+/// or the other output: it would be overwritten while being read.
+fn refuse_overwriting_inputs(settings: &Settings, outputs: &Outputs) -> Result<(), BadInput> {
+    let mut inputs: Vec<&std::path::Path> = vec![&settings.path];
+    let cameras = std::iter::once(&settings.camera).chain(settings.cameras.iter().map(|c| &c.camera));
+    for c in cameras {
+        inputs.extend(c.calibration.as_deref());
+        if let crate::frames::CameraSource::Video(v) = &c.source {
+            inputs.push(v);
+        }
+    }
+    if let Some(crate::config::ViewToken::File(token)) = settings.view.as_ref().map(|v| &v.token) {
+        inputs.push(token);
+    }
+    if let Some(truth) = &outputs.truth {
+        super::refuse_overwriting("--truth", truth, &inputs)?;
+    }
+    if let Some(record) = &outputs.record.record {
+        inputs.extend(outputs.truth.as_deref());
+        super::refuse_overwriting("--record", record, &inputs)?;
+    }
+    Ok(())
 }
 
 /// What a recording says of the session: teams, robots, cameras and
@@ -263,6 +318,7 @@ fn run_recorded(
     mut opts: SessionOptions,
     format: Format,
     rig: Option<Arc<VirtualRig>>,
+    progress: Option<FrameProgress>,
 ) -> Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -291,6 +347,9 @@ fn run_recorded(
         shutdown::spawn_signal_listener(ctl.trigger());
         let (sd, done) = ctl.subscribe();
         let mut result = runtime::run_session(&settings, &mut links, &opts, sd).await;
+        if let Some(p) = progress {
+            p.finish();
+        }
         drop(done);
         ctl.wait().await;
         drop(opts);

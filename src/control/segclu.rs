@@ -15,11 +15,22 @@
 //! dt = 0.01). Here the damping is integrated exactly, with the potential's
 //! force f held over the step (an exponential integrator): with x = n·dt,
 //! `w ← w·e^{−x} + f·dt·φ₁(x)` and `q ← q + v̄·dt + w·dt·φ₁(x) + f·dt²·φ₂(x)`,
-//! `φ₁ = (1 − e^{−x})/x`, `φ₂ = (x − 1 + e^{−x})/x²`. As x → 0 this is the
-//! author's scheme; for large n it is the overdamped limit. Either way a
-//! step never amplifies w.
+//! `φ₁ = (1 − e^{−x})/x`, `φ₂ = (x − 1 + e^{−x})/x²` (f relative to the mean
+//! force, which rounding leaves slightly non-zero, moves the mean). As
+//! x → 0 this is the author's scheme; for large n it is the overdamped
+//! limit. The damping never amplifies w, for any n and dt; the force is
+//! still explicit, so the step must resolve the potential's stiffness:
+//! `ClusteringSetup::check` refuses α·dt above [`MAX_ALPHA_DT`].
 
 use rayon::prelude::*;
+
+/// The largest α·dt accepted. The force is explicit: in the overdamped
+/// limit a step moves a robot by f·dt/n, and the all-to-all stiffness grows
+/// with n as about α·n (1.25·α·n at the equilibrium spacing, up to ~30·α·n
+/// at the 0.25·d_AA start spacing), so a step is stable for roughly
+/// α·dt < 2 at equilibrium and α·dt ≲ 0.07 at close range. Ten times below
+/// the first, with margin for close encounters: α·dt ≤ 0.1 (dt ≤ 0.05 at α = 2).
+pub const MAX_ALPHA_DT: f64 = 0.1;
 
 /// Which pair potential.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -114,10 +125,15 @@ pub fn accelerations(s: &Particles, p: &SegCluParams) -> Vec<[f64; 3]> {
 }
 
 /// `φ₁(x) = (1 − e^{−x})/x` and `φ₂(x) = (x − 1 + e^{−x})/x²`, accurate
-/// for small x too.
+/// for small x too (the series below 2·10⁻³, where the closed forms cancel;
+/// its first left-out term is below 10⁻¹³ there).
 fn phi(x: f64) -> (f64, f64) {
-    if x < 1e-4 {
-        (1.0 - x / 2.0 + x * x / 6.0, 0.5 - x / 6.0 + x * x / 24.0)
+    if x < 2e-3 {
+        let x2 = x * x;
+        (
+            1.0 - x / 2.0 + x2 / 6.0 - x2 * x / 24.0,
+            0.5 - x / 6.0 + x2 / 24.0 - x2 * x / 120.0,
+        )
     } else {
         let e = (-x).exp();
         ((1.0 - e) / x, (x - 1.0 + e) / (x * x))
@@ -147,10 +163,13 @@ pub fn step_with(s: &mut Particles, p: &SegCluParams, dt: f64, contact: f64) -> 
     if n == 0 {
         return proximity;
     }
-    let mut mean = [0.0; 3];
-    for v in &s.v {
+    // The pair forces cancel in sum (up to rounding): what is left moves the
+    // mean, undamped; the rest acts on the relative velocities.
+    let (mut mean, mut mean_f) = ([0.0; 3], [0.0; 3]);
+    for (v, f) in s.v.iter().zip(&u) {
         for k in 0..3 {
             mean[k] += v[k] / n as f64;
+            mean_f[k] += f[k] / n as f64;
         }
     }
     let x = n as f64 * dt;
@@ -158,9 +177,9 @@ pub fn step_with(s: &mut Particles, p: &SegCluParams, dt: f64, contact: f64) -> 
     let decay = (-x).exp();
     for ((q, v), f) in s.q.iter_mut().zip(s.v.iter_mut()).zip(&u) {
         for k in 0..3 {
-            let w = v[k] - mean[k];
-            q[k] += mean[k] * dt + w * dt * phi1 + f[k] * dt * dt * phi2;
-            v[k] = mean[k] + w * decay + f[k] * dt * phi1;
+            let (w, g) = (v[k] - mean[k], f[k] - mean_f[k]);
+            q[k] += mean[k] * dt + 0.5 * mean_f[k] * dt * dt + w * dt * phi1 + g * dt * dt * phi2;
+            v[k] = mean[k] + mean_f[k] * dt + w * decay + g * dt * phi1;
         }
     }
     proximity
@@ -303,6 +322,92 @@ mod tests {
                 // change ~1e-4) and O(n·dt³) in q.
                 assert!((s.q[i][k] - q).abs() < 1e-12, "q[{i}][{k}]");
                 assert!((s.v[i][k] - v).abs() < 1e-8, "v[{i}][{k}]");
+            }
+        }
+    }
+
+    #[test]
+    fn phi_matches_its_closed_form_and_series() {
+        // φ₁(1) = 1 − 1/e, φ₂(1) = 1/e.
+        let (a, b) = phi(1.0);
+        assert!((a - 0.632_120_558_828_557_7).abs() < 1e-15 && (b - 0.367_879_441_171_442_33).abs() < 1e-15);
+        // Either side of the switch, and far into the series: the Taylor
+        // values 1 − x/2 + x²/6, ½ − x/6 + x²/24 to their next term.
+        for x in [1e-8, 1e-6, 1e-4, 1.999e-3, 2.001e-3, 1e-2] {
+            let (a, b) = phi(x);
+            let (ta, tb) = (1.0 - x / 2.0 + x * x / 6.0, 0.5 - x / 6.0 + x * x / 24.0);
+            assert!((a - ta).abs() <= x.powi(3) / 24.0 * 1.01 + 1e-15, "φ₁({x}) = {a}");
+            assert!((b - tb).abs() <= x.powi(3) / 120.0 * 1.01 + 1e-13, "φ₂({x}) = {b}");
+        }
+        let (a, b) = phi(50.0);
+        assert!((a - 0.02).abs() < 1e-15 && (b - 49.0 / 2500.0).abs() < 1e-15);
+    }
+
+    /// One large step (n·dt = 5) with the force held fixed, against fine
+    /// RK4 steps of the same equations: v̇ = f − n(v − v̄), q̇ = v.
+    #[test]
+    fn one_large_step_is_exact_for_a_held_force() {
+        let (n, dt) = (5usize, 1.0);
+        let q0: Vec<[f64; 3]> = (0..n).map(|i| [i as f64, 0.0, 0.0]).collect();
+        let v0: Vec<[f64; 3]> = (0..n).map(|i| [0.3 * i as f64 - 0.2, 0.1, 0.0]).collect();
+        let s0 = Particles {
+            q: q0.clone(),
+            v: v0.clone(),
+            types: vec![0; n],
+        };
+        let p = SegCluParams::default();
+        let f = forces(&s0, &p);
+        let mut s = s0.clone();
+        step(&mut s, &p, dt);
+        // Reference: RK4 on (q, v) with f held.
+        let deriv = |v: &[[f64; 3]]| -> Vec<[f64; 3]> {
+            let mut mean = [0.0; 3];
+            for vi in v {
+                for k in 0..3 {
+                    mean[k] += vi[k] / n as f64;
+                }
+            }
+            (0..n)
+                .map(|i| std::array::from_fn(|k| f[i][k] - n as f64 * (v[i][k] - mean[k])))
+                .collect()
+        };
+        let (mut q, mut v) = (q0, v0);
+        let h = dt / 20_000.0;
+        let add = |a: &[[f64; 3]], b: &[[f64; 3]], c: f64| -> Vec<[f64; 3]> {
+            a.iter()
+                .zip(b)
+                .map(|(x, y)| std::array::from_fn(|k| x[k] + c * y[k]))
+                .collect()
+        };
+        for _ in 0..20_000 {
+            let (k1v, k1q) = (deriv(&v), v.clone());
+            let v2 = add(&v, &k1v, h / 2.0);
+            let (k2v, k2q) = (deriv(&v2), v2.clone());
+            let v3 = add(&v, &k2v, h / 2.0);
+            let (k3v, k3q) = (deriv(&v3), v3.clone());
+            let v4 = add(&v, &k3v, h);
+            let (k4v, k4q) = (deriv(&v4), v4);
+            for i in 0..n {
+                for k in 0..3 {
+                    v[i][k] += h / 6.0 * (k1v[i][k] + 2.0 * k2v[i][k] + 2.0 * k3v[i][k] + k4v[i][k]);
+                    q[i][k] += h / 6.0 * (k1q[i][k] + 2.0 * k2q[i][k] + 2.0 * k3q[i][k] + k4q[i][k]);
+                }
+            }
+        }
+        for i in 0..n {
+            for k in 0..3 {
+                assert!(
+                    (s.q[i][k] - q[i][k]).abs() < 1e-9,
+                    "q[{i}][{k}]: {} vs {}",
+                    s.q[i][k],
+                    q[i][k]
+                );
+                assert!(
+                    (s.v[i][k] - v[i][k]).abs() < 1e-9,
+                    "v[{i}][{k}]: {} vs {}",
+                    s.v[i][k],
+                    v[i][k]
+                );
             }
         }
     }

@@ -161,13 +161,12 @@ impl Recording {
     /// Create `path` and start writing the session `setup` describes;
     /// `frames` adds the camera's frames (JPEG) to the recording.
     pub fn create(path: &Path, setup: &Setup, frames: bool) -> Result<Self, RecordError> {
-        let writer = writer::Writer::create(path, setup)?;
-        let (tx, rx) = mpsc::sync_channel::<Entry>(QUEUE);
         let in_flight = frames.then(image::InFlight::default);
-        let writer_in_flight = in_flight.clone();
+        let writer = writer::Writer::create(path, setup, in_flight.clone())?;
+        let (tx, rx) = mpsc::sync_channel::<Entry>(QUEUE);
         let thread = std::thread::Builder::new()
             .name("recorder".into())
-            .spawn(move || writer::run(writer, rx, writer_in_flight))
+            .spawn(move || writer::run(writer, rx))
             .map_err(RecordError::Thread)?;
         Ok(Self {
             recorder: Recorder {

@@ -172,6 +172,8 @@ impl<R: std::io::Read> Reader<R> {
                     return Err(self.bad(format!("not an MCAP file ({e})")));
                 }
                 Some(Err(e)) => {
+                    // Cut in its summary, a file still holds all its data.
+                    self.complete = self.ended;
                     tracing::warn!(file = %self.path.display(), message = self.messages, error = %e, "recording ends abruptly; read up to here");
                     return Ok(None);
                 }
@@ -441,6 +443,66 @@ mod tests {
         assert!(!cut.complete);
         assert!((50..200).contains(&cut.frames.len()), "{}", cut.frames.len());
         assert_eq!(cut.frames[..], r.frames[..cut.frames.len()]);
+    }
+
+    /// A killed session's file can end exactly between two chunks: it
+    /// reads to there, and is not complete (no data end).
+    #[test]
+    fn a_file_cut_between_chunks_is_not_complete() {
+        /// A file in memory that says how much of it has been written.
+        struct Tracked(std::io::Cursor<Vec<u8>>, std::rc::Rc<std::cell::Cell<u64>>);
+        impl std::io::Write for Tracked {
+            fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+                let n = self.0.write(buf)?;
+                self.1.set(self.1.get().max(self.0.position()));
+                Ok(n)
+            }
+            fn flush(&mut self) -> std::io::Result<()> {
+                Ok(())
+            }
+        }
+        impl std::io::Seek for Tracked {
+            fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+                self.0.seek(pos)
+            }
+        }
+        let written = std::rc::Rc::new(std::cell::Cell::new(0));
+        let mut out = Tracked(std::io::Cursor::new(Vec::new()), written.clone());
+        let boundary;
+        {
+            let mut w = mcap::WriteOptions::new()
+                .compression(Some(mcap::Compression::Zstd))
+                .create(&mut out)
+                .unwrap();
+            let tracks = w.add_channel(0, "/tracks", "json", &Default::default()).unwrap();
+            let track = r#"{"robot":"a","x":0.5,"y":0.5,"theta":0.0,"seen":true,"lost":false,"vx":0.0,"vy":0.0}"#;
+            let put = |w: &mut mcap::Writer<_>, i: u32| {
+                let header = mcap::records::MessageHeader {
+                    channel_id: tracks,
+                    sequence: i,
+                    log_time: 0,
+                    publish_time: 0,
+                };
+                let body = format!(r#"{{"t":{},"tracks":[{track}]}}"#, f64::from(i) * 0.1);
+                w.write_to_known_channel(&header, body.as_bytes()).unwrap();
+            };
+            for i in 0..5 {
+                put(&mut w, i);
+            }
+            // Close the chunk (as the recorder does once a second): the cut goes here.
+            w.flush().unwrap();
+            boundary = written.get() as usize;
+            for i in 5..10 {
+                put(&mut w, i);
+            }
+            w.finish().unwrap();
+        }
+        let bytes = out.0.into_inner();
+        let whole = read_bytes(&bytes).unwrap();
+        assert!(whole.complete && whole.frames.len() == 10);
+        let cut = read_bytes(&bytes[..boundary]).unwrap();
+        assert_eq!(cut.frames.len(), 5);
+        assert!(!cut.complete, "no data end: the session was killed");
     }
 
     /// An input the fuzzer found: a 60-byte schema record whose name claims

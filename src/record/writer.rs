@@ -135,6 +135,9 @@ pub(super) struct Writer {
     last_statics: Option<f64>,
     last_trails: Option<f64>,
     written: u64,
+    /// Frames waiting for the writer: an image's place is given back when
+    /// it is written (or fails), not while it is held before the start.
+    in_flight: Option<image::InFlight>,
     /// Whether the session's start is known (metadata and statics written).
     started: bool,
     /// Entries that came before it.
@@ -143,8 +146,9 @@ pub(super) struct Writer {
 
 impl Writer {
     /// Create `path` for the session `setup` describes (its metadata,
-    /// attachments and first statics follow once its start is known).
-    pub fn create(path: &Path, setup: &Setup) -> Result<Self, RecordError> {
+    /// attachments and first statics follow once its start is known);
+    /// `in_flight` counts the frames handed over and not yet written.
+    pub fn create(path: &Path, setup: &Setup, in_flight: Option<image::InFlight>) -> Result<Self, RecordError> {
         let mcap = |e: foxglove::FoxgloveError| RecordError::Mcap {
             path: path.to_path_buf(),
             message: e.to_string(),
@@ -201,6 +205,7 @@ impl Writer {
             last_statics: None,
             last_trails: None,
             written: 0,
+            in_flight,
             started: false,
             pending: Vec::new(),
         })
@@ -297,16 +302,18 @@ impl Writer {
     /// Write one entry (hold it, before the session's start is known).
     pub fn write(&mut self, e: Entry) -> Result<(), RecordError> {
         if let Payload::Start(start) = e.payload {
-            return match self.started {
-                true => Ok(()),
-                false => self.begin(start),
-            };
+            if self.started {
+                tracing::warn!(file = %self.path.display(), "the session's start came after the recording began on the file's creation time; its log times are off by that much");
+                return Ok(());
+            }
+            return self.begin(start);
         }
         if !self.started {
             if self.pending.len() < PENDING_MAX {
                 self.pending.push(e);
                 return Ok(());
             }
+            tracing::warn!(file = %self.path.display(), "no session start after {PENDING_MAX} entries: log times count from the file's creation");
             let provisional = self.setup.start;
             self.begin(provisional)?;
         }
@@ -337,13 +344,18 @@ impl Writer {
             Payload::Commands(m) => self.own(Topic::Commands, ns, &m),
             Payload::Safety(m) => self.own(Topic::Safety, ns, &m),
             Payload::Link(m) => self.own(Topic::Links, ns, &m),
-            Payload::Image(mat) => match image::message(ts, "camera", &mat) {
-                Ok(msg) => {
-                    Self::log(&self.channels.image, ns, &msg, &mut self.written);
-                    self.last_image = Some(ns);
+            Payload::Image(mat) => {
+                match image::message(ts, "camera", &mat) {
+                    Ok(msg) => {
+                        Self::log(&self.channels.image, ns, &msg, &mut self.written);
+                        self.last_image = Some(ns);
+                    }
+                    Err(error) => tracing::warn!(%error, "frame not recorded"),
                 }
-                Err(error) => tracing::warn!(%error, "frame not recorded"),
-            },
+                if let Some(f) = &self.in_flight {
+                    f.give();
+                }
+            }
             Payload::Start(_) => unreachable!("handled above"),
         }
         Ok(())
@@ -374,13 +386,9 @@ impl Writer {
 /// The writer thread's loop: write entries as they come, close a chunk
 /// once a second while they keep coming (and when they pause), finish the
 /// file when every sender is gone.
-pub(super) fn run(
-    writer: Writer,
-    rx: mpsc::Receiver<Entry>,
-    in_flight: Option<image::InFlight>,
-) -> Result<u64, RecordError> {
+pub(super) fn run(writer: Writer, rx: mpsc::Receiver<Entry>) -> Result<u64, RecordError> {
     let path = writer.path.clone();
-    let result = write_all(writer, rx, in_flight);
+    let result = write_all(writer, rx);
     if let Err(e) = &result {
         // Said at once: the session goes on, unrecorded, and fails at its end.
         let mut chain = e.to_string();
@@ -394,22 +402,13 @@ pub(super) fn run(
     result
 }
 
-fn write_all(
-    mut writer: Writer,
-    rx: mpsc::Receiver<Entry>,
-    in_flight: Option<image::InFlight>,
-) -> Result<u64, RecordError> {
+fn write_all(mut writer: Writer, rx: mpsc::Receiver<Entry>) -> Result<u64, RecordError> {
     let mut last_flush = Instant::now();
     let mut dirty = false;
     loop {
         match rx.recv_timeout(FLUSH_EVERY) {
             Ok(e) => {
-                let image = matches!(e.payload, Payload::Image(_));
-                let written = writer.write(e);
-                if let (true, Some(f)) = (image, &in_flight) {
-                    f.give();
-                }
-                written?;
+                writer.write(e)?;
                 dirty = true;
             }
             Err(mpsc::RecvTimeoutError::Timeout) => {}
@@ -452,7 +451,7 @@ mod tests {
         let path = dir.path().join("t.mcap");
         let created = UNIX_EPOCH + Duration::from_secs(1_000);
         let start = UNIX_EPOCH + Duration::from_secs(2_000);
-        let mut w = Writer::create(&path, &setup(created)).unwrap();
+        let mut w = Writer::create(&path, &setup(created), None).unwrap();
         let tracks = |t: f64| Entry {
             t: Duration::from_secs_f64(t),
             payload: Payload::Tracks(TracksMsg {
@@ -498,7 +497,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("t.mcap");
         let created = UNIX_EPOCH + Duration::from_secs(1_000);
-        let w = Writer::create(&path, &setup(created)).unwrap();
+        let w = Writer::create(&path, &setup(created), None).unwrap();
         w.finish().unwrap();
         let bytes = std::fs::read(&path).unwrap();
         let summary = mcap::Summary::read(&bytes).unwrap().unwrap();

@@ -79,6 +79,14 @@ impl ClusteringSetup {
         if !(self.dt.is_finite() && self.dt > 0.0) {
             return Err(format!("dt must be positive, got {}", self.dt));
         }
+        if self.params.alpha * self.dt > segclu::MAX_ALPHA_DT {
+            return Err(format!(
+                "α·dt = {} exceeds {}: the potential's force is integrated explicitly and a step this long does not resolve its stiffness (take dt ≤ {})",
+                self.params.alpha * self.dt,
+                segclu::MAX_ALPHA_DT,
+                segclu::MAX_ALPHA_DT / self.params.alpha
+            ));
+        }
         if !(self.spread.is_finite() && self.spread > 0.0) {
             return Err(format!("spread must be positive, got {}", self.spread));
         }
@@ -230,7 +238,8 @@ pub fn run(setup: &ClusteringSetup, seed: u64) -> (RunResult, Series) {
     let result = RunResult {
         seed,
         steps,
-        segregated: Some(invalid.is_none() && zero_since.is_some()),
+        // A void run has no verdict.
+        segregated: invalid.is_none().then_some(zero_since.is_some()),
         final_m: last_m,
         collisions: contacts,
         min_separation: min_sep,
@@ -309,7 +318,26 @@ mod tests {
         };
         let e = crowded.check().unwrap_err();
         assert!(e.contains("raise the spread"), "{e}");
-        assert!(ClusteringSetup { spread: 17.0, ..crowded }.check().is_ok());
+        assert!(ClusteringSetup {
+            spread: 17.0,
+            ..crowded
+        }
+        .check()
+        .is_ok());
+        // 3D: the same spacing in a cube.
+        let cube = ClusteringSetup {
+            robots: 300,
+            dims: 3,
+            ..Default::default()
+        };
+        let s = cube.initial(2);
+        for i in 0..s.q.len() {
+            for j in i + 1..s.q.len() {
+                let d: f64 = (0..3).map(|k| (s.q[i][k] - s.q[j][k]).powi(2)).sum::<f64>().sqrt();
+                assert!(d >= spacing, "3D: robots {i} and {j} start {d} apart");
+            }
+        }
+        assert!(s.q.iter().any(|q| q[2] > side / 2.0), "spread in z too");
         let touching = ClusteringSetup {
             body_radius: 0.2,
             ..setup
@@ -366,8 +394,9 @@ mod tests {
             dt: 1e3,
             ..Default::default()
         };
+        assert!(setup.check().unwrap_err().contains("α·dt"), "refused up front");
         let (r, _) = run(&setup, 1);
-        assert_eq!(r.segregated, Some(false), "{r:?}");
+        assert_eq!(r.segregated, None, "{r:?}");
         let why = r.invalid.expect("void");
         assert!(why.contains("flew apart") || why.contains("not finite"), "{why}");
         assert!(r.steps < setup.steps && r.completion_step.is_none());

@@ -115,7 +115,7 @@ impl MeanStd {
 pub struct Aggregate {
     /// Runs.
     pub runs: usize,
-    /// Fraction with `segregated == Some(true)`.
+    /// Fraction of the runs with a verdict that have `segregated == Some(true)`.
     pub fraction_segregated: f64,
     /// Runs that make no verdict (`RunResult::invalid`).
     pub invalid: usize,
@@ -135,10 +135,17 @@ pub struct Aggregate {
 }
 
 impl Aggregate {
-    /// Aggregate a set of runs and their series.
+    /// Aggregate a set of runs and their series. Void runs (`invalid`) are
+    /// counted, and left out of every other figure.
     pub fn of(runs: &[RunResult], series: &[&Series]) -> Self {
-        let n = runs.len().max(1) as f64;
-        let series = series_mean_std(series)
+        let (valid, series): (Vec<&RunResult>, Vec<&Series>) = runs
+            .iter()
+            .zip(series)
+            .filter(|(r, _)| r.invalid.is_none())
+            .map(|(r, s)| (r, *s))
+            .unzip();
+        let n = valid.len().max(1) as f64;
+        let series = series_mean_std(&series)
             .into_iter()
             .map(|(name, pts)| {
                 let stride = pts.len().div_ceil(500).max(1);
@@ -154,13 +161,13 @@ impl Aggregate {
         Self {
             series,
             runs: runs.len(),
-            fraction_segregated: runs.iter().filter(|r| r.segregated == Some(true)).count() as f64 / n,
-            invalid: runs.iter().filter(|r| r.invalid.is_some()).count(),
-            final_m: MeanStd::of(runs.iter().filter_map(|r| r.final_m)),
-            collisions: MeanStd::of(runs.iter().map(|r| r.collisions as f64)),
-            min_separation: MeanStd::of(runs.iter().map(|r| r.min_separation)),
-            completion_step: MeanStd::of(runs.iter().filter_map(|r| r.completion_step.map(|s| s as f64))),
-            all_at_goal_step: MeanStd::of(runs.iter().filter_map(|r| r.all_at_goal_step.map(|s| s as f64))),
+            fraction_segregated: valid.iter().filter(|r| r.segregated == Some(true)).count() as f64 / n,
+            invalid: runs.len() - valid.len(),
+            final_m: MeanStd::of(valid.iter().filter_map(|r| r.final_m)),
+            collisions: MeanStd::of(valid.iter().map(|r| r.collisions as f64)),
+            min_separation: MeanStd::of(valid.iter().map(|r| r.min_separation)),
+            completion_step: MeanStd::of(valid.iter().filter_map(|r| r.completion_step.map(|s| s as f64))),
+            all_at_goal_step: MeanStd::of(valid.iter().filter_map(|r| r.all_at_goal_step.map(|s| s as f64))),
         }
     }
 }

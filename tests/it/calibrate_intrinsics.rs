@@ -175,27 +175,24 @@ fn ros_and_opencv_files_are_imported_and_usable_for_the_floor() {
     );
     for (src, kind) in [(&ros, "ROS camera_info"), (&ocv, "OpenCV FileStorage")] {
         let converted = dir.path().join("converted.toml");
-        let out = swarmrig(&[
-            "calibrate",
-            "intrinsics",
-            "--from",
-            src.to_str().unwrap(),
-            "--out",
-            converted.to_str().unwrap(),
-        ]);
+        let import = |format: &str| {
+            let (from, to) = (src.to_str().unwrap(), converted.to_str().unwrap());
+            swarmrig(&[
+                "calibrate",
+                "intrinsics",
+                "--from",
+                from,
+                "--out",
+                to,
+                "--format",
+                format,
+            ])
+        };
+        let out = import("text");
         assert!(out.status.success(), "{}", stderr(&out));
         assert!(stdout(&out).contains(kind), "{}", stdout(&out));
         // The same report as JSON.
-        let out = swarmrig(&[
-            "calibrate",
-            "intrinsics",
-            "--from",
-            src.to_str().unwrap(),
-            "--out",
-            converted.to_str().unwrap(),
-            "--format",
-            "json",
-        ]);
+        let out = import("json");
         let r: serde_json::Value = serde_json::from_str(stdout(&out).trim()).expect("one JSON object");
         assert!(r["imported_as"].as_str().unwrap().starts_with(kind), "{r}");
         assert_eq!(
