@@ -57,6 +57,10 @@ pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
 /// Entries held until the session's start is known; beyond this (a
 /// session that never says), the start taken when the file was created is used.
 const PENDING_MAX: usize = 4096;
+/// Image times kept to match detections to (the camera may be this many
+/// frames ahead of the pipeline at most: a few in the feed's channel, and
+/// `image::MAX_QUEUED` waiting here).
+const IMAGES_KEPT: usize = 64;
 /// Target chunk size, bytes (before compression).
 const CHUNK_SIZE: u64 = 1 << 20;
 /// Session time between repeats of what does not change (arena, goals,
@@ -128,10 +132,11 @@ pub(super) struct Writer {
     scene: Scene,
     setup: Setup,
     path: PathBuf,
-    /// The log time of the last camera image written: a frame's tag
+    /// The log times of the last camera images written: a frame's tag
     /// outlines go on its image, so only a frame whose image was written
-    /// gets them.
-    last_image: Option<u64>,
+    /// gets them. (Several: the camera's thread hands over a frame's image
+    /// before its detections, and may be a few frames ahead of them.)
+    images: std::collections::VecDeque<u64>,
     last_statics: Option<f64>,
     last_trails: Option<f64>,
     written: u64,
@@ -201,7 +206,7 @@ impl Writer {
             scene: Scene::new(setup),
             setup: setup.clone(),
             path: path.to_path_buf(),
-            last_image: None,
+            images: Default::default(),
             last_statics: None,
             last_trails: None,
             written: 0,
@@ -323,7 +328,7 @@ impl Writer {
             Payload::Config(m) => self.own(Topic::Config, ns, &m),
             Payload::Detections(m) => {
                 self.own(Topic::Detections, ns, &m);
-                if self.last_image == Some(ns) {
+                if self.images.contains(&ns) {
                     let a = scene::annotations(ts, &self.setup, &m);
                     Self::log(&self.channels.annotations, ns, &a, &mut self.written);
                 }
@@ -348,7 +353,10 @@ impl Writer {
                 match image::message(ts, "camera", &mat) {
                     Ok(msg) => {
                         Self::log(&self.channels.image, ns, &msg, &mut self.written);
-                        self.last_image = Some(ns);
+                        if self.images.len() == IMAGES_KEPT {
+                            self.images.pop_front();
+                        }
+                        self.images.push_back(ns);
                     }
                     Err(error) => tracing::warn!(%error, "frame not recorded"),
                 }
@@ -488,6 +496,54 @@ mod tests {
         let meta = mcap::read::metadata(&bytes, &summary.metadata_indexes[0]).unwrap();
         assert_eq!(meta.metadata["start_unix_ns"], "2000000000000");
         assert!(summary.chunk_indexes.iter().all(|c| c.compression == "zstd"));
+    }
+
+    /// The camera's thread runs ahead: images of frames 1 and 2 come before
+    /// frame 1's detections. Both frames still get their tag outlines.
+    #[test]
+    fn tag_outlines_find_their_image_when_the_camera_runs_ahead() {
+        use crate::record::msgs::{DetectionMsg, DetectionsMsg};
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.mcap");
+        let mut w = Writer::create(&path, &setup(UNIX_EPOCH + Duration::from_secs(5)), None).unwrap();
+        let image = || opencv::core::Mat::new_rows_cols_with_default(8, 8, opencv::core::CV_8UC3, 0.into()).unwrap();
+        let detections = |t: f64| {
+            Payload::Detections(DetectionsMsg {
+                t,
+                detections: vec![DetectionMsg {
+                    id: 1,
+                    decision_margin: 50.0,
+                    corners: [[1.0, 1.0], [5.0, 1.0], [5.0, 5.0], [1.0, 5.0]],
+                }],
+            })
+        };
+        let at = |t: f64, payload| Entry {
+            t: Duration::from_secs_f64(t),
+            payload,
+        };
+        for e in [
+            at(0.0, Payload::Start(UNIX_EPOCH + Duration::from_secs(5))),
+            at(0.1, Payload::Image(image())),
+            at(0.2, Payload::Image(image())),
+            at(0.1, detections(0.1)),
+            at(0.2, detections(0.2)),
+            at(0.3, detections(0.3)),
+        ] {
+            w.write(e).unwrap();
+        }
+        w.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let count = |topic: &str| {
+            mcap::MessageStream::new(&bytes)
+                .unwrap()
+                .filter(|m| m.as_ref().unwrap().channel.topic == topic)
+                .count()
+        };
+        assert_eq!(
+            (count(topics::IMAGE), count(topics::ANNOTATIONS)),
+            (2, 2),
+            "none for frame 3: no image"
+        );
     }
 
     /// A session that never says when it started: the file still finishes,
