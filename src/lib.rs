@@ -24,6 +24,7 @@ pub mod cli;
 pub mod config;
 pub mod control;
 pub mod drive;
+pub mod errors;
 pub mod fixture;
 pub mod frames;
 pub mod geometry;

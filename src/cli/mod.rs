@@ -98,6 +98,17 @@ pub enum Format {
     Json,
 }
 
+impl Format {
+    /// Print `report` on stdout: as text, or as one line of JSON.
+    pub(crate) fn print<T: std::fmt::Display + serde::Serialize>(self, report: &T) -> anyhow::Result<()> {
+        match self {
+            Format::Text => print!("{report}"),
+            Format::Json => println!("{}", serde_json::to_string(report)?),
+        }
+        Ok(())
+    }
+}
+
 /// An error that is the user's input, not a failure (exit code 2).
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]

@@ -118,10 +118,7 @@ pub fn run(args: Args) -> Result<()> {
     let json = serde_json::to_string_pretty(&r)?;
     std::fs::write(args.out.join("summary.json"), &json)
         .with_context(|| format!("cannot write {}", args.out.join("summary.json").display()))?;
-    match args.format {
-        Format::Text => print!("{r}"),
-        Format::Json => println!("{}", serde_json::to_string(&r)?),
-    }
+    args.format.print(&r)?;
     eprintln!("plots and summary.json in {}", args.out.display());
     Ok(())
 }

@@ -180,19 +180,28 @@ fn refuse_overwriting_inputs(settings: &Settings, outputs: &Outputs) -> Result<(
 /// What a recording says of the session: teams, robots, cameras and
 /// their calibrations, the lab file, and its start on the wall clock (now).
 fn recording_setup(settings: &Settings) -> record::Setup {
-    let calibration = |path: &Option<std::path::PathBuf>| {
-        path.as_ref().and_then(|p| match crate::camera::Calibration::load(p) {
-            Ok(c) => Some(c),
+    // Each calibration file read once: parsed for the scene, kept as text
+    // for the attachment.
+    let camera = |name: &str, c: &crate::frames::CameraSettings| {
+        let text = c.calibration.as_ref().and_then(|p| match std::fs::read_to_string(p) {
+            Ok(text) => Some(text),
             Err(error) => {
-                tracing::warn!(file = %p.display(), error = %format!("{error:#}"), "calibration not in the recording");
+                tracing::warn!(file = %p.display(), %error, "calibration not in the recording");
                 None
             }
-        })
-    };
-    let camera = |name: &str, c: &crate::frames::CameraSettings| record::CameraInfo {
-        name: name.to_string(),
-        calibration_path: c.calibration.clone(),
-        calibration: calibration(&c.calibration),
+        });
+        let calibration = match (&c.calibration, &text) {
+            (Some(p), Some(text)) => crate::camera::Calibration::from_toml(p, text)
+                .map_err(|error| tracing::warn!(file = %p.display(), error = %format!("{error:#}"), "calibration not drawn in the recording"))
+                .ok(),
+            _ => None,
+        };
+        record::CameraInfo {
+            name: name.to_string(),
+            calibration_path: c.calibration.clone(),
+            calibration_text: text,
+            calibration,
+        }
     };
     let cameras = match settings.cameras.is_empty() {
         true => vec![camera("camera", &settings.camera)],

@@ -222,7 +222,7 @@ impl FusedCameras {
             match thread.join() {
                 Ok(Ok(r)) => tracing::info!(camera, frames = r.frames, dropped = r.dropped, "camera footage ended"),
                 Ok(Err(e)) => {
-                    tracing::error!(camera, error = %error_chain(&e), "camera failed; robots only it saw go lost");
+                    tracing::error!(camera, error = %crate::errors::chain(&e), "camera failed; robots only it saw go lost");
                     self.failure.get_or_insert(e);
                 }
                 Err(_) => tracing::error!(camera, "camera thread panicked; robots only it saw go lost"),
@@ -365,16 +365,4 @@ impl Drop for FusedCameras {
         }
         let _ = self.session.close().wait();
     }
-}
-
-/// `e: cause: cause…`, as `{:#}` prints an `anyhow` chain.
-fn error_chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut cause = e.source();
-    while let Some(c) = cause {
-        s.push_str(": ");
-        s.push_str(&c.to_string());
-        cause = c.source();
-    }
-    s
 }

@@ -261,16 +261,6 @@ impl Recorder {
         });
     }
 
-    /// The lab file.
-    pub fn config(&self, path: &Path) {
-        let toml = std::fs::read_to_string(path).unwrap_or_default();
-        let msg = ConfigMsg {
-            path: path.display().to_string(),
-            toml,
-        };
-        self.send(Duration::ZERO, Payload::Config(msg));
-    }
-
     /// One frame's detections and tracks.
     pub fn frame(&self, t: Duration, detections: &[Detection], tracks: &[Track]) {
         let d = DetectionsMsg {

@@ -41,6 +41,8 @@ pub struct CameraInfo {
     pub name: String,
     /// Its calibration file, if any.
     pub calibration_path: Option<PathBuf>,
+    /// That file's text as read (attached to the recording).
+    pub calibration_text: Option<String>,
     /// The calibration read from it.
     pub calibration: Option<Calibration>,
 }

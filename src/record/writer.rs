@@ -37,7 +37,6 @@ use super::{image, schemas, RecordError, Topic};
 pub(super) enum Payload {
     /// The session's time zero on the wall clock.
     Start(std::time::SystemTime),
-    Config(ConfigMsg),
     Detections(DetectionsMsg),
     Tracks(TracksMsg),
     Commands(CommandsMsg),
@@ -89,6 +88,14 @@ pub mod topics {
             "camera" => "/camera/calibration".into(),
             _ => format!("/cameras/{name}/calibration"),
         }
+    }
+}
+
+/// What the SDK said went wrong, writing `path`.
+fn mcap_error(path: &Path, e: foxglove::FoxgloveError) -> RecordError {
+    RecordError::Mcap {
+        path: path.to_path_buf(),
+        message: e.to_string(),
     }
 }
 
@@ -154,10 +161,7 @@ impl Writer {
     /// attachments and first statics follow once its start is known);
     /// `in_flight` counts the frames handed over and not yet written.
     pub fn create(path: &Path, setup: &Setup, in_flight: Option<image::InFlight>) -> Result<Self, RecordError> {
-        let mcap = |e: foxglove::FoxgloveError| RecordError::Mcap {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        };
+        let mcap = |e| mcap_error(path, e);
         let file = File::create(path).map_err(|source| RecordError::Create {
             path: path.to_path_buf(),
             source,
@@ -217,17 +221,14 @@ impl Writer {
     }
 
     /// The session starts at `start` on the wall clock: the metadata record,
-    /// the attachments, the first statics, then the entries held until now.
+    /// the attachments, `/config`, the first statics, then the entries held
+    /// until now.
     fn begin(&mut self, start: std::time::SystemTime) -> Result<(), RecordError> {
         self.setup.start = start;
         self.started = true;
         let setup = &self.setup;
         let handle = self.handle.as_ref().expect("open until finished");
-        let path = &self.path;
-        let mcap = |e: foxglove::FoxgloveError| RecordError::Mcap {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        };
+        let mcap = |e| mcap_error(&self.path, e);
         let host = nix::unistd::gethostname()
             .map(|h| h.to_string_lossy().into_owned())
             .unwrap_or_default();
@@ -249,28 +250,27 @@ impl Writer {
         )
         .map_err(mcap)?;
         for c in &setup.cameras {
-            if let Some(file) = &c.calibration_path {
-                match std::fs::read(file) {
-                    Ok(bytes) => {
-                        attach(file.display().to_string(), "application/toml", Cow::Owned(bytes)).map_err(mcap)?
-                    }
-                    Err(error) => tracing::warn!(file = %file.display(), %error, "calibration not attached"),
-                }
+            if let (Some(file), Some(text)) = (&c.calibration_path, &c.calibration_text) {
+                attach(
+                    file.display().to_string(),
+                    "application/toml",
+                    Cow::Borrowed(text.as_bytes()),
+                )
+                .map_err(mcap)?;
             }
         }
+        // The lab file as read at the start (the attachment's text).
+        let config = ConfigMsg {
+            path: self.setup.config_path.display().to_string(),
+            toml: self.setup.config_text.clone(),
+        };
+        self.own(Topic::Config, start, &config);
         self.statics(0.0);
         for e in std::mem::take(&mut self.pending) {
             self.write(e)?;
         }
         // What the session is, on the disk before its first second is.
         self.flush()
-    }
-
-    fn err(&self, e: foxglove::FoxgloveError) -> RecordError {
-        RecordError::Mcap {
-            path: self.path.clone(),
-            message: e.to_string(),
-        }
     }
 
     fn own<T: Serialize>(&mut self, topic: Topic, ns: u64, msg: &T) {
@@ -325,7 +325,6 @@ impl Writer {
         let ns = self.setup.unix_ns(e.t);
         let ts = scene::stamp(ns);
         match e.payload {
-            Payload::Config(m) => self.own(Topic::Config, ns, &m),
             Payload::Detections(m) => {
                 self.own(Topic::Detections, ns, &m);
                 if self.images.contains(&ns) {
@@ -372,7 +371,7 @@ impl Writer {
     /// Close the open chunk and flush the file.
     pub fn flush(&mut self) -> Result<(), RecordError> {
         let handle = self.handle.as_ref().expect("open until finished");
-        handle.flush().map_err(|e| self.err(e))
+        handle.flush().map_err(|e| mcap_error(&self.path, e))
     }
 
     /// Write what is held, the summary and footer; returns the messages written.
@@ -382,7 +381,7 @@ impl Writer {
             self.begin(provisional)?;
         }
         let handle = self.handle.take().expect("open until finished");
-        let mut file = handle.close().map_err(|e| self.err(e))?;
+        let mut file = handle.close().map_err(|e| mcap_error(&self.path, e))?;
         file.flush().map_err(|source| RecordError::Create {
             path: self.path.clone(),
             source,
@@ -399,13 +398,7 @@ pub(super) fn run(writer: Writer, rx: mpsc::Receiver<Entry>) -> Result<u64, Reco
     let result = write_all(writer, rx);
     if let Err(e) = &result {
         // Said at once: the session goes on, unrecorded, and fails at its end.
-        let mut chain = e.to_string();
-        let mut source = std::error::Error::source(e);
-        while let Some(s) = source {
-            chain = format!("{chain}: {s}");
-            source = s.source();
-        }
-        tracing::error!(file = %path.display(), error = %chain, "recording failed; the session is no longer recorded");
+        tracing::error!(file = %path.display(), error = %crate::errors::chain(e), "recording failed; the session is no longer recorded");
     }
     result
 }

@@ -257,9 +257,6 @@ pub async fn run_session(
         control.controller_name(),
         opts.recorder.clone(),
     );
-    if let Some(rec) = &opts.recorder {
-        rec.config(&settings.path);
-    }
     let period = settings.controller.period();
     let mut next_tick = Duration::ZERO;
     let mut tracks: Vec<Track> = (0..settings.robots.len())

@@ -147,18 +147,15 @@ impl ClusteringSetup {
                 *v = rng.random::<f64>() * side;
             }
             let k = key(&p);
-            let z_range = if self.dims == 3 { reach(k[2]) } else { 0..=0 };
-            let near = reach(k[0]).any(|x| {
-                reach(k[1]).any(|y| {
-                    z_range.clone().any(|z| {
-                        grid.get(&[x, y, z]).is_some_and(|ids| {
-                            ids.iter().any(|&j| {
-                                let d2: f64 = (0..3).map(|d| (p[d] - q[j][d]).powi(2)).sum();
-                                d2 < spacing * spacing
-                            })
-                        })
-                    })
-                })
+            let zs = if self.dims == 3 { reach(k[2]) } else { 0..=0 };
+            // The robots placed in this cell and the ones around it.
+            let cells = reach(k[0]).flat_map(|x| {
+                let zs = zs.clone();
+                reach(k[1]).flat_map(move |y| zs.clone().map(move |z| [x, y, z]))
+            });
+            let near = cells.filter_map(|c| grid.get(&c)).flatten().any(|&j| {
+                let d2: f64 = (0..3).map(|d| (p[d] - q[j][d]).powi(2)).sum();
+                d2 < spacing * spacing
             });
             if !near {
                 grid.entry(k).or_default().push(q.len());

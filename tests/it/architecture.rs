@@ -17,8 +17,8 @@ use crate::common;
 
 /// Stages: they take their own settings types and know nothing above them.
 const STAGES: &[&str] = &[
-    "checks", "geometry", "keys", "refusals", "frames", "camera", "vision", "control", "drive", "link", "sim",
-    "fixture", "record", "tags",
+    "checks", "errors", "geometry", "keys", "refusals", "frames", "camera", "vision", "control", "drive", "link",
+    "sim", "fixture", "record", "tags",
 ];
 /// The layers that compose the stages.
 const COMPOSERS: &[&str] = &["config", "runtime", "cli", "view", "operator", "nodes", "rig"];

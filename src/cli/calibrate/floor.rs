@@ -235,9 +235,5 @@ pub fn run(args: Args) -> Result<()> {
         homography_only: result.calibration.intrinsics.is_none(),
         wrote: args.out.display().to_string(),
     };
-    match args.format {
-        Format::Text => print!("{report}"),
-        Format::Json => println!("{}", serde_json::to_string(&report)?),
-    }
-    Ok(())
+    args.format.print(&report)
 }

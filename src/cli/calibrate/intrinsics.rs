@@ -108,17 +108,6 @@ impl std::fmt::Display for IntrinsicsReport {
     }
 }
 
-impl IntrinsicsReport {
-    /// Print as `format` asks.
-    pub fn print(&self, format: Format) -> Result<()> {
-        match format {
-            Format::Text => print!("{self}"),
-            Format::Json => println!("{}", serde_json::to_string(self)?),
-        }
-        Ok(())
-    }
-}
-
 fn save(c: &Calibration, out: &std::path::Path) -> Result<()> {
     c.save(out).with_context(|| format!("writing {}", out.display()))
 }
@@ -134,7 +123,7 @@ pub fn run(args: Args) -> Result<()> {
             ..c
         };
         save(&c, &args.out)?;
-        return IntrinsicsReport {
+        let report = IntrinsicsReport {
             source: from.display().to_string(),
             imported_as: Some(imported_as.to_string()),
             views: Vec::new(),
@@ -143,8 +132,8 @@ pub fn run(args: Args) -> Result<()> {
             image_height: c.image_height,
             intrinsics: c.intrinsics,
             wrote: args.out.display().to_string(),
-        }
-        .print(args.format);
+        };
+        return args.format.print(&report);
     }
     let dir = args.images.as_ref().expect("clap requires --images");
     let board = Board::parse(
@@ -156,7 +145,7 @@ pub fn run(args: Args) -> Result<()> {
         min_views: args.min_views,
         max_rms_px: args.max_rms_px,
     };
-    calibrate_folder(dir, &board, &limits, &args.out)?.print(args.format)
+    args.format.print(&calibrate_folder(dir, &board, &limits, &args.out)?)
 }
 
 /// Calibrate from every image in `dir` and write the calibration to `out`;

@@ -172,8 +172,8 @@ pub fn run(args: Args) -> Result<()> {
                 min_views: args.views,
                 max_rms_px: args.max_rms_px,
             };
-            crate::cli::calibrate::intrinsics::calibrate_folder(&args.out, &board, &limits, out)?
-                .print(crate::cli::Format::Text)
+            let report = crate::cli::calibrate::intrinsics::calibrate_folder(&args.out, &board, &limits, out)?;
+            crate::cli::Format::Text.print(&report)
         }
         None => {
             println!(

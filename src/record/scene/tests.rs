@@ -180,6 +180,7 @@ fn a_camera_looking_down_sits_above_the_floor_looking_down() {
     let cam = CameraInfo {
         name: "top".into(),
         calibration_path: None,
+        calibration_text: None,
         calibration: Some(cal.clone()),
     };
     let tf = transform(stamp(0), &cam).expect("a pose");
