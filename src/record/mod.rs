@@ -77,6 +77,15 @@ pub enum RecordError {
         #[source]
         source: std::io::Error,
     },
+    /// The file could not be written (a full disk, say).
+    #[error("cannot write the recording {}", path.display())]
+    Write {
+        /// File.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
     /// The MCAP writer (or reader) failed.
     #[error("recording {}: {message}", path.display())]
     Mcap {

@@ -382,7 +382,7 @@ impl Writer {
         }
         let handle = self.handle.take().expect("open until finished");
         let mut file = handle.close().map_err(|e| mcap_error(&self.path, e))?;
-        file.flush().map_err(|source| RecordError::Create {
+        file.flush().map_err(|source| RecordError::Write {
             path: self.path.clone(),
             source,
         })?;
