@@ -11,6 +11,7 @@
 //!   ca.pem  ca.key                      the authority (keep ca.key off the lab network)
 //!   server.pem  server.key              the server
 //!   camera-<name>.pem  camera-<name>.key  each camera node
+//!   controller.pem  controller.key      an external controller on another computer
 //! ```
 //!
 //! Keys are ECDSA P-256, PKCS#8 PEM, written readable by their owner only;
@@ -61,6 +62,8 @@ pub enum Identity {
     Server,
     /// The camera node of this camera.
     Camera(String),
+    /// An external controller on another computer (`[controller.external]`).
+    Controller,
 }
 
 impl Identity {
@@ -69,6 +72,7 @@ impl Identity {
         match self {
             Identity::Server => "server".into(),
             Identity::Camera(name) => format!("camera-{name}"),
+            Identity::Controller => "controller".into(),
         }
     }
 }
@@ -227,7 +231,7 @@ pub fn ensure(dir: &Path, who: &[Identity], hosts: &[String]) -> Result<Issued, 
         let files = Credentials::of(dir, id);
         let names = match id {
             Identity::Server => hosts.to_vec(),
-            Identity::Camera(_) => Vec::new(),
+            Identity::Camera(_) | Identity::Controller => Vec::new(),
         };
         let what = id.common_name();
         let mut params = CertificateParams::new(names).map_err(cert_err(&what))?;

@@ -13,11 +13,14 @@
 //! Each stage owns its settings section and validates its own fields with
 //! [`checks::Problems`]; [`config`] turns one TOML file plus command-line
 //! overrides into a validated [`config::Settings`] composed of them. Stages
-//! never import `config`, `runtime`, `cli`, `view`, `operator`, `nodes` or `rig`
+//! never import `config`, `runtime`, `cli`, `view`, `operator`, `nodes`, `bridge` or `rig`
 //! (docs/architecture.md; checked by `tests/it/architecture.rs`).
 //! [`fixture`] renders synthetic footage for tests, and [`rig`] closes the
 //! loop without hardware: simulated robots filmed by a rendering camera.
+//! [`bridge`] lets a controller outside the server (the Python API) drive
+//! the robots through the same safety checks.
 
+pub mod bridge;
 pub mod camera;
 pub mod checks;
 pub mod cli;

@@ -41,6 +41,14 @@ pub fn run(args: Args) -> Result<()> {
             .filter(|c| c.remote)
             .map(|c| Identity::Camera(c.name.clone())),
     );
+    let remote_controller = s
+        .controller
+        .external
+        .as_ref()
+        .is_some_and(|e| matches!(e.endpoint, crate::control::external::Endpoint::Tls(_)));
+    if remote_controller {
+        who.push(Identity::Controller);
+    }
     let endpoint_host = s
         .network
         .endpoint

@@ -22,6 +22,14 @@ pub struct Args {
     /// Controller, overriding `controller.kind`.
     #[arg(long, value_parser = super::controller_names())]
     pub controller: Option<String>,
+    /// Simulate: the virtual rig's robots (`sim` links) without its camera,
+    /// their true poses as the tracks, so that controllers can be tried
+    /// faster than real time (`--speed max`). Needs `camera.source = "virtual:…"`.
+    #[arg(long, conflicts_with = "dry_run")]
+    pub sim: bool,
+    /// With --sim: `max` (as fast as the controller answers) or a multiple of real time.
+    #[arg(long, default_value = "1", value_parser = super::replay::parse_speed, requires = "sim")]
+    pub speed: Speed,
     /// Start at once even when the start-up checks (every robot visible,
     /// every link connected) fail; without it robots are held stopped until
     /// they pass, and the session is refused after 5 s.
@@ -51,15 +59,21 @@ pub struct Args {
 /// Run.
 pub fn run(args: Args) -> Result<()> {
     let mut overrides = Overrides {
-        force_link: args.dry_run.then_some(LinkKind::DryRun),
+        force_link: if args.sim {
+            Some(LinkKind::Sim)
+        } else {
+            args.dry_run.then_some(LinkKind::DryRun)
+        },
         controller: args.controller.clone(),
         ..Default::default()
     };
     args.view.apply(&mut overrides);
     let settings = config::load(&args.config, &overrides)?;
     let opts = SessionOptions {
-        // Live sources pace themselves; recorded ones configured as the camera play in real time.
-        speed: Speed::Realtime(1.0),
+        // Live sources pace themselves; recorded ones configured as the camera
+        // play in real time; a simulation at the speed asked for.
+        speed: if args.sim { args.speed } else { Speed::Realtime(1.0) },
+        sim: args.sim,
         startup: Some(StartupChecks {
             window: std::time::Duration::from_secs(5),
             force: args.force,

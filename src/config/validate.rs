@@ -135,6 +135,42 @@ fn compose(mut raw: RawConfig, overrides: &Overrides, base: &Path, path: &Path, 
         .fold(crate::drive::ModelKind::Epuck1.geometry().body_radius, f64::max);
     let scale = crate::control::LabScale::of(radius, raw.controller.max_speed);
     let controller = p.scoped("controller", |p| raw.controller.validate(scale, p));
+    if let Some(ext) = &controller.external {
+        if !super::validate_cameras::key_safe(&raw.lab.name) {
+            p.add(
+                "lab.name",
+                format!(
+                    "`{}`: with an external controller use letters, digits, `-` or `_` (it is part of the key expressions)",
+                    raw.lab.name
+                ),
+            );
+        }
+        for (i, name) in ext.team_names.iter().enumerate() {
+            if !teams.iter().any(|t| &t.name == name) {
+                let known: Vec<&str> = teams.iter().map(|t| t.name.as_str()).collect();
+                p.add(
+                    &format!("controller.external.teams[{i}]"),
+                    format!("no team `{name}` (teams: {})", known.join(", ")),
+                );
+            }
+        }
+        if let crate::control::external::Endpoint::Tls(e) = &ext.endpoint {
+            if raw.network.keys.is_none() {
+                p.add(
+                    "controller.external.endpoint",
+                    format!(
+                        "`{e}`: a controller on another computer authenticates with the lab's keys: set network.keys"
+                    ),
+                );
+            }
+            if *e == raw.network.endpoint {
+                p.add(
+                    "controller.external.endpoint",
+                    format!("`{e}` is network.endpoint, where camera nodes connect: give the controller its own port"),
+                );
+            }
+        }
+    }
     let drive = p.scoped("drive", |p| raw.drive.validate(p));
     let mut links = p.scoped("links", |p| raw.links.validate(p));
     if overrides.force_link.is_some() {

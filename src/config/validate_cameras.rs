@@ -9,7 +9,7 @@ use crate::checks::Problems;
 use crate::frames::resolve;
 
 /// Characters a lab or camera name may use: they become key-expression chunks.
-fn key_safe(s: &str) -> bool {
+pub(super) fn key_safe(s: &str) -> bool {
     !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
 }
 

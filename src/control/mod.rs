@@ -10,6 +10,7 @@
 //! (virtual neighbour sensing).
 
 pub mod apf;
+pub mod external;
 pub mod formation;
 pub mod geom;
 pub mod grid;
@@ -98,6 +99,8 @@ pub fn build(settings: &ControllerSettings, radii: &[f64], seed: u64) -> Box<dyn
     // By kind, so that a new controller does not compile until it is built here.
     let swarm: Box<dyn swarm::SwarmController> = match (settings.kind, settings.swarm) {
         (K::GoToGoal, _) => return Box::new(GoToGoal::new(settings, radii.len())),
+        // Its velocities come from outside, through the runtime (`external::Gate`).
+        (K::External, _) => return Box::new(Held("external")),
         (K::Vgvo | K::Rvo, Some(SwarmParams::Vo(params))) => Box::new(swarm::Sampled { params, seed }),
         (K::Apf, Some(SwarmParams::Apf(params))) => Box::new(apf::Apf { params }),
         (K::Hierarchical, Some(SwarmParams::Hierarchical(params))) => {
@@ -110,7 +113,7 @@ pub fn build(settings: &ControllerSettings, radii: &[f64], seed: u64) -> Box<dyn
                 controller = settings.kind.as_str(),
                 "controller without its parameters: robots held"
             );
-            return Box::new(Held);
+            return Box::new(Held("held"));
         }
     };
     Box::new(SwarmAdapter {
@@ -121,12 +124,13 @@ pub fn build(settings: &ControllerSettings, radii: &[f64], seed: u64) -> Box<dyn
     })
 }
 
-/// Holds every robot (no velocity): what runs when a controller cannot be built.
-struct Held;
+/// Holds every robot (no velocity): what runs when a controller cannot be
+/// built, and in place of a built-in one when an external controller drives every team.
+struct Held(&'static str);
 
 impl Controller for Held {
     fn name(&self) -> &'static str {
-        "held"
+        self.0
     }
 
     fn step(&mut self, world: &World<'_>, _dt: f64) -> Vec<Vec2> {
@@ -272,6 +276,7 @@ mod tests {
             gain: 1.0,
             sensing_radius: 0.5,
             swarm: None,
+            external: None,
         }
     }
 

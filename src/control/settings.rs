@@ -9,6 +9,7 @@ use std::time::Duration;
 
 use serde::Deserialize;
 
+use super::external::{ExternalSection, ExternalSettings};
 use super::{apf::ApfParams, hierarchical::HierParams, vo::VoParams};
 use crate::checks::Problems;
 
@@ -25,6 +26,8 @@ pub enum ControllerKind {
     Apf,
     /// Hierarchical abstraction.
     Hierarchical,
+    /// A program outside the server (the Python API), over zenoh.
+    External,
 }
 
 impl ControllerKind {
@@ -35,6 +38,7 @@ impl ControllerKind {
         ("rvo", ControllerKind::Rvo),
         ("apf", ControllerKind::Apf),
         ("hierarchical", ControllerKind::Hierarchical),
+        ("external", ControllerKind::External),
     ];
 
     /// Config spelling.
@@ -89,6 +93,9 @@ pub struct ControllerSettings {
     pub sensing_radius: f64,
     /// Parameters of a swarm controller (`None` for go-to-goal).
     pub swarm: Option<SwarmParams>,
+    /// The external controller, for every team (`kind = "external"`) or
+    /// beside the built-in one for some (`[controller.external] teams`).
+    pub external: Option<ExternalSettings>,
 }
 
 impl ControllerSettings {
@@ -153,6 +160,8 @@ pub struct ControllerSection {
     /// Parameters of the swarm controllers (docs/controllers.md), by name, in file order.
     #[serde(deserialize_with = "in_order")]
     pub params: Vec<(String, serde_json::Value)>,
+    /// The external controller (docs/controllers-python.md).
+    pub external: Option<ExternalSection>,
 }
 
 impl Default for ControllerSection {
@@ -165,6 +174,7 @@ impl Default for ControllerSection {
             gain: 1.0,
             sensing_radius: 0.5,
             params: Default::default(),
+            external: None,
         }
     }
 }
@@ -194,8 +204,29 @@ impl ControllerSection {
         } else {
             None
         };
+        let period = Duration::from_secs_f64(1.0 / self.rate_hz.clamp(1.0, 1000.0));
+        let external = match (&self.external, kind) {
+            (section, ControllerKind::External) => Some(section.clone().unwrap_or_default().validate(period, true, p)),
+            (Some(section), ControllerKind::GoToGoal) if !section.teams.is_empty() => {
+                p.add(
+                    "external.teams",
+                    "an external controller beside a built-in one needs a swarm controller `kind`",
+                );
+                None
+            }
+            (Some(section), _) if section.teams.is_empty() => {
+                p.add(
+                    "external.teams",
+                    "name the teams the external controller drives, or set kind = \"external\" for every team",
+                );
+                None
+            }
+            (Some(section), _) => Some(section.validate(period, false, p)),
+            (None, _) => None,
+        };
         ControllerSettings {
             kind,
+            external,
             rate_hz: self.rate_hz,
             max_speed: self.max_speed,
             max_accel: self.max_accel,
@@ -223,9 +254,9 @@ impl ControllerSection {
             ..base
         };
         let out = match kind {
-            ControllerKind::GoToGoal => {
+            ControllerKind::GoToGoal | ControllerKind::External => {
                 if let Some((k, _)) = self.params.first() {
-                    p.add(&format!("params.{k}"), "go-to-goal takes no params");
+                    p.add(&format!("params.{k}"), format!("{} takes no params", kind.as_str()));
                 }
                 return None;
             }

@@ -64,6 +64,10 @@ pub enum StopReason {
     Startup,
     /// Paused by the operator.
     Paused,
+    /// The external controller did not answer before the tick's deadline.
+    ControllerLate,
+    /// The external controller's answer had no usable velocity for the robot.
+    ControllerRefused,
 }
 
 impl StopReason {
@@ -83,6 +87,8 @@ impl StopReason {
             StopReason::Stale => "stale-command",
             StopReason::Startup => "start-up",
             StopReason::Paused => "paused",
+            StopReason::ControllerLate => "controller-late",
+            StopReason::ControllerRefused => "controller-refused",
         }
     }
 }

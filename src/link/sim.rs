@@ -50,6 +50,17 @@ pub struct SimRobot {
     pub odometer: f64,
     /// Commands not yet in effect: `(effective time, left, right)`.
     pending: VecDeque<(Duration, i32, i32)>,
+    /// When the newest command was handed over.
+    pub last_command: Option<Duration>,
+}
+
+impl SimRobot {
+    /// Its velocity on the floor now, m/s (the wheels' mean speed along its heading).
+    pub fn velocity(&self) -> crate::geometry::Vec2 {
+        let v = 0.5 * (self.wheels.0 + self.wheels.1) * self.model.metres_per_step();
+        let (s, c) = self.pose.theta.sin_cos();
+        crate::geometry::Vec2::new(v * c, v * s)
+    }
 }
 
 /// The simulated robots, integrated in time.
@@ -94,6 +105,7 @@ impl SimWorld {
                     model: *m,
                     odometer: 0.0,
                     pending: VecDeque::new(),
+                    last_command: None,
                 })
                 .collect(),
             t: Duration::ZERO,
@@ -122,6 +134,7 @@ impl SimWorld {
         let when = at + self.params.latency;
         if let Some(r) = self.robots.get_mut(i) {
             r.pending.push_back((when, left, right));
+            r.last_command = Some(r.last_command.map_or(at, |l| l.max(at)));
         }
     }
 

@@ -53,6 +53,9 @@ pub enum RigError {
         /// Its link kind.
         kind: String,
     },
+    /// A simulation (`run --sim`) without a scenario to start the robots from.
+    #[error("a simulation starts the robots where a virtual rig's scenario places them: set camera.source = \"virtual:SCENARIO\"")]
+    NoScenario,
     /// The renderer could not be set up.
     #[error(transparent)]
     Render(#[from] RenderError),
@@ -162,6 +165,38 @@ impl VirtualRig {
             self.judge.clone(),
             speed,
         )
+    }
+
+    /// The world without a camera (`run --sim`): advance it to `t`, let the
+    /// judge see it, and return every configured robot's true pose and
+    /// velocity; `None` once the run is over (the scenario's duration, or
+    /// [`camera::SETTLED`] after every robot reached its goal region).
+    pub fn truth_at(&self, t: std::time::Duration) -> Option<Vec<(Pose2, crate::geometry::Vec2)>> {
+        if t.as_secs_f64() > self.scenario.duration {
+            return None;
+        }
+        let truth: Vec<(Pose2, crate::geometry::Vec2)> = {
+            let mut w = self.world.lock().expect("sim world poisoned");
+            w.advance_to(t);
+            w.robots().iter().map(|r| (r.pose, r.velocity())).collect()
+        };
+        let mut judge = self.judge.lock().expect("judge poisoned");
+        judge.observe(t, &truth.iter().map(|(p, _)| *p).collect::<Vec<_>>());
+        if judge.settled_for(t) >= camera::SETTLED {
+            tracing::info!(
+                t = t.as_secs_f64(),
+                "simulation: every robot in its goal region; ending"
+            );
+            return None;
+        }
+        Some(truth)
+    }
+
+    /// Whether every robot has been commanded at or after `t` (the control
+    /// loop has acted on the world of time `t`).
+    pub fn commanded_since(&self, t: std::time::Duration) -> bool {
+        let w = self.world.lock().expect("sim world poisoned");
+        w.robots().iter().all(|r| r.last_command.is_some_and(|c| c >= t))
     }
 
     /// What the ground truth says about the run so far.

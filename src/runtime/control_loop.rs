@@ -5,6 +5,7 @@
 use std::time::Duration;
 
 use crate::config::Settings;
+use crate::control::external::{self, Gate, Refusal, VelocitiesMsg, WorldMsg};
 use crate::control::{self, Controller, Goal, RobotState, World};
 use crate::drive::{Drive, DriveInput};
 use crate::geometry::Vec2;
@@ -26,6 +27,19 @@ pub const WALL_GAIN: f64 = 2.0;
 /// Distance inside the margin at which the wall barrier already stops outward motion, metres.
 pub const WALL_BUFFER: f64 = 0.01;
 
+/// A tick decided up to the controller: who is stopped and why, what
+/// every robot's state is. [`ControlLoop::finish`] completes it.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    t: Duration,
+    dt: f64,
+    stop: Vec<Option<StopReason>>,
+    /// Per robot, the offsets to the robots closer than the safety separation.
+    close: Vec<Vec<Vec2>>,
+    states: Vec<RobotState>,
+    seen: Vec<bool>,
+}
+
 /// Controller, drive and safety, stepped once per tick.
 pub struct ControlLoop {
     controller: Box<dyn Controller>,
@@ -42,6 +56,16 @@ pub struct ControlLoop {
     /// Each robot's place in its team's formation at the goal.
     formations: control::formation::Formations,
     radii: Vec<f64>,
+    /// With an external controller: its gate, and what its world message names.
+    external: Option<(Gate, Names)>,
+}
+
+/// The names a world message carries.
+struct Names {
+    robots: Vec<String>,
+    teams: Vec<String>,
+    arena: [f64; 3],
+    sensing_radius: f64,
 }
 
 impl ControlLoop {
@@ -54,7 +78,32 @@ impl ControlLoop {
             .iter()
             .map(|m| control::planning_radius(m.body_radius, s.safety.min_separation))
             .collect();
+        let external = s.controller.external.as_ref().map(|e| {
+            let driven: Vec<bool> = s
+                .teams
+                .iter()
+                .map(|t| e.team_names.is_empty() || e.team_names.contains(&t.name))
+                .collect();
+            let robots: Vec<String> = s.robots.iter().map(|r| r.name.clone()).collect();
+            let teams: Vec<usize> = s.robots.iter().map(|r| r.team).collect();
+            let gate = Gate::new(
+                &robots,
+                &teams,
+                &driven,
+                e.deadline,
+                s.controller.max_speed,
+                s.controller.max_accel,
+            );
+            let names = Names {
+                robots,
+                teams: s.teams.iter().map(|t| t.name.clone()).collect(),
+                arena: [s.arena.width, s.arena.height, s.arena.margin],
+                sensing_radius: s.controller.sensing_radius,
+            };
+            (gate, names)
+        });
         Self {
+            external,
             controller: control::build(&s.controller, &radii, 1),
             drive: Drive::new(s.drive, models),
             goals: s
@@ -128,8 +177,46 @@ impl ControlLoop {
     }
 
     /// Decide every robot's command at tick time `t`, given the latest tracks
-    /// and the capture time of the newest frame.
+    /// and the capture time of the newest frame (with an external
+    /// controller configured: as if it had not answered).
     pub fn tick(&mut self, t: Duration, tracks: &[Track], last_frame: Option<Duration>) -> TickOutput {
+        let plan = self.plan(t, tracks, last_frame);
+        self.finish(plan, None).0
+    }
+
+    /// Whether an external controller is configured.
+    pub fn external(&self) -> bool {
+        self.external.is_some()
+    }
+
+    /// The external controller's deadline, when one is configured.
+    pub fn deadline(&self) -> Option<Duration> {
+        self.external.as_ref().map(|(g, _)| g.deadline())
+    }
+
+    /// The world message of a planned tick, for the external controller.
+    pub fn world_msg(&self, plan: &Plan) -> Option<WorldMsg> {
+        let (gate, names) = self.external.as_ref()?;
+        let roster = external::Roster {
+            names: &names.robots,
+            team_names: &names.teams,
+            arena: names.arena,
+            sensing_radius: names.sensing_radius,
+        };
+        Some(external::world_msg(
+            &roster,
+            gate,
+            &plan.states,
+            &plan.seen,
+            &self.goals,
+            plan.t,
+            plan.dt,
+        ))
+    }
+
+    /// The first half of a tick at `t`: the holds, safety stops and robot
+    /// states before any controller runs.
+    pub fn plan(&mut self, t: Duration, tracks: &[Track], last_frame: Option<Duration>) -> Plan {
         // A track whose pose is not finite (a corrupt recording, a broken
         // calibration) is lost: it must reach neither the controller nor
         // the separation check as a position.
@@ -199,11 +286,48 @@ impl ControlLoop {
                 target: place.at(i, self.formations.offset(i)),
             })
             .collect();
+        Plan {
+            t,
+            dt,
+            stop,
+            close,
+            seen: tracks.iter().map(|t| t.seen).collect(),
+            states,
+        }
+    }
+
+    /// The second half of a tick: the controllers' velocities (the external
+    /// controller's `answer`, `None` when it did not come), through the
+    /// safety checks, into commands; and what was wrong with the answer.
+    pub fn finish(&mut self, plan: Plan, answer: Option<&VelocitiesMsg>) -> (TickOutput, Vec<Refusal>) {
+        let Plan {
+            t,
+            dt,
+            mut stop,
+            close,
+            states,
+            ..
+        } = plan;
+        let n = states.len();
         let world = World {
             robots: &states,
             goals: &self.goals,
         };
         let mut velocities = self.controller.step(&world, dt);
+        let mut refused = Vec::new();
+        if let Some((gate, _)) = &mut self.external {
+            let (given, wrong) = gate.apply(answer, &states, dt);
+            refused = wrong;
+            for (i, g) in given.into_iter().enumerate() {
+                if !gate.drives(i) || stop[i].is_some() {
+                    continue;
+                }
+                match g {
+                    Ok(v) => velocities[i] = v,
+                    Err(reason) => stop[i] = Some(reason),
+                }
+            }
+        }
         for i in 0..n {
             if stop[i].is_some() {
                 continue;
@@ -221,27 +345,35 @@ impl ControlLoop {
         }
         let commands = (0..n)
             .map(|i| {
-                if let Some(reason) = stop[i] {
+                let external = self.external.as_mut().map(|(g, _)| g).filter(|g| g.drives(i));
+                let s = &states[i];
+                let at_goal = control::arrived(s, &self.goals[s.team]) && velocities[i].norm() < 1e-9;
+                if let Some(reason) = stop[i].or(at_goal.then_some(StopReason::AtGoal)) {
                     self.drive.reset(i);
+                    if let Some(g) = external {
+                        g.settle(i, Vec2::zeros());
+                    }
                     return Command::Stop(reason);
                 }
-                let s = &states[i];
-                if control::arrived(s, &self.goals[s.team]) && velocities[i].norm() < 1e-9 {
-                    self.drive.reset(i);
-                    return Command::Stop(StopReason::AtGoal);
-                }
+                let acceleration = match external {
+                    Some(g) => {
+                        g.settle(i, velocities[i]);
+                        g.acceleration(i)
+                    }
+                    None => self.controller.acceleration(i),
+                };
                 Command::Drive(self.drive.step(
                     i,
                     DriveInput {
                         pose: s.pose,
                         velocity: velocities[i],
-                        acceleration: self.controller.acceleration(i),
+                        acceleration,
                     },
                     dt,
                 ))
             })
             .collect();
-        TickOutput { t, commands }
+        (TickOutput { t, commands }, refused)
     }
 }
 
@@ -396,6 +528,55 @@ team = "A"
         // At their places: stopped as arrived.
         let out = tick(&mut c, 1, &tracks(&[(1.5, 0.4), (1.5, 0.6)]));
         assert_eq!(out, vec![Command::Stop(StopReason::AtGoal); 2]);
+    }
+
+    #[test]
+    fn an_external_controller_drives_through_the_same_checks_or_holds_its_robots() {
+        let mut s = settings([1.8, 0.5]);
+        let mut section = crate::control::ControllerSection {
+            kind: "external".into(),
+            ..Default::default()
+        };
+        section.rate_hz = 20.0;
+        let mut p = crate::checks::Problems::new();
+        s.controller = section.validate(crate::control::LabScale::SIMULATION, &mut p);
+        assert!(p.is_empty(), "{:?}", p.into_vec());
+        let mut c = ControlLoop::new(&s);
+        assert_eq!(c.deadline(), Some(Duration::from_millis(25)));
+        let tr = tracks(&[(0.5, 0.3), (1.0, 0.5)]);
+        // No answer: both held, as late.
+        let plan = c.plan(Duration::ZERO, &tr, Some(Duration::ZERO));
+        let world = c.world_msg(&plan).expect("a world");
+        assert!(world.wait && world.robots.iter().all(|r| r.driven && r.active));
+        assert!(world.robots[0].neighbours.is_empty(), "0.54 m apart, beyond the 0.5 m sensing radius");
+        let (out, refused) = c.finish(plan, None);
+        assert_eq!(out.commands, vec![Command::Stop(StopReason::ControllerLate); 2]);
+        assert!(refused.is_empty());
+        // An answer: both drive.
+        let t = Duration::from_millis(50);
+        let plan = c.plan(t, &tr, Some(t));
+        let answer = VelocitiesMsg {
+            session: 0,
+            tick: 0,
+            velocities: [("a".to_string(), [Some(0.01), Some(0.0)]), ("b".to_string(), [Some(0.0), Some(0.01)])]
+                .into_iter()
+                .collect(),
+        };
+        let (out, refused) = c.finish(plan, Some(&answer));
+        assert!(refused.is_empty(), "{refused:?}");
+        assert!(out.commands.iter().all(|c| matches!(c, Command::Drive(_))), "{:?}", out.commands);
+        let plan = c.plan(Duration::from_millis(75), &tr, Some(t));
+        assert_eq!(c.world_msg(&plan).unwrap().robots[1].commanded, [0.0, 0.01]);
+        // An e-stop holds them whatever the controller says, and the world says it needs no answer.
+        c.hold(StopReason::EStop);
+        let t = Duration::from_millis(100);
+        let plan = c.plan(t, &tr, Some(t));
+        assert!(!c.world_msg(&plan).unwrap().wait);
+        let (out, _) = c.finish(plan, Some(&answer));
+        assert_eq!(out.commands, vec![Command::Stop(StopReason::EStop); 2]);
+        // Velocity the server passed on is reported back (zero after the stop).
+        let plan = c.plan(Duration::from_millis(150), &tr, Some(t));
+        assert_eq!(c.world_msg(&plan).unwrap().robots[0].commanded, [0.0, 0.0]);
     }
 
     fn extreme() -> impl proptest::strategy::Strategy<Value = f64> {

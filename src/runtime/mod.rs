@@ -6,9 +6,12 @@
 
 mod books;
 pub mod control_loop;
+mod external;
 mod feed;
+mod operator_feed;
 pub mod pipeline;
 pub mod shutdown;
+mod sim_feed;
 pub mod summary;
 mod track_log;
 
@@ -50,6 +53,9 @@ pub enum RuntimeError {
         /// What failed.
         problems: Vec<String>,
     },
+    /// The external controller's listener could not open.
+    #[error(transparent)]
+    Bridge(#[from] crate::bridge::BridgeError),
     /// The virtual rig could not be set up.
     #[error(transparent)]
     Rig(#[from] crate::rig::RigError),
@@ -86,6 +92,7 @@ impl RuntimeError {
             RuntimeError::Frames(e) => e.is_bad_input(),
             RuntimeError::Aborted { source, .. } => source.is_bad_input(),
             RuntimeError::Nodes(e) => e.is_bad_input(),
+            RuntimeError::Bridge(e) => e.is_bad_input(),
             _ => false,
         }
     }

@@ -24,13 +24,15 @@ use tokio::sync::watch;
 
 use super::books::Books;
 use super::control_loop::ControlLoop;
+use super::external::{open_bridge, stop_every_robot, Control};
 use super::feed::{start_log, start_remote, start_vision, wait_for_thread, FeedCounts, VisionMsg, THREAD_GRACE};
+use super::operator_feed::{operator_change, Change, Holds, View};
 use super::shutdown::{Shutdown, ShutdownKind};
 use super::summary::Summary;
 use super::RuntimeError;
 use crate::geometry::Vec2;
 use crate::operator::OperatorInputs;
-use crate::view::state::{Snapshot, SnapshotInput};
+use crate::view::state::Snapshot;
 
 /// How fast recorded input is replayed.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,6 +69,9 @@ pub struct SessionOptions {
     pub refusals: crate::refusals::Refusals,
     /// Frames the session has taken so far, for a progress display.
     pub progress: Option<Arc<std::sync::atomic::AtomicU64>>,
+    /// Run the virtual rig's world without its camera (`run --sim`): the
+    /// true poses are the tracks, every control period.
+    pub sim: bool,
 }
 
 /// A multi-camera session's time zero when none is given: now, plus a lead
@@ -134,6 +139,7 @@ impl Default for SessionOptions {
             start_ns: None,
             refusals: Default::default(),
             progress: None,
+            sim: false,
         }
     }
 }
@@ -156,14 +162,14 @@ fn report_startup(problems: &[String], forced: bool) {
 
 /// One control tick at `t` on `tracks`, its commands handed to the links.
 async fn tick_and_send(
-    control: &mut ControlLoop,
+    control: &mut Control,
     links: &mut [Box<dyn Link>],
     books: &mut Books,
     t: Duration,
     tracks: &[Track],
     last_frame: Option<Duration>,
 ) {
-    let tick = control.tick(t, tracks, last_frame);
+    let tick = control.tick(t, tracks, last_frame).await;
     send_all(links, books, tick.t, &tick.commands).await;
     books.record_links(tick.t, links);
     books.summary.ticks += 1;
@@ -195,7 +201,7 @@ mod fault {
 }
 
 /// Report failed start-up checks and the error that ends the session.
-fn refuse_startup(problems: Vec<String>) -> RuntimeError {
+pub(super) fn refuse_startup(problems: Vec<String>) -> RuntimeError {
     report_startup(&problems, false);
     RuntimeError::StartupRefused { problems }
 }
@@ -228,12 +234,27 @@ pub async fn run_session(
     mut shutdown: Shutdown,
 ) -> Result<Summary, RuntimeError> {
     let counts = Arc::new(FeedCounts::default());
+    // The external controller's listener is up before the first frame.
+    let bridge = match &settings.controller.external {
+        Some(_) => match open_bridge(settings, opts, &mut shutdown).await {
+            Ok(b) => Some(b),
+            Err(e) => {
+                stop_every_robot(links, StopReason::Startup).await;
+                return Err(e);
+            }
+        },
+        None => None,
+    };
     // With camera nodes, time zero is agreed on the lab clock (UNIX ns).
     let remote_start =
         (opts.log.is_none() && !settings.cameras.is_empty()).then(|| opts.start_ns.unwrap_or_else(default_start));
     let (started, mut rx) = match (&opts.log, remote_start) {
         (Some(log), _) => start_log(&log.desc, log.take().ok_or(RuntimeError::LogTaken)?, opts.speed)?,
         (None, Some(start_ns)) => start_remote(settings, start_ns, opts.refusals.clone())?,
+        (None, None) if opts.sim => match &opts.rig {
+            Some(rig) => super::sim_feed::start_sim(rig.clone(), settings.controller.period(), opts.speed)?,
+            None => return Err(RuntimeError::Rig(crate::rig::RigError::NoScenario)),
+        },
         (None, None) => start_vision(
             settings,
             opts.speed,
@@ -250,11 +271,15 @@ pub async fn run_session(
         });
     }
     let wall_start = started.epoch;
-    let mut control = ControlLoop::new(settings);
+    let mut control = Control {
+        control: ControlLoop::new(settings),
+        bridge,
+        refusals: opts.refusals.clone(),
+    };
     let mut books = Books::new(
         settings,
         started.source.clone(),
-        control.controller_name(),
+        control.control.controller_name(),
         opts.recorder.clone(),
     );
     let period = settings.controller.period();
@@ -286,14 +311,14 @@ pub async fn run_session(
         paused: inputs.as_ref().is_some_and(|i| *i.paused.borrow()),
         startup: startup.is_some(),
     };
-    holds.apply(&mut control);
+    holds.apply(&mut control.control);
     let view = View {
         tx: opts.view.as_ref(),
         teams: settings.robots.iter().map(|r| r.team).collect(),
         team_count: settings.teams.len(),
         cameras: started.cameras.clone(),
     };
-    view.publish(&control, &books, Duration::ZERO, &tracks, links, holds);
+    view.publish(&control.control, &books, Duration::ZERO, &tracks, links, holds);
     // In real time a frame waits here until its capture time has come (the
     // control clock never runs ahead of the footage), while ticks, the
     // operator and shutdown go on. Footage is read ahead (the channel holds
@@ -337,7 +362,7 @@ pub async fn run_session(
             }
             _ = tokio::time::sleep_until(overdue) => {
                 tick_and_send(&mut control, links, &mut books, next_tick, &tracks, last_frame).await;
-                view.publish(&control, &books, next_tick, &tracks, links, holds);
+                view.publish(&control.control, &books, next_tick, &tracks, links, holds);
                 next_tick += period;
                 continue;
             }
@@ -347,12 +372,12 @@ pub async fn run_session(
                     Change::Holds { estop, paused } => {
                         holds.estop = estop;
                         holds.paused = paused;
-                        holds.apply(&mut control);
+                        holds.apply(&mut control.control);
                     }
                     Change::Goals(goals) => {
-                        for (team, (want, now)) in goals.iter().zip(control.goals()).enumerate() {
+                        for (team, (want, now)) in goals.iter().zip(control.control.goals()).enumerate() {
                             if Vec2::new(want[0], want[1]) != now {
-                                control.set_goal(team, Vec2::new(want[0], want[1]));
+                                control.control.set_goal(team, Vec2::new(want[0], want[1]));
                             }
                         }
                     }
@@ -362,7 +387,7 @@ pub async fn run_session(
                     let stops = vec![Command::Stop(reason); links.len()];
                     send_all(links, &mut books, last_frame.unwrap_or_default(), &stops).await;
                 }
-                view.publish(&control, &books, last_frame.unwrap_or_default(), &tracks, links, holds);
+                view.publish(&control.control, &books, last_frame.unwrap_or_default(), &tracks, links, holds);
                 continue;
             }
             _ = shutdown.recv() => { ended_by = StopReason::Shutdown; break; }
@@ -404,7 +429,7 @@ pub async fn run_session(
                         report_startup(&problems, checks.force);
                         startup = None;
                         holds.startup = false;
-                        holds.apply(&mut control);
+                        holds.apply(&mut control.control);
                     } else if timed_out {
                         ended_by = StopReason::Startup;
                         fatal = Some(refuse_startup(problems));
@@ -418,9 +443,16 @@ pub async fn run_session(
                     books
                         .latencies
                         .push((vision_time + started.elapsed()).as_secs_f64() * 1e3);
+                    // This tick serves every due time up to its frame's: the
+                    // next is due after it (a frame later than its due time
+                    // would otherwise leave one due at or before `out.t`,
+                    // and the next frame would run a second tick at the same time).
                     next_tick += period;
+                    while next_tick <= out.t + TICK_SLACK {
+                        next_tick += period;
+                    }
                 }
-                view.publish(&control, &books, out.t, &tracks, links, holds);
+                view.publish(&control.control, &books, out.t, &tracks, links, holds);
             }
             Some(VisionMsg::Done { corrupt }) => {
                 books.summary.frames_corrupt = corrupt;
@@ -458,11 +490,15 @@ pub async fn run_session(
             _ = shutdown.recv() => { tracing::warn!("waiting for the final stops skipped by second signal"); }
         }
     }
+    if let Some(bridge) = control.bridge.take() {
+        books.summary.external = Some(super::summary::ExternalSummary::of(&bridge.stats));
+        bridge.end().await;
+    }
     // The feeding thread sees the closed channel at its next frame and ends;
     // the process must not exit while it is inside the decoder.
     drop(rx);
     wait_for_thread(started.thread, THREAD_GRACE).await;
-    view.publish(&control, &books, next_tick, &tracks, links, holds);
+    view.publish(&control.control, &books, next_tick, &tracks, links, holds);
     view.end(ended_by);
     let mut summary = books.finish(next_tick, ended_by.as_str());
     counts.fill(&mut summary);
@@ -484,108 +520,5 @@ pub async fn run_session(
             source: Box::new(e),
         }),
         None => Ok(summary),
-    }
-}
-
-/// The operator's holds as the control task sees them.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-struct Holds {
-    estop: bool,
-    paused: bool,
-    startup: bool,
-}
-
-impl Holds {
-    /// The strongest hold in force: e-stop, then start-up, then pause.
-    fn reason(self) -> Option<StopReason> {
-        if self.estop {
-            Some(StopReason::EStop)
-        } else if self.startup {
-            Some(StopReason::Startup)
-        } else if self.paused {
-            Some(StopReason::Paused)
-        } else {
-            None
-        }
-    }
-
-    fn apply(self, control: &mut ControlLoop) {
-        match self.reason() {
-            Some(reason) => control.hold(reason),
-            None => control.release(),
-        }
-    }
-}
-
-/// A change the operator made.
-enum Change {
-    Holds { estop: bool, paused: bool },
-    Goals(Vec<[f64; 2]>),
-}
-
-/// The next change of the operator's controls; never, without them (or
-/// once they are gone).
-async fn operator_change(inputs: Option<&mut OperatorInputs>) -> Option<Change> {
-    let Some(i) = inputs else {
-        return std::future::pending().await;
-    };
-    let goals = tokio::select! {
-        r = i.estop.changed() => { r.ok()?; false }
-        r = i.paused.changed() => { r.ok()?; false }
-        r = i.goals.changed() => { r.ok()?; true }
-    };
-    Some(if goals {
-        Change::Goals(i.goals.borrow_and_update().clone())
-    } else {
-        Change::Holds {
-            estop: *i.estop.borrow_and_update(),
-            paused: *i.paused.borrow_and_update(),
-        }
-    })
-}
-
-/// The live view's feed, when there is one.
-struct View<'a> {
-    tx: Option<&'a watch::Sender<Arc<Snapshot>>>,
-    teams: Vec<usize>,
-    team_count: usize,
-    /// With several cameras: their health.
-    cameras: Option<crate::nodes::feed::CameraHealth>,
-}
-
-impl View<'_> {
-    /// Publish the state at `t`.
-    fn publish(
-        &self,
-        control: &ControlLoop,
-        books: &Books,
-        t: Duration,
-        tracks: &[Track],
-        links: &[Box<dyn Link>],
-        holds: Holds,
-    ) {
-        let Some(tx) = self.tx else { return };
-        let snapshot = Snapshot::build(SnapshotInput {
-            t,
-            frames: books.summary.frames,
-            tracks,
-            teams: &self.teams,
-            team_count: self.team_count,
-            goals: control.goals(),
-            stopped: &books.stopped,
-            links: links.iter().map(|l| l.status()).collect(),
-            paused: holds.paused,
-            estop: holds.estop,
-            startup: holds.startup,
-            cameras: self.cameras.as_ref().map(|c| c.snapshot()).unwrap_or_default(),
-        });
-        tx.send_replace(Arc::new(snapshot));
-    }
-
-    /// Mark the last snapshot as the session's end.
-    fn end(&self, reason: StopReason) {
-        if let Some(tx) = self.tx {
-            tx.send_modify(|s| Arc::make_mut(s).ended = Some(reason.as_str().to_string()));
-        }
     }
 }

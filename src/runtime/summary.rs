@@ -39,6 +39,34 @@ impl Latency {
     }
 }
 
+/// What the external controller did (`controller.external`).
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct ExternalSummary {
+    /// Worlds published.
+    pub worlds: u64,
+    /// Ticks that waited for an answer (some robot it drives free to move).
+    pub asked: u64,
+    /// Of those, answered before the deadline.
+    pub answered: u64,
+    /// Of those, not answered in time: its robots were held (`controller-late`).
+    pub late: u64,
+    /// Publish-to-answer round trip of the answered ticks.
+    pub round_trip: Latency,
+}
+
+impl ExternalSummary {
+    /// From the bridge's counts.
+    pub fn of(s: &crate::bridge::ExchangeStats) -> Self {
+        Self {
+            worlds: s.worlds,
+            asked: s.asked,
+            answered: s.answered,
+            late: s.asked - s.answered,
+            round_trip: Latency::from_samples(s.round_trips.clone()),
+        }
+    }
+}
+
 /// Per-robot figures.
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]
 pub struct RobotSummary {
@@ -108,6 +136,9 @@ pub struct Summary {
     /// The virtual rig's verdict from the ground truth, on the virtual rig.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rig: Option<crate::rig::RigReport>,
+    /// With an external controller: its exchanges.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub external: Option<ExternalSummary>,
 }
 
 impl fmt::Display for Summary {
@@ -141,6 +172,13 @@ impl fmt::Display for Summary {
                 f,
                 "  frames refused as from the future: {} (a camera clock ahead of the server's)",
                 self.frames_future
+            )?;
+        }
+        if let Some(e) = &self.external {
+            writeln!(
+                f,
+                "  external controller: {} worlds, {} waited for, {} answered, {} late; round trip p50 {:.2} ms, p99 {:.2} ms",
+                e.worlds, e.asked, e.answered, e.late, e.round_trip.p50_ms, e.round_trip.p99_ms
             )?;
         }
         if !self.refused.is_empty() {

@@ -21,7 +21,7 @@ const STAGES: &[&str] = &[
     "sim", "fixture", "record", "tags",
 ];
 /// The layers that compose the stages.
-const COMPOSERS: &[&str] = &["config", "runtime", "cli", "view", "operator", "nodes", "rig"];
+const COMPOSERS: &[&str] = &["config", "runtime", "cli", "view", "operator", "nodes", "bridge", "rig"];
 
 /// Top-level module → (module it names → first file that names it).
 type Graph = BTreeMap<String, BTreeMap<String, String>>;

@@ -15,6 +15,8 @@ mod camera_nodes;
 mod capture;
 mod closed_loop;
 mod config_errors;
+mod external;
+mod external_rig;
 mod fixtures;
 mod guardian;
 mod lab_guide;

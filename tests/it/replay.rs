@@ -63,8 +63,17 @@ fn dry_run_prints_commands_for_all_twelve_robots_and_stops_them_at_the_end() {
             ls.last().unwrap()
         );
     }
-    // 3 s of footage at a 20 Hz control rate, plus the final stop.
-    assert!((55..=62).contains(&ticks), "{ticks} ticks");
+    // 3 s of 12 fps footage at a 20 Hz control rate: each of the 36 frames
+    // drives a tick, the timer adds one where a due time passes a period
+    // before the next frame (every 0.25 s: 12), plus the final stop. No two
+    // ticks share a time.
+    assert!((47..=51).contains(&ticks), "{ticks} ticks");
+    for ls in per_robot.values() {
+        let times: Vec<&str> = ls.iter().map(|l| l.split_whitespace().next().unwrap()).collect();
+        let mut distinct = times.clone();
+        distinct.dedup();
+        assert_eq!(distinct.len(), times.len(), "one tick per time: {times:?}");
+    }
     // The hand hides epuck-07 for 0.8 s: it is stopped as lost, then driven again.
     let e7 = &per_robot["epuck-07"];
     let first_lost = e7

@@ -14,7 +14,7 @@ use swarmrig::fixture::Scenario;
 use crate::common;
 
 /// Ground truth: per frame time, every robot's (name, x, y).
-fn read_truth(path: &std::path::Path) -> BTreeMap<u64, Vec<(String, f64, f64)>> {
+pub(crate) fn read_truth(path: &std::path::Path) -> BTreeMap<u64, Vec<(String, f64, f64)>> {
     let mut frames: BTreeMap<u64, Vec<(String, f64, f64)>> = BTreeMap::new();
     let mut r = csv::Reader::from_path(path).expect("truth csv");
     for row in r.records() {
@@ -31,7 +31,7 @@ fn read_truth(path: &std::path::Path) -> BTreeMap<u64, Vec<(String, f64, f64)>> 
 }
 
 /// d_avg within team A, within B, and between them (eq. 4.16's terms).
-fn d_avg(robots: &[(String, f64, f64)]) -> (f64, f64, f64) {
+pub(crate) fn d_avg(robots: &[(String, f64, f64)]) -> (f64, f64, f64) {
     let team = |name: &str| name["epuck-".len()..].parse::<u32>().expect("number") <= 6;
     let (mut s, mut n) = ([0.0; 3], [0u32; 3]);
     for (i, a) in robots.iter().enumerate() {

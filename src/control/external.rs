@@ -1,0 +1,636 @@
+//! An external controller: a program outside the server (the Python API,
+//! `python/swarmrig`) that is shown each tick's world and answers with one
+//! planar velocity per robot it drives.
+//!
+//! This module is the pure half: the `[controller.external]` settings, the
+//! two messages ([`WorldMsg`] out, [`VelocitiesMsg`] back) and the [`Gate`]
+//! that checks an answer before any of it reaches the drive. The transport
+//! (zenoh) is the runtime's edge, `crate::bridge`. What the gate lets through
+//! then passes every safety check a built-in controller's velocity passes
+//! (arena barrier, separation, stops), so an external controller can do no
+//! more than a built-in one.
+
+use std::collections::{BTreeMap, HashMap};
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+use super::grid::Grid;
+use super::{clamp_norm, Goal, RobotState};
+use crate::checks::Problems;
+use crate::geometry::Vec2;
+use crate::link::StopReason;
+
+/// `[controller.external]` as written.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExternalSection {
+    /// How long a tick waits for the answer, ms (default: half the tick period).
+    pub deadline_ms: Option<u64>,
+    /// With a built-in `kind`: the teams the external controller drives
+    /// instead (by name). With `kind = "external"`: empty (it drives every team).
+    pub teams: Vec<String>,
+    /// Where the server listens for the controller: `local` (a private
+    /// Unix socket on this computer) or `tls/HOST:PORT` (mutual TLS with
+    /// the lab's keys, for a controller on another computer).
+    pub endpoint: Option<String>,
+}
+
+/// Where the external controller reaches the server.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Endpoint {
+    /// A Unix socket in a directory only this user can enter.
+    Local,
+    /// `tls/HOST:PORT`, mutual TLS with `network.keys`.
+    Tls(String),
+}
+
+/// `[controller.external]`, validated (team names are resolved by `config`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExternalSettings {
+    /// How long a tick waits for the answer.
+    pub deadline: Duration,
+    /// The teams it drives, by name; empty: every team.
+    pub team_names: Vec<String>,
+    /// Where it connects.
+    pub endpoint: Endpoint,
+}
+
+impl ExternalSection {
+    /// Check the fields for a controller ticking every `period`; `all_teams`
+    /// when `kind = "external"`.
+    pub fn validate(&self, period: Duration, all_teams: bool, p: &mut Problems) -> ExternalSettings {
+        let period_ms = period.as_secs_f64() * 1e3;
+        let deadline = match self.deadline_ms {
+            None => period.mul_f64(0.5).max(Duration::from_millis(1)),
+            Some(ms) => {
+                // The answer must come within the tick, or ticks would queue behind it.
+                if ms == 0 || (ms as f64) >= period_ms {
+                    p.add(
+                        "external.deadline_ms",
+                        format!("must be at least 1 and less than the tick period ({period_ms:.1} ms)"),
+                    );
+                }
+                Duration::from_millis(ms.max(1))
+            }
+        };
+        if all_teams && !self.teams.is_empty() {
+            p.add(
+                "external.teams",
+                "with kind = \"external\" the external controller drives every team; `teams` is for running \
+                 it beside a built-in controller (kind = \"vgvo\", …)",
+            );
+        }
+        let endpoint = match self.endpoint.as_deref() {
+            None | Some("local") => Endpoint::Local,
+            Some(e) => match e.split_once('/') {
+                Some(("tls", hp))
+                    if hp
+                        .rsplit_once(':')
+                        .is_some_and(|(h, port)| !h.is_empty() && port.parse::<u16>().is_ok_and(|p| p > 0)) =>
+                {
+                    Endpoint::Tls(e.to_string())
+                }
+                _ => {
+                    p.add(
+                        "external.endpoint",
+                        format!("expected `local` or `tls/HOST:PORT` (a controller on another computer authenticates), got `{e}`"),
+                    );
+                    Endpoint::Local
+                }
+            },
+        };
+        ExternalSettings {
+            deadline,
+            team_names: self.teams.clone(),
+            endpoint,
+        }
+    }
+}
+
+/// The largest answer the server parses, bytes (a hundred robots' velocities are about 5 kB).
+pub const MAX_ANSWER: usize = 64 * 1024;
+
+/// A team as the controller sees it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TeamMsg {
+    /// Name.
+    pub name: String,
+    /// Goal, metres.
+    pub goal: [f64; 2],
+    /// Arrival radius, metres.
+    pub goal_radius: f64,
+    /// Whether the external controller drives this team.
+    pub external: bool,
+}
+
+/// A robot as the controller sees it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RobotMsg {
+    /// Name.
+    pub name: String,
+    /// Team name.
+    pub team: String,
+    /// Floor position, metres (the last seen position for a lost robot).
+    pub x: f64,
+    /// Floor position, metres.
+    pub y: f64,
+    /// Heading, radians.
+    pub theta: f64,
+    /// Estimated velocity, m/s.
+    pub vx: f64,
+    /// Estimated velocity, m/s.
+    pub vy: f64,
+    /// Seen in the newest frame.
+    pub seen: bool,
+    /// Takes part in this tick (not lost and not stopped by a hold).
+    pub active: bool,
+    /// Its place in its team's formation at the goal, metres.
+    pub target: [f64; 2],
+    /// The velocity the server passed on for it last tick, m/s, after every
+    /// clamp and safety check (zero when it was stopped): where the next
+    /// tick's acceleration limit starts from.
+    pub commanded: [f64; 2],
+    /// The robots within the sensing radius (eq. 4.9), nearest first, as
+    /// indices into `robots`.
+    pub neighbours: Vec<usize>,
+    /// Whether the external controller drives it (it answers for it).
+    pub driven: bool,
+}
+
+/// One tick's world, published to the external controller.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WorldMsg {
+    /// The server session it belongs to (answers name it).
+    pub session: u64,
+    /// Tick number within the session (answers name it).
+    pub tick: u64,
+    /// Tick time, seconds since the session's start.
+    pub t: f64,
+    /// Time since the previous tick, seconds.
+    pub dt: f64,
+    /// How long the server waits for the answer, seconds.
+    pub deadline: f64,
+    /// Virtual sensing radius, metres.
+    pub sensing_radius: f64,
+    /// Largest speed the server passes on, m/s.
+    pub max_speed: f64,
+    /// Largest acceleration the server passes on, m/s².
+    pub max_accel: f64,
+    /// Arena `[width, height, margin]`, metres.
+    pub arena: [f64; 3],
+    /// Teams, in configuration order.
+    pub teams: Vec<TeamMsg>,
+    /// Robots, in configuration order.
+    pub robots: Vec<RobotMsg>,
+    /// Whether the server waits for an answer this tick (no robot it drives
+    /// is free to move when it does not: all held, lost or arrived).
+    pub wait: bool,
+    /// The session has ended; no further worlds come.
+    pub ended: bool,
+}
+
+/// The controller's answer to one world.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VelocitiesMsg {
+    /// The world's session.
+    pub session: u64,
+    /// The world's tick.
+    pub tick: u64,
+    /// Planar velocity `[vx, vy]` per robot name, m/s; a non-finite
+    /// component is sent as `null`.
+    pub velocities: BTreeMap<String, [Option<f64>; 2]>,
+}
+
+/// What the world message is built from, besides the robots' states.
+pub struct Roster<'a> {
+    /// Robot names, configuration order.
+    pub names: &'a [String],
+    /// Team names, configuration order.
+    pub team_names: &'a [String],
+    /// Arena `[width, height, margin]`.
+    pub arena: [f64; 3],
+    /// Virtual sensing radius.
+    pub sensing_radius: f64,
+}
+
+/// The world message of one tick (session and tick numbers are the transport's to fill).
+pub fn world_msg(
+    roster: &Roster<'_>,
+    gate: &Gate,
+    states: &[RobotState],
+    seen: &[bool],
+    goals: &[Goal],
+    t: Duration,
+    dt: f64,
+) -> WorldMsg {
+    let points: Vec<Vec2> = states.iter().map(|s| s.pose.position()).collect();
+    let grid = Grid::new(&points, roster.sensing_radius);
+    let mut near = Vec::new();
+    let robots = states
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            grid.neighbours(&points, i, roster.sensing_radius, None, &mut near);
+            RobotMsg {
+                name: roster.names[i].clone(),
+                team: roster.team_names[s.team].clone(),
+                x: s.pose.x,
+                y: s.pose.y,
+                theta: s.pose.theta,
+                vx: s.velocity.x,
+                vy: s.velocity.y,
+                seen: seen.get(i).copied().unwrap_or(false),
+                active: s.active,
+                target: [s.target.x, s.target.y],
+                commanded: [gate.last[i].x, gate.last[i].y],
+                neighbours: near.iter().map(|&(_, j)| j).collect(),
+                driven: gate.driven[i],
+            }
+        })
+        .collect();
+    WorldMsg {
+        session: 0,
+        tick: 0,
+        t: t.as_secs_f64(),
+        dt,
+        deadline: gate.deadline.as_secs_f64(),
+        sensing_radius: roster.sensing_radius,
+        max_speed: gate.max_speed,
+        max_accel: gate.max_accel,
+        arena: roster.arena,
+        teams: goals
+            .iter()
+            .enumerate()
+            .map(|(k, g)| TeamMsg {
+                name: roster.team_names[k].clone(),
+                goal: [g.position.x, g.position.y],
+                goal_radius: g.radius,
+                external: gate.teams[k],
+            })
+            .collect(),
+        robots,
+        wait: gate.needs_answer(states),
+        ended: false,
+    }
+}
+
+/// One thing wrong with an answer: counted and logged once per reason and robot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Refusal {
+    /// Short kebab-case reason (`controller-non-finite`, …).
+    pub reason: &'static str,
+    /// The robot name it concerns, as the controller wrote it.
+    pub robot: String,
+    /// What was wrong.
+    pub detail: String,
+}
+
+/// Checks each answer against the roster and the limits, and keeps what the
+/// drive needs from it (each driven robot's last velocity, for the
+/// acceleration limit and the feed-forward).
+#[derive(Debug, Clone)]
+pub struct Gate {
+    index: HashMap<String, usize>,
+    names: Vec<String>,
+    /// Per robot: driven by the external controller.
+    driven: Vec<bool>,
+    /// Per team: driven by the external controller.
+    teams: Vec<bool>,
+    deadline: Duration,
+    max_speed: f64,
+    max_accel: f64,
+    last: Vec<Vec2>,
+    accel: Vec<Vec2>,
+}
+
+impl Gate {
+    /// A gate for robots `names` on `robot_teams`, of which the teams
+    /// `driven_teams` are driven externally, with the controller's limits.
+    pub fn new(
+        names: &[String],
+        robot_teams: &[usize],
+        driven_teams: &[bool],
+        deadline: Duration,
+        max_speed: f64,
+        max_accel: f64,
+    ) -> Self {
+        Self {
+            index: names.iter().enumerate().map(|(i, n)| (n.clone(), i)).collect(),
+            names: names.to_vec(),
+            driven: robot_teams
+                .iter()
+                .map(|&t| driven_teams.get(t).copied().unwrap_or(false))
+                .collect(),
+            teams: driven_teams.to_vec(),
+            deadline,
+            max_speed,
+            max_accel,
+            last: vec![Vec2::zeros(); names.len()],
+            accel: vec![Vec2::zeros(); names.len()],
+        }
+    }
+
+    /// Whether robot `i` is driven externally.
+    pub fn drives(&self, i: usize) -> bool {
+        self.driven.get(i).copied().unwrap_or(false)
+    }
+
+    /// How long a tick waits for the answer.
+    pub fn deadline(&self) -> Duration {
+        self.deadline
+    }
+
+    /// Whether any externally driven robot is free to move this tick.
+    pub fn needs_answer(&self, states: &[RobotState]) -> bool {
+        states.iter().enumerate().any(|(i, s)| self.drives(i) && s.active)
+    }
+
+    /// The acceleration of robot `i`'s last accepted velocity change.
+    pub fn acceleration(&self, i: usize) -> Option<Vec2> {
+        self.accel.get(i).copied()
+    }
+
+    /// Robot `i` was finally sent velocity `v` this tick (zero when it was
+    /// stopped): the next tick's acceleration limit starts from it.
+    pub fn settle(&mut self, i: usize, v: Vec2) {
+        if let Some(last) = self.last.get_mut(i) {
+            *last = v;
+        }
+    }
+
+    /// Each robot's velocity from `answer` (`None`: none came in time):
+    /// `Ok(v)` for a driven, active robot with a usable velocity (clamped to
+    /// the speed and acceleration limits), `Err(reason)` for a driven robot
+    /// that must be held, and `Ok(zero)` for robots not driven externally
+    /// (whose velocity comes from elsewhere). Everything wrong is returned
+    /// as refusals.
+    pub fn apply(
+        &mut self,
+        answer: Option<&VelocitiesMsg>,
+        states: &[RobotState],
+        dt: f64,
+    ) -> (Vec<Result<Vec2, StopReason>>, Vec<Refusal>) {
+        let n = states.len();
+        let mut refused = Vec::new();
+        let mut given: Vec<Option<Vec2>> = vec![None; n];
+        let mut bad: Vec<bool> = vec![false; n];
+        if let Some(a) = answer {
+            for (name, v) in &a.velocities {
+                let Some(&i) = self.index.get(name) else {
+                    refused.push(Refusal {
+                        reason: "controller-unknown-robot",
+                        robot: name.clone(),
+                        detail: "no robot of that name in the lab".into(),
+                    });
+                    continue;
+                };
+                if !self.driven[i] {
+                    refused.push(Refusal {
+                        reason: "controller-not-its-robot",
+                        robot: name.clone(),
+                        detail: "its team is driven by the built-in controller".into(),
+                    });
+                    continue;
+                }
+                match v {
+                    [Some(x), Some(y)] if x.is_finite() && y.is_finite() => given[i] = Some(Vec2::new(*x, *y)),
+                    _ => {
+                        bad[i] = true;
+                        refused.push(Refusal {
+                            reason: "controller-non-finite",
+                            robot: name.clone(),
+                            detail: format!("velocity {v:?} is not finite: robot held"),
+                        });
+                    }
+                }
+            }
+        }
+        let mut out = Vec::with_capacity(n);
+        for i in 0..n {
+            if !self.driven[i] {
+                out.push(Ok(Vec2::zeros()));
+                continue;
+            }
+            let held = |gate: &mut Self, reason| {
+                gate.last[i] = Vec2::zeros();
+                gate.accel[i] = Vec2::zeros();
+                Err(reason)
+            };
+            if !states[i].active {
+                out.push(held(self, StopReason::Lost));
+                continue;
+            }
+            let Some(wanted) = given[i] else {
+                let reason = if answer.is_none() {
+                    StopReason::ControllerLate
+                } else {
+                    if !bad[i] {
+                        refused.push(Refusal {
+                            reason: "controller-missing-robot",
+                            robot: self.name(i),
+                            detail: "the answer has no velocity for it: robot held".into(),
+                        });
+                    }
+                    StopReason::ControllerRefused
+                };
+                out.push(held(self, reason));
+                continue;
+            };
+            let mut v = wanted;
+            // Rounding of a velocity scaled to the limit is not excess.
+            if v.norm() > self.max_speed * (1.0 + 1e-9) {
+                refused.push(Refusal {
+                    reason: "controller-over-speed",
+                    robot: self.name(i),
+                    detail: format!("{:.3} m/s clamped to {:.3} m/s", v.norm(), self.max_speed),
+                });
+                v = clamp_norm(v, self.max_speed);
+            }
+            let step = v - self.last[i];
+            let room = self.max_accel * dt;
+            if step.norm() > room * (1.0 + 1e-9) {
+                refused.push(Refusal {
+                    reason: "controller-over-accel",
+                    robot: self.name(i),
+                    detail: format!(
+                        "{:.3} m/s² clamped to {:.3} m/s²",
+                        step.norm() / dt.max(1e-9),
+                        self.max_accel
+                    ),
+                });
+                v = self.last[i] + clamp_norm(step, room);
+            }
+            self.accel[i] = if dt > 0.0 {
+                (v - self.last[i]) / dt
+            } else {
+                Vec2::zeros()
+            };
+            self.last[i] = v;
+            out.push(Ok(v));
+        }
+        (out, refused)
+    }
+
+    fn name(&self, i: usize) -> String {
+        self.names[i].clone()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Pose2;
+
+    fn names() -> Vec<String> {
+        vec!["a".into(), "b".into(), "c".into()]
+    }
+
+    fn states() -> Vec<RobotState> {
+        (0..3)
+            .map(|i| RobotState {
+                pose: Pose2::new(0.1 * i as f64, 0.0, 0.0),
+                velocity: Vec2::zeros(),
+                team: usize::from(i == 2),
+                active: true,
+                target: Vec2::new(1.0, 0.0),
+            })
+            .collect()
+    }
+
+    /// Team 0 (robots a, b) external, team 1 (c) built-in; 0.1 m/s, 1 m/s².
+    fn gate() -> Gate {
+        Gate::new(
+            &names(),
+            &[0, 0, 1],
+            &[true, false],
+            Duration::from_millis(20),
+            0.1,
+            1.0,
+        )
+    }
+
+    fn answer(v: &[(&str, [Option<f64>; 2])]) -> VelocitiesMsg {
+        VelocitiesMsg {
+            session: 1,
+            tick: 1,
+            velocities: v.iter().map(|(n, v)| (n.to_string(), *v)).collect(),
+        }
+    }
+
+    #[test]
+    fn no_answer_holds_the_driven_robots_only() {
+        let mut g = gate();
+        let (out, refused) = g.apply(None, &states(), 0.05);
+        assert_eq!(
+            out,
+            vec![
+                Err(StopReason::ControllerLate),
+                Err(StopReason::ControllerLate),
+                Ok(Vec2::zeros())
+            ]
+        );
+        assert!(refused.is_empty());
+    }
+
+    #[test]
+    fn nan_unknown_names_other_teams_and_missing_robots_are_refused() {
+        let mut g = gate();
+        let a = answer(&[
+            ("a", [None, Some(0.0)]),
+            ("zz", [Some(0.01), Some(0.0)]),
+            ("c", [Some(0.01), Some(0.0)]),
+        ]);
+        let (out, refused) = g.apply(Some(&a), &states(), 0.05);
+        assert_eq!(out[0], Err(StopReason::ControllerRefused), "NaN: held");
+        assert_eq!(out[1], Err(StopReason::ControllerRefused), "missing: held");
+        assert_eq!(out[2], Ok(Vec2::zeros()), "c is the built-in controller's");
+        let reasons: Vec<_> = refused.iter().map(|r| (r.reason, r.robot.as_str())).collect();
+        assert_eq!(
+            reasons,
+            vec![
+                ("controller-non-finite", "a"),
+                ("controller-not-its-robot", "c"),
+                ("controller-unknown-robot", "zz"),
+                ("controller-missing-robot", "b"),
+            ]
+        );
+    }
+
+    #[test]
+    fn speed_and_acceleration_are_clamped() {
+        let mut g = gate();
+        // 5 m/s asked from rest: clamped to 0.1 m/s, then to 1 m/s² × 0.05 s = 0.05 m/s.
+        let a = answer(&[("a", [Some(5.0), Some(0.0)]), ("b", [Some(0.0), Some(0.02)])]);
+        let (out, refused) = g.apply(Some(&a), &states(), 0.05);
+        let va = out[0].unwrap();
+        assert!((va - Vec2::new(0.05, 0.0)).norm() < 1e-12, "{va:?}");
+        assert_eq!(out[1], Ok(Vec2::new(0.0, 0.02)));
+        let reasons: Vec<_> = refused.iter().map(|r| r.reason).collect();
+        assert_eq!(reasons, vec!["controller-over-speed", "controller-over-accel"]);
+        assert!((g.acceleration(0).unwrap() - Vec2::new(1.0, 0.0)).norm() < 1e-9);
+        // Next tick it may reach the limit.
+        let (out, _) = g.apply(Some(&a), &states(), 0.05);
+        assert!((out[0].unwrap() - Vec2::new(0.1, 0.0)).norm() < 1e-12);
+        // A stop ramps up from rest again.
+        g.settle(0, Vec2::zeros());
+        let (out, _) = g.apply(Some(&a), &states(), 0.05);
+        assert!((out[0].unwrap() - Vec2::new(0.05, 0.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn the_world_names_neighbours_within_the_sensing_radius_nearest_first() {
+        let g = gate();
+        let mut s = states();
+        s[2].pose = Pose2::new(0.5, 0.0, 0.0);
+        s[1].active = false;
+        let (robot_names, teams) = (names(), vec!["A".to_string(), "B".to_string()]);
+        let roster = Roster {
+            names: &robot_names,
+            team_names: &teams,
+            arena: [2.0, 1.0, 0.05],
+            sensing_radius: 0.3,
+        };
+        let goals = [
+            Goal {
+                position: Vec2::new(1.0, 0.5),
+                radius: 0.2,
+            },
+            Goal {
+                position: Vec2::new(0.2, 0.5),
+                radius: 0.2,
+            },
+        ];
+        let w = world_msg(&roster, &g, &s, &[true; 3], &goals, Duration::from_millis(500), 0.05);
+        assert_eq!(w.robots[0].neighbours, vec![1], "c is 0.5 m away");
+        assert_eq!(w.robots[1].neighbours, vec![0], "0.1 m; c is 0.4 m away");
+        assert!(w.robots[2].neighbours.is_empty());
+        assert_eq!((w.robots[2].team.as_str(), w.robots[2].driven), ("B", false));
+        assert!(w.teams[0].external && !w.teams[1].external);
+        assert!(w.wait, "robot a is driven and active");
+        assert_eq!(w.t, 0.5);
+        let json = serde_json::to_string(&w).unwrap();
+        assert_eq!(serde_json::from_str::<WorldMsg>(&json).unwrap(), w);
+    }
+
+    #[test]
+    fn the_deadline_defaults_to_half_a_period_and_must_be_inside_it() {
+        let period = Duration::from_millis(50);
+        let mut p = Problems::new();
+        let s = ExternalSection::default().validate(period, true, &mut p);
+        assert!(p.is_empty());
+        assert_eq!((s.deadline, s.endpoint), (Duration::from_millis(25), Endpoint::Local));
+        let bad = ExternalSection {
+            deadline_ms: Some(50),
+            teams: vec!["A".into()],
+            endpoint: Some("tcp/0.0.0.0:7448".into()),
+        };
+        let mut p = Problems::new();
+        bad.validate(period, true, &mut p);
+        let fields: Vec<_> = p.into_vec().into_iter().map(|p| p.field).collect();
+        assert_eq!(
+            fields,
+            vec!["external.deadline_ms", "external.teams", "external.endpoint"]
+        );
+    }
+}

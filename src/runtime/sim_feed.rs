@@ -1,0 +1,96 @@
+//! The simulated world's feed (`run --sim`): the virtual rig's robots
+//! without its camera. Every control period the world is advanced and its
+//! true poses go to the control task as perfectly tracked robots, so a
+//! controller can be tried faster than real time. At `--speed max` the feed
+//! is in lock step with the control loop: the world of period k+1 is made
+//! only once every robot has been commanded on the world of period k (or a
+//! second of wall time has passed, when a tick does not follow a frame).
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use tokio::sync::mpsc;
+
+use super::feed::{Started, VisionMsg};
+use super::pipeline::Speed;
+use super::RuntimeError;
+use crate::rig::VirtualRig;
+use crate::vision::{Track, VisionOutput};
+
+/// How long, at most, a lock-stepped feed waits for the control loop.
+const LOCKSTEP_WAIT: Duration = Duration::from_secs(1);
+
+/// Feed the rig's true poses every `period`, paced at `speed`.
+pub(super) fn start_sim(
+    rig: Arc<VirtualRig>,
+    period: Duration,
+    speed: Speed,
+) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
+    let (tx, rx) = mpsc::channel(1);
+    let epoch = tokio::time::Instant::now();
+    let thread = std::thread::Builder::new()
+        .name("sim".into())
+        .spawn(move || {
+            let mut k: u32 = 0;
+            loop {
+                let t = period * k;
+                match speed {
+                    Speed::Realtime(rate) => {
+                        let due = epoch.into_std() + t.div_f64(rate);
+                        if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                            std::thread::sleep(wait);
+                        }
+                    }
+                    Speed::Max if k > 0 => {
+                        let acted_on = period * (k - 1);
+                        let since = Instant::now();
+                        while !rig.commanded_since(acted_on) && since.elapsed() < LOCKSTEP_WAIT {
+                            if tx.is_closed() {
+                                return;
+                            }
+                            std::thread::sleep(Duration::from_micros(50));
+                        }
+                    }
+                    Speed::Max => {}
+                }
+                let Some(truth) = rig.truth_at(t) else { break };
+                let tracks = truth
+                    .into_iter()
+                    .enumerate()
+                    .map(|(robot, (pose, velocity))| Track {
+                        robot,
+                        pose: Some(pose),
+                        seen: true,
+                        age: Some(Duration::ZERO),
+                        lost: false,
+                        velocity,
+                    })
+                    .collect();
+                let out = VisionOutput {
+                    t,
+                    detections: Vec::new(),
+                    markers: Vec::new(),
+                    tracks,
+                    events: Default::default(),
+                };
+                if tx
+                    .blocking_send(VisionMsg::Frame(Box::new(out), Duration::ZERO))
+                    .is_err()
+                {
+                    return;
+                }
+                k += 1;
+            }
+            let _ = tx.blocking_send(VisionMsg::Done { corrupt: 0 });
+        })
+        .map_err(RuntimeError::Thread)?;
+    Ok((
+        Started {
+            source: "simulation (the virtual rig's world, no camera)".into(),
+            epoch,
+            thread,
+            cameras: None,
+        },
+        rx,
+    ))
+}
