@@ -1,4 +1,4 @@
-//! The lab's credentials for camera nodes: one directory holding a
+//! The lab's credentials for camera nodes and a remote external controller: one directory holding a
 //! certificate authority, a certificate and key for the server, and one for
 //! each camera node (`swarmrig keys` makes them). zenoh's TLS transport
 //! uses them for mutual authentication: the server accepts only peers whose

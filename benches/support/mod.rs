@@ -1,6 +1,8 @@
 //! Footage shared by the benchmarks: the default scenario re-rendered at
 //! another resolution and frame rate.
 
+#![allow(dead_code)] // each bench uses part of it
+
 use std::path::{Path, PathBuf};
 
 use swarmrig::fixture::{render_to_dir, Scenario};

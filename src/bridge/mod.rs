@@ -106,8 +106,7 @@ impl Bridge {
     pub async fn open(settings: &Settings, refusals: Refusals) -> Result<Self, BridgeError> {
         let ext = settings
             .controller
-            .external
-            .as_ref()
+            .external()
             .ok_or_else(|| BridgeError::Unsafe("no [controller.external] configured".into()))?;
         let (config, socket) = endpoint::server_config(&ext.endpoint, &settings.lab, settings.network.keys.as_deref())?;
         let session = zenoh::open(config).await.map_err(zerr("open session"))?;

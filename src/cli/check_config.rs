@@ -120,6 +120,18 @@ struct ControllerReport {
     rate_hz: f64,
     max_speed: f64,
     max_accel: f64,
+    /// The external controller this lab runs, if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    external: Option<ExternalReport>,
+}
+
+#[derive(Debug, Serialize)]
+struct ExternalReport {
+    /// The teams it drives (every team: all of them).
+    teams: Vec<String>,
+    deadline_ms: f64,
+    /// Where it connects: the local socket's path, or the TLS endpoint.
+    endpoint: String,
 }
 
 #[derive(Debug, Serialize)]
@@ -232,6 +244,19 @@ impl Report {
                 rate_hz: c.rate_hz,
                 max_speed: c.max_speed,
                 max_accel: c.max_accel,
+                external: c.external().map(|e| ExternalReport {
+                    teams: match e.team_names.is_empty() {
+                        true => s.teams.iter().map(|t| t.name.clone()).collect(),
+                        false => e.team_names.clone(),
+                    },
+                    deadline_ms: e.deadline.as_secs_f64() * 1e3,
+                    endpoint: match &e.endpoint {
+                        crate::control::external::Endpoint::Local => {
+                            format!("local socket {}", crate::bridge::socket_path(&s.lab).display())
+                        }
+                        crate::control::external::Endpoint::Tls(t) => format!("{t} (mutual TLS, controller.pem)"),
+                    },
+                }),
             },
             drive: DriveReport {
                 mapping: format!("{:?}", s.drive.mapping),
@@ -338,6 +363,15 @@ impl fmt::Display for Report {
             "controller {} at {} Hz, max speed {} m/s, max accel {} m/s²",
             c.kind, c.rate_hz, c.max_speed, c.max_accel
         )?;
+        if let Some(e) = &c.external {
+            writeln!(
+                f,
+                "external   drives team {}, deadline {:.1} ms, via {}",
+                e.teams.join(", "),
+                e.deadline_ms,
+                e.endpoint
+            )?;
+        }
         writeln!(f, "drive      {}, offset {} m", self.drive.mapping, self.drive.offset)?;
         let s = &self.safety;
         writeln!(

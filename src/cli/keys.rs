@@ -1,6 +1,7 @@
 //! `swarmrig keys --config FILE`: make the lab's certificate authority and
-//! the certificates and keys of the server and of every remote camera's
-//! node, in `network.keys` ([`crate::keys`]). What exists is kept, so the
+//! the certificates and keys of the server, of every remote camera's node
+//! and, when `[controller.external]` listens on TLS, of the external
+//! controller, in `network.keys` ([`crate::keys`]). What exists is kept, so the
 //! command also adds a camera to a lab that has its authority already.
 
 use std::path::PathBuf;
@@ -43,7 +44,7 @@ pub fn run(args: Args) -> Result<()> {
     );
     let remote_controller = s
         .controller
-        .external
+        .external_section
         .as_ref()
         .is_some_and(|e| matches!(e.endpoint, crate::control::external::Endpoint::Tls(_)));
     if remote_controller {

@@ -135,7 +135,7 @@ fn compose(mut raw: RawConfig, overrides: &Overrides, base: &Path, path: &Path, 
         .fold(crate::drive::ModelKind::Epuck1.geometry().body_radius, f64::max);
     let scale = crate::control::LabScale::of(radius, raw.controller.max_speed);
     let controller = p.scoped("controller", |p| raw.controller.validate(scale, p));
-    if let Some(ext) = &controller.external {
+    if let Some(ext) = &controller.external_section {
         if !super::validate_cameras::key_safe(&raw.lab.name) {
             p.add(
                 "lab.name",

@@ -276,7 +276,7 @@ mod tests {
             gain: 1.0,
             sensing_radius: 0.5,
             swarm: None,
-            external: None,
+            external_section: None,
         }
     }
 

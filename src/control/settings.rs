@@ -93,12 +93,20 @@ pub struct ControllerSettings {
     pub sensing_radius: f64,
     /// Parameters of a swarm controller (`None` for go-to-goal).
     pub swarm: Option<SwarmParams>,
-    /// The external controller, for every team (`kind = "external"`) or
-    /// beside the built-in one for some (`[controller.external] teams`).
-    pub external: Option<ExternalSettings>,
+    /// `[controller.external]` (or its defaults with `kind = "external"`);
+    /// see [`ControllerSettings::external`] for whether this session uses it.
+    pub external_section: Option<ExternalSettings>,
 }
 
 impl ControllerSettings {
+    /// The external controller this session runs: for every team (`kind =
+    /// "external"`), or beside the built-in one for the teams it names.
+    pub fn external(&self) -> Option<&ExternalSettings> {
+        self.external_section
+            .as_ref()
+            .filter(|e| self.kind == ControllerKind::External || !e.team_names.is_empty())
+    }
+
     /// The control period.
     pub fn period(&self) -> Duration {
         Duration::from_secs_f64(1.0 / self.rate_hz)
@@ -214,19 +222,14 @@ impl ControllerSection {
                 );
                 None
             }
-            (Some(section), _) if section.teams.is_empty() => {
-                p.add(
-                    "external.teams",
-                    "name the teams the external controller drives, or set kind = \"external\" for every team",
-                );
-                None
-            }
+            // Teams named: it drives them beside the built-in controller; none:
+            // the section waits for `--controller external`.
             (Some(section), _) => Some(section.validate(period, false, p)),
             (None, _) => None,
         };
         ControllerSettings {
             kind,
-            external,
+            external_section: external,
             rate_hz: self.rate_hz,
             max_speed: self.max_speed,
             max_accel: self.max_accel,

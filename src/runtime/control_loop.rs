@@ -78,7 +78,7 @@ impl ControlLoop {
             .iter()
             .map(|m| control::planning_radius(m.body_radius, s.safety.min_separation))
             .collect();
-        let external = s.controller.external.as_ref().map(|e| {
+        let external = s.controller.external().map(|e| {
             let driven: Vec<bool> = s
                 .teams
                 .iter()
@@ -548,7 +548,10 @@ team = "A"
         let plan = c.plan(Duration::ZERO, &tr, Some(Duration::ZERO));
         let world = c.world_msg(&plan).expect("a world");
         assert!(world.wait && world.robots.iter().all(|r| r.driven && r.active));
-        assert!(world.robots[0].neighbours.is_empty(), "0.54 m apart, beyond the 0.5 m sensing radius");
+        assert!(
+            world.robots[0].neighbours.is_empty(),
+            "0.54 m apart, beyond the 0.5 m sensing radius"
+        );
         let (out, refused) = c.finish(plan, None);
         assert_eq!(out.commands, vec![Command::Stop(StopReason::ControllerLate); 2]);
         assert!(refused.is_empty());
@@ -558,13 +561,20 @@ team = "A"
         let answer = VelocitiesMsg {
             session: 0,
             tick: 0,
-            velocities: [("a".to_string(), [Some(0.01), Some(0.0)]), ("b".to_string(), [Some(0.0), Some(0.01)])]
-                .into_iter()
-                .collect(),
+            velocities: [
+                ("a".to_string(), [Some(0.01), Some(0.0)]),
+                ("b".to_string(), [Some(0.0), Some(0.01)]),
+            ]
+            .into_iter()
+            .collect(),
         };
         let (out, refused) = c.finish(plan, Some(&answer));
         assert!(refused.is_empty(), "{refused:?}");
-        assert!(out.commands.iter().all(|c| matches!(c, Command::Drive(_))), "{:?}", out.commands);
+        assert!(
+            out.commands.iter().all(|c| matches!(c, Command::Drive(_))),
+            "{:?}",
+            out.commands
+        );
         let plan = c.plan(Duration::from_millis(75), &tr, Some(t));
         assert_eq!(c.world_msg(&plan).unwrap().robots[1].commanded, [0.0, 0.01]);
         // An e-stop holds them whatever the controller says, and the world says it needs no answer.

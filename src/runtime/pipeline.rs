@@ -235,7 +235,7 @@ pub async fn run_session(
 ) -> Result<Summary, RuntimeError> {
     let counts = Arc::new(FeedCounts::default());
     // The external controller's listener is up before the first frame.
-    let bridge = match &settings.controller.external {
+    let bridge = match settings.controller.external() {
         Some(_) => match open_bridge(settings, opts, &mut shutdown).await {
             Ok(b) => Some(b),
             Err(e) => {

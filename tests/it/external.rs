@@ -368,3 +368,176 @@ fn a_second_session_of_the_lab_is_refused_before_any_robot_moves() {
     assert!(first.status.success(), "{}", common::stderr(&first));
     assert!(!socket.exists(), "the socket is removed at the end");
 }
+
+/// The demo lab with its controller on another computer: `tls/127.0.0.1:PORT`
+/// and the lab's keys (made by `swarmrig keys`) in `dir/keys`.
+fn remote_lab(dir: &Path) -> PathBuf {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port();
+    let demo = std::fs::read_to_string(common::path("configs/demo.toml")).expect("demo");
+    let root = common::root();
+    let text = demo
+        .replace("../fixtures/", &format!("{}/fixtures/", root.display()))
+        .replace("../calibration/", &format!("{}/calibration/", root.display()))
+        + &format!("\n[network]\nkeys = \"keys\"\n\n[controller.external]\nendpoint = \"tls/127.0.0.1:{port}\"\n");
+    let config = common::write(dir, "lab.toml", &text);
+    let keys = common::swarmrig(&["keys", "--config", config.to_str().expect("utf-8")]);
+    assert!(keys.status.success(), "{}", common::stderr(&keys));
+    assert!(
+        common::stdout(&keys).contains("controller.pem"),
+        "{}",
+        common::stdout(&keys)
+    );
+    config
+}
+
+/// A dry-run replay of the default footage on `config`, with `tests/python/scripted.py`
+/// as its controller on `client_config`: the server's summary, how many
+/// worlds the script answered, and whether the script ended by itself
+/// (connected, then heard the end or nothing for its 10 s of silence) rather
+/// than still trying to connect.
+fn remote_replay(config: &Path, client_config: &Path, runtime: &Path) -> (serde_json::Value, usize, bool) {
+    let log = runtime.join("log.jsonl");
+    let ctl = controller(
+        "tests/python/scripted.py",
+        &[
+            client_config.to_str().expect("utf-8"),
+            "--log",
+            log.to_str().expect("utf-8"),
+        ],
+        runtime,
+    );
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let srv = server(
+        &[
+            "replay",
+            "fixtures/default",
+            "--config",
+            config.to_str().expect("utf-8"),
+            "--dry-run",
+            "--controller",
+            "external",
+            "--speed",
+            "2",
+            "--no-view",
+            "--format",
+            "json",
+        ],
+        runtime,
+    );
+    let s = srv.wait_with_output().expect("server");
+    assert!(s.status.success(), "{}", common::stderr(&s));
+    // A script the server never let in waits for worlds until its silence runs out.
+    let mut ctl = ctl;
+    let started = std::time::Instant::now();
+    let mut ended = None;
+    while ended.is_none() && started.elapsed().as_secs() < 15 {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        ended = ctl.try_wait().expect("wait");
+    }
+    let _ = ctl.kill();
+    let _ = ctl.wait();
+    let answered = std::fs::read_to_string(&log)
+        .unwrap_or_default()
+        .lines()
+        .filter(|l| l.contains("answered"))
+        .count();
+    (summary(&s), answered, ended.is_some_and(|e| e.success()))
+}
+
+#[test]
+fn a_remote_controller_answers_over_mutual_tls_with_the_labs_controller_certificate() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = remote_lab(dir.path());
+    let (sum, answered, ended) = remote_replay(&config, &config, dir.path());
+    assert!(ended, "the script saw the session's end");
+    let ext = &sum["external"];
+    assert!(answered > 10, "{answered}: {sum}");
+    assert!(ext["answered"].as_u64().unwrap() > 10, "{ext}");
+}
+
+#[test]
+fn a_client_with_another_identity_or_another_labs_keys_gets_no_world_and_moves_nothing() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = remote_lab(dir.path());
+    // The lab's CA signed it, but it is a camera node's identity: the
+    // access control lets only `controller` read worlds and answer.
+    let keys = dir.path().join("keys");
+    swarmrig::keys::ensure(&keys, &[swarmrig::keys::Identity::Camera("left".into())], &[]).expect("camera keys");
+    let impostor = dir.path().join("impostor");
+    std::fs::create_dir_all(impostor.join("keys")).expect("dir");
+    for (from, to) in [
+        ("ca.pem", "ca.pem"),
+        ("camera-left.pem", "controller.pem"),
+        ("camera-left.key", "controller.key"),
+    ] {
+        std::fs::copy(keys.join(from), impostor.join("keys").join(to)).expect("copy");
+    }
+    let client = common::write(
+        &impostor,
+        "lab.toml",
+        &std::fs::read_to_string(&config).expect("config"),
+    );
+    let (sum, answered, connected) = remote_replay(&config, &client, dir.path());
+    assert!(connected, "its TLS handshake succeeded (the same authority)");
+    assert_eq!(answered, 0, "{sum}");
+    assert_eq!(sum["external"]["answered"], 0, "{sum}");
+    // Every command the controller would have given is a stop.
+    assert!(sum["safety_stops"]["controller-late"].as_u64().unwrap() >= 12, "{sum}");
+
+    // Another lab's authority: the TLS handshake fails.
+    let other = dir.path().join("other");
+    std::fs::create_dir_all(&other).expect("dir");
+    let other_config = common::write(&other, "lab.toml", &std::fs::read_to_string(&config).expect("config"));
+    let made = common::swarmrig(&["keys", "--config", other_config.to_str().expect("utf-8")]);
+    assert!(made.status.success(), "{}", common::stderr(&made));
+    let (sum, answered, connected) = remote_replay(&config, &other_config, dir.path());
+    assert!(!connected, "no session with another lab's authority");
+    assert_eq!(answered, 0, "{sum}");
+    assert_eq!(sum["external"]["answered"], 0, "{sum}");
+}
+
+#[test]
+fn an_external_controller_beside_vgvo_drives_its_team_only() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = rig_config(dir.path(), |_| {});
+    let text = std::fs::read_to_string(&config).expect("config") + "\n[controller.external]\nteams = [\"B\"]\n";
+    let config = common::write(dir.path(), "lab.toml", &text);
+    let config = config.to_str().expect("utf-8");
+    let srv = server(
+        &[
+            "run",
+            "--config",
+            config,
+            "--sim",
+            "--speed",
+            "max",
+            "--no-view",
+            "--format",
+            "json",
+        ],
+        dir.path(),
+    );
+    let ctl = controller("examples/go_to_goal.py", &[config], dir.path());
+    let (s, c) = finish(srv, ctl);
+    assert!(s.status.success(), "{}", common::stderr(&s));
+    assert!(c.status.success(), "{}", common::stderr(&c));
+    let sum = summary(&s);
+    assert_eq!(sum["controller"], "vgvo", "the built-in controller drives team A");
+    let rig = &sum["rig"];
+    assert_eq!(rig["reached_goal"], 12, "{rig}");
+    assert_eq!(
+        (rig["collisions"].as_u64(), rig["boundary_violations"].as_u64()),
+        (Some(0), Some(0)),
+        "{rig}"
+    );
+    // The script was shown only team B as its robots, and answered for them alone.
+    assert!(sum["refused"].get("controller-not-its-robot").is_none(), "{sum}");
+    let ext = &sum["external"];
+    assert!(
+        ext["answered"].as_u64().unwrap() * 100 >= ext["asked"].as_u64().unwrap() * 98,
+        "{ext}"
+    );
+}
