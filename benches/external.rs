@@ -352,7 +352,7 @@ fn main() {
             "python connected"
         );
         let mut sim = Sim::new(&s100);
-        // A simulation waits for its controller: a generous deadline, as `run --sim` would give.
+        // At --speed max a tick waits for its answer up to 1 s (runtime::external::LOCKSTEP_WAIT), as `run --sim --speed max` does.
         let deadline = Duration::from_secs(1);
         let mut answered = 0;
         let began = Instant::now();

@@ -3,8 +3,10 @@
 
 Every robot heads for its place at its team's goal. A robot it senses ahead
 deflects it to its right, so that two teams crossing pass each other
-right-hand side; one closer than `CLEARANCE` pushes it away, and it never
-moves towards it. The server
+right-hand side; from each one closer than `CLEARANCE` the motion towards
+it is taken out and a push away added (one neighbour after the other, so a
+robot hemmed in on several sides may still edge towards one of them: the
+server's separation stop is the backstop). The server
 clamps speed and acceleration and stops robots that come too close, but a
 controller should not rely on that.
 

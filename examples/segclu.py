@@ -9,12 +9,16 @@ the robots it senses (virtual neighbour sensing, eq. 4.9):
     d_ij = d_AA for robots of one team, d_AB > d_AA otherwise            (3.5)
 
 so that robots of one team gather at spacing d_AA and teams keep d_AB
-apart. The velocity sent is the integrated one, v_i += u_i dt, which the
-server clamps to its speed and acceleration limits. The lengths are at lab
-scale for e-pucks (the dissertation's simulations use d_AA = 2, d_AB = 4);
+apart. v_i is the velocity the server passed on last tick (`commanded`),
+so the integrator's state is what the robot was told; the velocity sent is
+v_i + u_i dt, kept inside the speed and acceleration limits here (the
+server would clamp it). v_j is a neighbour's `commanded` velocity when this
+script drives it, the tracker's estimate otherwise. The lengths are at lab
+scale for e-pucks (the dissertation's simulations use d_AA = 2, d_AB = 5).
 ALPHA, D_AA and D_AB were chosen in `swarmrig run --sim` on the virtual rig
-with the two teams alternating on a 4 x 3 grid (the test,
-tests/it/external.rs, starts them from another mixed layout).
+with the robots on a 4 x 3 grid in reading order, each row A B A B (the
+test, tests/it/external.rs, starts them from a checkerboard: rows
+alternating A B A B and B A B A).
 
     swarmrig run --config configs/virtual-rig.toml --controller external &
     python examples/segclu.py configs/virtual-rig.toml
@@ -33,35 +37,47 @@ D_AB = 0.45  # m
 
 
 def force(r: float, d: float) -> float:
-    """-dU/dr: positive (attractive) beyond d, repulsive inside it (eq. 3.3)."""
+    """-dU/dr (eq. 3.3): negative beyond d, so that along q_ij = q_i - q_j
+    it pulls robot i towards j, and positive (pushing i away) inside d."""
     return -ALPHA * (r - d + 1.0 / r - d / (r * r))
 
 
-def controller(r: swarmrig.Robot, near: list[swarmrig.Robot], dt: float, v: tuple[float, float]) -> tuple[float, float]:
+def velocity(n: swarmrig.Robot) -> tuple[float, float]:
+    """v_j: what a robot this script drives was told, else the estimate."""
+    return n.commanded if n.driven else (n.vx, n.vy)
+
+
+def control(r: swarmrig.Robot, near: list[swarmrig.Robot]) -> tuple[float, float]:
+    """u_i of eq. 3.2 over the sensed neighbours."""
+    v = r.commanded
     ux = uy = 0.0
     for n in near:
         qx, qy = r.x - n.x, r.y - n.y
         dist = max(math.hypot(qx, qy), 1e-6)
-        d = D_AA if n.team == r.team else D_AB
-        f = force(dist, d)
-        ux, uy = ux + f * qx / dist, uy + f * qy / dist
-        ux, uy = ux - (v[0] - n.vx), uy - (v[1] - n.vy)
-    return (v[0] + ux * dt, v[1] + uy * dt)
+        f = force(dist, D_AA if n.team == r.team else D_AB)
+        vj = velocity(n)
+        ux += f * qx / dist - (v[0] - vj[0])
+        uy += f * qy / dist - (v[1] - vj[1])
+    return (ux, uy)
+
+
+def limited(v: tuple[float, float], u: tuple[float, float], world: swarmrig.World) -> tuple[float, float]:
+    """v + u dt with |u| <= max_accel and |v + u dt| <= max_speed."""
+    a = math.hypot(*u)
+    if a > world.max_accel:
+        u = (u[0] * world.max_accel / a, u[1] * world.max_accel / a)
+    vx, vy = v[0] + u[0] * world.dt, v[1] + u[1] * world.dt
+    s = math.hypot(vx, vy)
+    if s > world.max_speed:
+        vx, vy = vx * world.max_speed / s, vy * world.max_speed / s
+    return (vx, vy)
 
 
 def main(config: str) -> None:
     with swarmrig.connect(config) as rig:
         while rig.running():
             world = rig.step()
-            cmds = {}
-            for r in world.robots:
-                # v_i is the velocity the server passed on last tick (after its
-                # clamps; zero after a stop): the double integrator's state.
-                vx, vy = controller(r, world.neighbours(r), world.dt, r.commanded)
-                s = math.hypot(vx, vy)
-                if s > world.max_speed:
-                    vx, vy = vx * world.max_speed / s, vy * world.max_speed / s
-                cmds[r.name] = (vx, vy)
+            cmds = {r.name: limited(r.commanded, control(r, world.neighbours(r)), world) for r in world.robots}
             rig.set_velocities(cmds)
 
 

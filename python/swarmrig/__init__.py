@@ -36,7 +36,7 @@ from types import TracebackType
 
 import zenoh
 
-from ._endpoint import ConfigError, Endpoint, from_config, socket_dir, zenoh_config
+from ._endpoint import ConfigError, Endpoint, check_private, from_config, socket_dir, zenoh_config
 
 __all__ = ["ConfigError", "Rig", "Robot", "Team", "World", "connect", "socket_dir"]
 
@@ -198,7 +198,8 @@ class Rig:
         self._newest: bytes | None = None
         self._last: World | None = None
         self._ended = False
-        self._answered: int | None = None
+        self._closed = False
+        self._answered: tuple[int, int] | None = None
         self._sub = session.declare_subscriber(endpoint.world_key, self._on_world)
         self._pub = session.declare_publisher(endpoint.answer_key)
 
@@ -219,15 +220,20 @@ class Rig:
         """Wait for the next tick's world and return it (the newest, when
         several came while the controller was busy).
 
-        When the session ends — or nothing comes for ``timeout`` seconds
-        (default: the ``silence`` given to :func:`connect`) — the world
-        returned has ``ended`` set and :meth:`running` turns false."""
+        When the session ends, or nothing comes for the ``silence`` given
+        to :func:`connect`, the world returned has ``ended`` set and
+        :meth:`running` turns false. With ``timeout`` (seconds), waiting
+        longer than that raises :class:`TimeoutError` and the session goes on."""
         limit = self._silence if timeout is None else timeout
         due = time.monotonic() + limit
         with self._cond:
             while self._newest is None:
                 left = due - time.monotonic()
-                if left <= 0 or self._ended:
+                if self._ended:
+                    return self._final()
+                if left <= 0:
+                    if timeout is not None:
+                        raise TimeoutError(f"no world from lab `{self.lab}` within {timeout} s")
                     self._ended = True
                     return self._final()
                 self._cond.wait(left)
@@ -249,23 +255,26 @@ class Rig:
 
     def set_velocities(self, cmds: Mapping[str, tuple[float, float]]) -> None:
         """Answer the last world: ``{robot name: (vx, vy)}`` in m/s. Robots
-        left out are held stopped for the tick. Ignored after the end."""
+        left out are held stopped for the tick. Only the first answer to a
+        world counts: a second one is not sent. Nothing is sent for a world
+        the server does not wait on, nor after the end."""
         w = self._last
-        # A world that is not waited for needs no answer (one would come too late).
-        if w is None or w.ended or not w.wait or self._answered == w.tick:
+        if w is None or w.ended or not w.wait or self._answered == (w.session, w.tick):
             return
         body = {
             "session": w.session,
             "tick": w.tick,
             "velocities": {name: [_finite_or_none(v[0]), _finite_or_none(v[1])] for name, v in cmds.items()},
         }
-        self._answered = w.tick
+        self._answered = (w.session, w.tick)
         self._pub.put(json.dumps(body, allow_nan=False))
 
     def close(self) -> None:
-        self._sub.undeclare()
-        self._pub.undeclare()
-        self._session.close()
+        """Leave the session (again: nothing)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._session.close()  # type: ignore[no-untyped-call]
 
     def __enter__(self) -> Rig:
         return self
@@ -283,16 +292,23 @@ def connect(config: str | os.PathLike[str], *, wait: float = 30.0, silence: floa
     the server is not up yet; :meth:`Rig.step` reports the end of the session
     after ``silence`` seconds without a world."""
     endpoint = from_config(config)
-    cfg_error: Exception | None = None
+    zenoh_config(endpoint)  # missing keys are the user's to fix now, not to retry
+    last_error: Exception | None = None
     due = time.monotonic() + wait
     while True:
-        try:
-            session = zenoh.open(zenoh_config(endpoint))
-            return Rig(endpoint, session, silence)
-        except ConfigError:
-            raise
-        except Exception as e:  # zenoh raises ZError when nothing listens yet
-            cfg_error = e
+        # Checked before every attempt: the directory may appear meanwhile,
+        # and must then be the server user's own.
+        if endpoint.private_dir is None or check_private(endpoint.private_dir):
+            try:
+                session = zenoh.open(zenoh_config(endpoint))
+            except Exception as e:  # zenoh raises ZError when nothing listens yet
+                last_error = e
+            else:
+                try:
+                    return Rig(endpoint, session, silence)
+                except BaseException:
+                    session.close()  # type: ignore[no-untyped-call]
+                    raise
         if time.monotonic() >= due:
-            raise ConnectionError(f"no swarmrig session of lab `{endpoint.lab}` at {endpoint.locator}: {cfg_error}")
-        time.sleep(0.1)
+            raise ConnectionError(f"no swarmrig session of lab `{endpoint.lab}` at {endpoint.locator}: {last_error}")
+        time.sleep(0.05)

@@ -33,6 +33,8 @@ class Endpoint:
     locator: str
     #: The keys directory (TLS only).
     keys: Path | None
+    #: The private socket directory (local only), checked before every connection.
+    private_dir: Path | None = None
 
     @property
     def world_key(self) -> str:
@@ -51,16 +53,19 @@ def socket_dir() -> Path:
     return Path(f"/tmp/swarmrig-{os.getuid()}")
 
 
-def _check_private(d: Path) -> None:
+def check_private(d: Path) -> bool:
+    """Whether the socket directory is there and private to this user; a
+    directory anyone else made, or can enter, is refused (raises)."""
     try:
         st = d.lstat()
     except FileNotFoundError:
-        return  # the server has not started yet; connecting retries
+        return False  # the server has not started yet
     if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid() or st.st_mode & 0o077:
         raise ConfigError(
             f"{d}: not a private directory of this user (mode {st.st_mode & 0o777:o}, uid {st.st_uid}); "
             "refusing to talk to whatever listens there"
         )
+    return True
 
 
 def from_config(path: str | os.PathLike[str]) -> Endpoint:
@@ -73,15 +78,14 @@ def from_config(path: str | os.PathLike[str]) -> Endpoint:
         raise ConfigError(f"{p}: {e.strerror}") from e
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{p}: {e}") from e
-    lab = doc.get("lab", {}).get("name")
+    lab = doc.get("lab", {}).get("name", "lab")  # the server's default
     if not isinstance(lab, str) or not lab:
-        raise ConfigError(f"{p}: lab.name is not set")
+        raise ConfigError(f"{p}: lab.name must be a name")
     ext = doc.get("controller", {}).get("external", {})
     where = ext.get("endpoint", "local")
     if where == "local":
         d = socket_dir()
-        _check_private(d)
-        return Endpoint(lab, f"unixsock-stream/{d / (lab + '.sock')}", None)
+        return Endpoint(lab, f"unixsock-stream/{d / (lab + '.sock')}", None, d)
     if isinstance(where, str) and where.startswith("tls/"):
         keys = doc.get("network", {}).get("keys")
         if not isinstance(keys, str):

@@ -66,14 +66,20 @@ fn clear_stale(path: &Path, lab: &str) -> Result<(), BridgeError> {
     if std::fs::symlink_metadata(path).is_err() {
         return Ok(());
     }
-    if std::os::unix::net::UnixStream::connect(path).is_ok() {
-        return Err(BridgeError::Busy {
+    match std::os::unix::net::UnixStream::connect(path) {
+        // Nobody listens: a dead session's socket.
+        Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => std::fs::remove_file(path)
+            .map_err(|e| BridgeError::Unsafe(format!("{}: cannot remove: {e}", path.display()))),
+        // Someone answers, or might (a full backlog): never take it over.
+        _ => Err(BridgeError::Busy {
             lab: lab.to_string(),
             path: path.to_path_buf(),
-        });
+        }),
     }
-    std::fs::remove_file(path).map_err(|e| BridgeError::Unsafe(format!("{}: cannot remove: {e}", path.display())))
 }
+
+/// The longest path a Unix socket address holds (`sun_path`, less its NUL).
+const MAX_SOCKET_PATH: usize = 107;
 
 /// The server's zenoh configuration for `endpoint`, and the socket file to
 /// remove at the end (local only).
@@ -92,6 +98,8 @@ pub fn server_config(
     let json = |v: &str| serde_json::to_string(v).unwrap_or_default();
     set(&mut c, "mode", "\"peer\"")?;
     set(&mut c, "scouting/multicast/enabled", "false")?;
+    // No peer learns other addresses from the server, nor it from them.
+    set(&mut c, "scouting/gossip/enabled", "false")?;
     set(&mut c, "connect/endpoints", "[]")?;
     set(
         &mut c,
@@ -101,6 +109,13 @@ pub fn server_config(
     match endpoint {
         Endpoint::Local => {
             let path = socket_path(lab);
+            let len = path.as_os_str().len();
+            if len > MAX_SOCKET_PATH {
+                return Err(BridgeError::Unsafe(format!(
+                    "{}: {len} bytes, longer than a socket address holds ({MAX_SOCKET_PATH}): set XDG_RUNTIME_DIR to a shorter directory or shorten lab.name",
+                    path.display()
+                )));
+            }
             private_dir(path.parent().unwrap_or(Path::new("/")))?;
             clear_stale(&path, lab)?;
             let listen = format!("unixsock-stream/{}", path.display());

@@ -78,7 +78,7 @@ pub struct Bridge {
     worlds: zenoh::pubsub::Publisher<'static>,
     answers: mpsc::Receiver<Vec<u8>>,
     _subscriber: zenoh::pubsub::Subscriber<()>,
-    socket: Option<PathBuf>,
+
     refusals: Refusals,
     /// This session's number: answers from an earlier session are stale.
     id: u64,
@@ -120,14 +120,14 @@ impl Bridge {
         let subscriber = session
             .declare_subscriber(answer_key)
             .callback(move |sample| {
-                let payload = sample.payload().to_bytes();
-                if payload.len() > MAX_ANSWER {
+                let size = sample.payload().len();
+                if size > MAX_ANSWER {
                     seen.refuse(
                         "controller-oversize",
                         "controller",
-                        &format!("{} bytes (at most {MAX_ANSWER})", payload.len()),
+                        &format!("{size} bytes (at most {MAX_ANSWER})"),
                     );
-                } else if tx.try_send(payload.into_owned()).is_err() {
+                } else if tx.try_send(sample.payload().to_bytes().into_owned()).is_err() {
                     seen.refuse(
                         "controller-flood",
                         "controller",
@@ -147,7 +147,7 @@ impl Bridge {
             worlds,
             answers,
             _subscriber: subscriber,
-            socket,
+
             refusals,
             id: rand::random::<u64>() >> 11,
             tick: 0,
@@ -252,17 +252,7 @@ impl Bridge {
         }
         // Let the last message leave before the session closes.
         tokio::time::sleep(Duration::from_millis(20)).await;
+        // zenoh removes its socket file as it closes the listener.
         let _ = self.session.close().await;
-        if let Some(p) = self.socket.take() {
-            let _ = std::fs::remove_file(p);
-        }
-    }
-}
-
-impl Drop for Bridge {
-    fn drop(&mut self) {
-        if let Some(p) = self.socket.take() {
-            let _ = std::fs::remove_file(p);
-        }
     }
 }

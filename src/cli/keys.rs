@@ -42,21 +42,26 @@ pub fn run(args: Args) -> Result<()> {
             .filter(|c| c.remote)
             .map(|c| Identity::Camera(c.name.clone())),
     );
-    let remote_controller = s
-        .controller
-        .external_section
-        .as_ref()
-        .is_some_and(|e| matches!(e.endpoint, crate::control::external::Endpoint::Tls(_)));
-    if remote_controller {
+    let controller_endpoint = match s.controller.external_section.as_ref().map(|e| &e.endpoint) {
+        Some(crate::control::external::Endpoint::Tls(e)) => Some(e.as_str()),
+        _ => None,
+    };
+    if controller_endpoint.is_some() {
         who.push(Identity::Controller);
     }
-    let endpoint_host = s
-        .network
-        .endpoint
-        .split_once('/')
-        .and_then(|(_, hp)| hp.rsplit_once(':'))
-        .map(|(h, _)| h.trim_start_matches('[').trim_end_matches(']').to_string());
-    let mut hosts: Vec<String> = endpoint_host.into_iter().collect();
+    // The server is reached by its endpoints' hosts (a wildcard address names no host).
+    let host = |endpoint: &str| {
+        endpoint
+            .split_once('/')
+            .and_then(|(_, hp)| hp.rsplit_once(':'))
+            .map(|(h, _)| h.trim_start_matches('[').trim_end_matches(']').to_string())
+            .filter(|h| !matches!(h.as_str(), "0.0.0.0" | "::"))
+    };
+    let mut hosts: Vec<String> = [Some(s.network.endpoint.as_str()), controller_endpoint]
+        .into_iter()
+        .flatten()
+        .filter_map(host)
+        .collect();
     hosts.extend(["localhost".to_string(), "127.0.0.1".to_string()]);
     hosts.extend(args.hosts);
     hosts.sort();

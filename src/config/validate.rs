@@ -163,10 +163,14 @@ fn compose(mut raw: RawConfig, overrides: &Overrides, base: &Path, path: &Path, 
                     ),
                 );
             }
-            if *e == raw.network.endpoint {
+            let port = |s: &str| s.rsplit_once(':').map(|(_, p)| p.to_string());
+            if port(e).is_some() && port(e) == port(&raw.network.endpoint) {
                 p.add(
                     "controller.external.endpoint",
-                    format!("`{e}` is network.endpoint, where camera nodes connect: give the controller its own port"),
+                    format!(
+                        "`{e}` has the port of network.endpoint `{}`, where camera nodes connect: give the controller its own",
+                        raw.network.endpoint
+                    ),
                 );
             }
         }

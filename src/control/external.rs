@@ -34,6 +34,9 @@ pub struct ExternalSection {
     /// Unix socket on this computer) or `tls/HOST:PORT` (mutual TLS with
     /// the lab's keys, for a controller on another computer).
     pub endpoint: Option<String>,
+    /// How long a session waits for the script to connect before its
+    /// first frame, seconds (default 30).
+    pub wait_s: Option<f64>,
 }
 
 /// Where the external controller reaches the server.
@@ -54,6 +57,8 @@ pub struct ExternalSettings {
     pub team_names: Vec<String>,
     /// Where it connects.
     pub endpoint: Endpoint,
+    /// How long a session waits for the script to connect.
+    pub wait: Duration,
 }
 
 impl ExternalSection {
@@ -62,7 +67,7 @@ impl ExternalSection {
     pub fn validate(&self, period: Duration, all_teams: bool, p: &mut Problems) -> ExternalSettings {
         let period_ms = period.as_secs_f64() * 1e3;
         let deadline = match self.deadline_ms {
-            None => period.mul_f64(0.5).max(Duration::from_millis(1)),
+            None => period.mul_f64(0.5),
             Some(ms) => {
                 // The answer must come within the tick, or ticks would queue behind it.
                 if ms == 0 || (ms as f64) >= period_ms {
@@ -84,13 +89,7 @@ impl ExternalSection {
         let endpoint = match self.endpoint.as_deref() {
             None | Some("local") => Endpoint::Local,
             Some(e) => match e.split_once('/') {
-                Some(("tls", hp))
-                    if hp
-                        .rsplit_once(':')
-                        .is_some_and(|(h, port)| !h.is_empty() && port.parse::<u16>().is_ok_and(|p| p > 0)) =>
-                {
-                    Endpoint::Tls(e.to_string())
-                }
+                Some(("tls", hp)) if host_port(hp).is_some() => Endpoint::Tls(e.to_string()),
                 _ => {
                     p.add(
                         "external.endpoint",
@@ -100,12 +99,32 @@ impl ExternalSection {
                 }
             },
         };
+        let wait_s = self.wait_s.unwrap_or(30.0);
+        p.in_range("external.wait_s", wait_s, 0.1, 3600.0);
         ExternalSettings {
             deadline,
             team_names: self.teams.clone(),
             endpoint,
+            wait: Duration::from_secs_f64(wait_s.clamp(0.1, 3600.0)),
         }
     }
+}
+
+/// `HOST:PORT` split, when the host is an IP address (IPv6 in brackets) or
+/// a host name and the port is not 0; nothing else (no `#` or `?`
+/// settings: zenoh would read them as the link's own).
+pub fn host_port(s: &str) -> Option<(&str, u16)> {
+    let (host, port) = s.rsplit_once(':')?;
+    let port = port.parse::<u16>().ok().filter(|p| *p > 0)?;
+    let ip = match host.strip_prefix('[').and_then(|h| h.strip_suffix(']')) {
+        Some(v6) => v6.parse::<std::net::Ipv6Addr>().is_ok(),
+        None => host.parse::<std::net::Ipv4Addr>().is_ok(),
+    };
+    let name = host.len() <= 253
+        && host
+            .split('.')
+            .all(|l| !l.is_empty() && l.len() <= 63 && l.chars().all(|c| c.is_ascii_alphanumeric() || c == '-'));
+    (ip || name).then_some((host, port))
 }
 
 /// The largest answer the server parses, bytes (a hundred robots' velocities are about 5 kB).
@@ -183,8 +202,8 @@ pub struct WorldMsg {
     pub teams: Vec<TeamMsg>,
     /// Robots, in configuration order.
     pub robots: Vec<RobotMsg>,
-    /// Whether the server waits for an answer this tick (no robot it drives
-    /// is free to move when it does not: all held, lost or arrived).
+    /// Whether the server waits for an answer this tick: it does not when
+    /// no robot the controller drives is free to move (all held or lost).
     pub wait: bool,
     /// The session has ended; no further worlds come.
     pub ended: bool,
@@ -214,24 +233,45 @@ pub struct Roster<'a> {
     pub sensing_radius: f64,
 }
 
+/// Every robot in one tick, configuration order.
+#[derive(Debug, Clone, Copy)]
+pub struct Robots<'a> {
+    /// As the controller sees it.
+    pub states: &'a [RobotState],
+    /// Seen in the newest frame.
+    pub seen: &'a [bool],
+    /// Has a position at all (seen once).
+    pub placed: &'a [bool],
+}
+
 /// The world message of one tick (session and tick numbers are the transport's to fill).
 pub fn world_msg(
     roster: &Roster<'_>,
     gate: &Gate,
-    states: &[RobotState],
-    seen: &[bool],
+    robots: Robots<'_>,
     goals: &[Goal],
     t: Duration,
     dt: f64,
 ) -> WorldMsg {
-    let points: Vec<Vec2> = states.iter().map(|s| s.pose.position()).collect();
+    let Robots { states, seen, placed } = robots;
+    // A robot never seen has no position: it is nobody's neighbour.
+    let far = Vec2::new(f64::MAX, f64::MAX);
+    let points: Vec<Vec2> = states
+        .iter()
+        .zip(placed)
+        .map(|(s, &p)| if p { s.pose.position() } else { far })
+        .collect();
     let grid = Grid::new(&points, roster.sensing_radius);
     let mut near = Vec::new();
     let robots = states
         .iter()
         .enumerate()
         .map(|(i, s)| {
-            grid.neighbours(&points, i, roster.sensing_radius, None, &mut near);
+            near.clear();
+            if placed.get(i).copied().unwrap_or(false) {
+                grid.neighbours(&points, i, roster.sensing_radius, None, &mut near);
+                near.retain(|&(_, j)| placed[j]);
+            }
             RobotMsg {
                 name: roster.names[i].clone(),
                 team: roster.team_names[s.team].clone(),
@@ -275,7 +315,7 @@ pub fn world_msg(
     }
 }
 
-/// One thing wrong with an answer: counted and logged once per reason and robot.
+/// One thing wrong with an answer: counted, and logged once per reason.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Refusal {
     /// Short kebab-case reason (`controller-non-finite`, …).
@@ -300,8 +340,12 @@ pub struct Gate {
     deadline: Duration,
     max_speed: f64,
     max_accel: f64,
+    /// Each driven robot's velocity as finally sent last tick.
     last: Vec<Vec2>,
+    /// Each driven robot's acceleration from `last` to this tick's velocity.
     accel: Vec<Vec2>,
+    /// This tick's step.
+    dt: f64,
 }
 
 impl Gate {
@@ -328,6 +372,7 @@ impl Gate {
             max_accel,
             last: vec![Vec2::zeros(); names.len()],
             accel: vec![Vec2::zeros(); names.len()],
+            dt: 0.0,
         }
     }
 
@@ -346,15 +391,22 @@ impl Gate {
         states.iter().enumerate().any(|(i, s)| self.drives(i) && s.active)
     }
 
-    /// The acceleration of robot `i`'s last accepted velocity change.
+    /// Robot `i`'s acceleration this tick, from its velocity last tick to
+    /// the one [`Gate::settle`]d (the drive's feed-forward).
     pub fn acceleration(&self, i: usize) -> Option<Vec2> {
         self.accel.get(i).copied()
     }
 
-    /// Robot `i` was finally sent velocity `v` this tick (zero when it was
-    /// stopped): the next tick's acceleration limit starts from it.
+    /// Robot `i` is finally sent velocity `v` this tick, after every check
+    /// (zero when it is stopped): its acceleration is taken to it, and the
+    /// next tick's acceleration limit starts from it.
     pub fn settle(&mut self, i: usize, v: Vec2) {
-        if let Some(last) = self.last.get_mut(i) {
+        if let (Some(last), Some(accel)) = (self.last.get_mut(i), self.accel.get_mut(i)) {
+            *accel = if self.dt > 0.0 {
+                (v - *last) / self.dt
+            } else {
+                Vec2::zeros()
+            };
             *last = v;
         }
     }
@@ -372,6 +424,7 @@ impl Gate {
         dt: f64,
     ) -> (Vec<Result<Vec2, StopReason>>, Vec<Refusal>) {
         let n = states.len();
+        self.dt = dt;
         let mut refused = Vec::new();
         let mut given: Vec<Option<Vec2>> = vec![None; n];
         let mut bad: Vec<bool> = vec![false; n];
@@ -412,13 +465,9 @@ impl Gate {
                 out.push(Ok(Vec2::zeros()));
                 continue;
             }
-            let held = |gate: &mut Self, reason| {
-                gate.last[i] = Vec2::zeros();
-                gate.accel[i] = Vec2::zeros();
-                Err(reason)
-            };
+            // A robot held here is stopped, and settled at rest, by the control loop.
             if !states[i].active {
-                out.push(held(self, StopReason::Lost));
+                out.push(Err(StopReason::Lost));
                 continue;
             }
             let Some(wanted) = given[i] else {
@@ -434,7 +483,7 @@ impl Gate {
                     }
                     StopReason::ControllerRefused
                 };
-                out.push(held(self, reason));
+                out.push(Err(reason));
                 continue;
             };
             let mut v = wanted;
@@ -461,12 +510,6 @@ impl Gate {
                 });
                 v = self.last[i] + clamp_norm(step, room);
             }
-            self.accel[i] = if dt > 0.0 {
-                (v - self.last[i]) / dt
-            } else {
-                Vec2::zeros()
-            };
-            self.last[i] = v;
             out.push(Ok(v));
         }
         (out, refused)
@@ -568,7 +611,12 @@ mod tests {
         assert_eq!(out[1], Ok(Vec2::new(0.0, 0.02)));
         let reasons: Vec<_> = refused.iter().map(|r| r.reason).collect();
         assert_eq!(reasons, vec!["controller-over-speed", "controller-over-accel"]);
+        // The control loop sends it as it is: its acceleration is the limit's.
+        g.settle(0, va);
         assert!((g.acceleration(0).unwrap() - Vec2::new(1.0, 0.0)).norm() < 1e-9);
+        // A barrier halved it instead: the feed-forward is what was sent.
+        g.settle(1, Vec2::new(0.0, 0.01));
+        assert!((g.acceleration(1).unwrap() - Vec2::new(0.0, 0.2)).norm() < 1e-9);
         // Next tick it may reach the limit.
         let (out, _) = g.apply(Some(&a), &states(), 0.05);
         assert!((out[0].unwrap() - Vec2::new(0.1, 0.0)).norm() < 1e-12);
@@ -601,10 +649,35 @@ mod tests {
                 radius: 0.2,
             },
         ];
-        let w = world_msg(&roster, &g, &s, &[true; 3], &goals, Duration::from_millis(500), 0.05);
+        let w = world_msg(
+            &roster,
+            &g,
+            Robots {
+                states: &s,
+                seen: &[true; 3],
+                placed: &[true; 3],
+            },
+            &goals,
+            Duration::from_millis(500),
+            0.05,
+        );
         assert_eq!(w.robots[0].neighbours, vec![1], "c is 0.5 m away");
         assert_eq!(w.robots[1].neighbours, vec![0], "0.1 m; c is 0.4 m away");
         assert!(w.robots[2].neighbours.is_empty());
+        // Never seen: at no position, nobody's neighbour.
+        let w2 = world_msg(
+            &roster,
+            &g,
+            Robots {
+                states: &s,
+                seen: &[true; 3],
+                placed: &[true, false, true],
+            },
+            &goals,
+            Duration::ZERO,
+            0.05,
+        );
+        assert!(w2.robots[0].neighbours.is_empty() && w2.robots[1].neighbours.is_empty());
         assert_eq!((w.robots[2].team.as_str(), w.robots[2].driven), ("B", false));
         assert!(w.teams[0].external && !w.teams[1].external);
         assert!(w.wait, "robot a is driven and active");
@@ -624,13 +697,19 @@ mod tests {
             deadline_ms: Some(50),
             teams: vec!["A".into()],
             endpoint: Some("tcp/0.0.0.0:7448".into()),
+            wait_s: Some(0.0),
         };
         let mut p = Problems::new();
         bad.validate(period, true, &mut p);
         let fields: Vec<_> = p.into_vec().into_iter().map(|p| p.field).collect();
         assert_eq!(
             fields,
-            vec!["external.deadline_ms", "external.teams", "external.endpoint"]
+            vec![
+                "external.deadline_ms",
+                "external.teams",
+                "external.endpoint",
+                "external.wait_s"
+            ]
         );
     }
 }

@@ -215,13 +215,7 @@ impl ControllerSection {
         let period = Duration::from_secs_f64(1.0 / self.rate_hz.clamp(1.0, 1000.0));
         let external = match (&self.external, kind) {
             (section, ControllerKind::External) => Some(section.clone().unwrap_or_default().validate(period, true, p)),
-            (Some(section), ControllerKind::GoToGoal) if !section.teams.is_empty() => {
-                p.add(
-                    "external.teams",
-                    "an external controller beside a built-in one needs a swarm controller `kind`",
-                );
-                None
-            }
+
             // Teams named: it drives them beside the built-in controller; none:
             // the section waits for `--controller external`.
             (Some(section), _) => Some(section.validate(period, false, p)),

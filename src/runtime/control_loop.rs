@@ -38,6 +38,8 @@ pub struct Plan {
     close: Vec<Vec<Vec2>>,
     states: Vec<RobotState>,
     seen: Vec<bool>,
+    /// Per robot: whether it has a position at all (seen once).
+    placed: Vec<bool>,
 }
 
 /// Controller, drive and safety, stepped once per tick.
@@ -171,6 +173,11 @@ impl ControlLoop {
         self.held = Some(reason);
     }
 
+    /// The hold in force, if any.
+    pub fn held(&self) -> Option<StopReason> {
+        self.held
+    }
+
     /// Release a hold.
     pub fn release(&mut self) {
         self.held = None;
@@ -206,8 +213,11 @@ impl ControlLoop {
         Some(external::world_msg(
             &roster,
             gate,
-            &plan.states,
-            &plan.seen,
+            external::Robots {
+                states: &plan.states,
+                seen: &plan.seen,
+                placed: &plan.placed,
+            },
             &self.goals,
             plan.t,
             plan.dt,
@@ -292,6 +302,7 @@ impl ControlLoop {
             stop,
             close,
             seen: tracks.iter().map(|t| t.seen).collect(),
+            placed: tracks.iter().map(|t| t.pose.is_some()).collect(),
             states,
         }
     }
@@ -309,6 +320,10 @@ impl ControlLoop {
             ..
         } = plan;
         let n = states.len();
+        // A hold that came while the external controller was awaited wins.
+        if let Some(reason) = self.held {
+            stop.iter_mut().for_each(|s| *s = Some(reason));
+        }
         let world = World {
             robots: &states,
             goals: &self.goals,
@@ -582,6 +597,15 @@ team = "A"
         let t = Duration::from_millis(100);
         let plan = c.plan(t, &tr, Some(t));
         assert!(!c.world_msg(&plan).unwrap().wait);
+        let (out, _) = c.finish(plan, Some(&answer));
+        assert_eq!(out.commands, vec![Command::Stop(StopReason::EStop); 2]);
+        // An e-stop pressed while the answer was awaited (between the two
+        // halves) holds every robot in that very tick, whatever was answered.
+        c.release();
+        let t = Duration::from_millis(125);
+        let plan = c.plan(t, &tr, Some(t));
+        assert!(c.world_msg(&plan).unwrap().wait);
+        c.hold(StopReason::EStop);
         let (out, _) = c.finish(plan, Some(&answer));
         assert_eq!(out.commands, vec![Command::Stop(StopReason::EStop); 2]);
         // Velocity the server passed on is reported back (zero after the stop).

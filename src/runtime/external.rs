@@ -1,12 +1,13 @@
-//! The external controller in a session: the bridge opened (and, for
-//! `run`, its controller waited for) before the first frame, and the tick
-//! that publishes the world and awaits the answer between the control
-//! loop's two halves.
+//! The external controller in a session: the bridge opened and its script
+//! waited for before the first frame, and the tick that publishes the world
+//! and awaits the answer between the control loop's two halves.
 
 use std::time::Duration;
 
+use tokio::sync::watch;
+
 use super::control_loop::{ControlLoop, TickOutput};
-use super::pipeline::SessionOptions;
+use super::pipeline::{SessionOptions, Speed};
 use super::shutdown::Shutdown;
 use super::RuntimeError;
 use crate::bridge::Bridge;
@@ -19,21 +20,52 @@ pub(super) struct Control {
     pub control: ControlLoop,
     pub bridge: Option<Bridge>,
     pub refusals: crate::refusals::Refusals,
+    /// The operator's e-stop and pause, watched while an answer is awaited.
+    pub holds: Option<(watch::Receiver<bool>, watch::Receiver<bool>)>,
+    /// The session's pacing: the deadline is wall-clock time at `Realtime(k)`
+    /// (divided by k), and a lock step at `Max`.
+    pub speed: Speed,
 }
+
+/// At `--speed max` there is no real time to keep: the tick waits for the
+/// answer (a lock step with the script), up to this long.
+pub const LOCKSTEP_WAIT: Duration = Duration::from_secs(1);
 
 impl Control {
     /// One tick at `t`: with an external controller, its world published
     /// and its answer awaited until the deadline between the two halves.
+    /// An e-stop or pause pressed meanwhile ends the wait and holds the
+    /// robots in this very tick.
     pub async fn tick(&mut self, t: Duration, tracks: &[Track], last_frame: Option<Duration>) -> TickOutput {
         let Some(bridge) = &mut self.bridge else {
             return self.control.tick(t, tracks, last_frame);
         };
         let plan = self.control.plan(t, tracks, last_frame);
-        let deadline = self.control.deadline().unwrap_or_default();
+        let deadline = match self.speed {
+            Speed::Max => LOCKSTEP_WAIT,
+            Speed::Realtime(k) => self.control.deadline().unwrap_or_default().div_f64(k),
+        };
         let answer = match self.control.world_msg(&plan) {
-            Some(world) => bridge.exchange(world, deadline).await,
+            Some(mut world) => {
+                world.deadline = deadline.as_secs_f64();
+                let exchange = bridge.exchange(world, deadline);
+                match &mut self.holds {
+                    Some((estop, paused)) => tokio::select! {
+                        a = exchange => a,
+                        _ = pressed(estop, paused) => None,
+                    },
+                    None => exchange.await,
+                }
+            }
             None => None,
         };
+        if let Some((estop, paused)) = &self.holds {
+            if *estop.borrow() {
+                self.control.hold(StopReason::EStop);
+            } else if *paused.borrow() && self.control.held().is_none() {
+                self.control.hold(StopReason::Paused);
+            }
+        }
         let (tick, refused) = self.control.finish(plan, answer.as_ref());
         // Logged once per reason (the first robot named), every one counted.
         for r in refused {
@@ -45,44 +77,59 @@ impl Control {
     }
 }
 
-/// How long `run` waits for its external controller to connect before the first frame.
-pub const CONTROLLER_WAIT: Duration = Duration::from_secs(30);
+/// Until the e-stop or pause is on (never, once their sender is gone).
+async fn pressed(estop: &mut watch::Receiver<bool>, paused: &mut watch::Receiver<bool>) {
+    let on = |rx: &mut watch::Receiver<bool>| {
+        let mut rx = rx.clone();
+        async move {
+            if rx.wait_for(|v| *v).await.is_err() {
+                std::future::pending::<()>().await;
+            }
+        }
+    };
+    tokio::select! {
+        _ = on(estop) => {}
+        _ = on(paused) => {}
+    }
+}
 
-/// Listen for the external controller; with start-up checks (`run`), wait
-/// for it to connect first, up to [`CONTROLLER_WAIT`] (refused without
-/// `--force`).
+/// Listen for the external controller and wait for its script to connect,
+/// up to `controller.external.wait_s`. With start-up checks (`run`) a session
+/// without it is refused (unless `--force`); a replay starts anyway, its
+/// robots stopped until the script answers.
 pub(super) async fn open_bridge(
     settings: &Settings,
     opts: &SessionOptions,
     shutdown: &mut Shutdown,
 ) -> Result<Bridge, RuntimeError> {
     let bridge = Bridge::open(settings, opts.refusals.clone()).await?;
-    let Some(checks) = opts.startup else {
-        return Ok(bridge);
-    };
+    let wait = settings.controller.external().map(|e| e.wait).unwrap_or_default();
     eprintln!(
-        "waiting up to {} s for the external controller (a script calling swarmrig.connect(\"{}\"))",
-        CONTROLLER_WAIT.as_secs(),
+        "waiting up to {:.1} s for the external controller (a script calling swarmrig.connect(\"{}\"))",
+        wait.as_secs_f64(),
         settings.path.display()
     );
     let connected = tokio::select! {
-        c = bridge.wait_for_controller(CONTROLLER_WAIT) => c,
+        c = bridge.wait_for_controller(wait) => c,
         _ = shutdown.recv() => {
+            bridge.end().await;
             return Err(RuntimeError::StartupRefused {
                 problems: vec!["shut down while waiting for the external controller".into()],
             })
         }
     };
-    match (connected, checks.force) {
+    let force = opts.startup.is_none_or(|c| c.force);
+    match (connected, force) {
         (true, _) => eprintln!("external controller connected"),
         (false, true) => {
-            eprintln!("no external controller yet; starting anyway (--force): its robots stay stopped until it answers")
+            eprintln!("no external controller yet; starting anyway: its robots stay stopped until it answers")
         }
         (false, false) => {
+            bridge.end().await;
             return Err(super::pipeline::refuse_startup(vec![format!(
-                "no external controller connected within {} s",
-                CONTROLLER_WAIT.as_secs()
-            )]))
+                "no external controller connected within {:.1} s",
+                wait.as_secs_f64()
+            )]));
         }
     }
     Ok(bridge)

@@ -235,33 +235,51 @@ pub async fn run_session(
 ) -> Result<Summary, RuntimeError> {
     let counts = Arc::new(FeedCounts::default());
     // The external controller's listener is up before the first frame.
-    let bridge = match settings.controller.external() {
-        Some(_) => match open_bridge(settings, opts, &mut shutdown).await {
-            Ok(b) => Some(b),
-            Err(e) => {
-                stop_every_robot(links, StopReason::Startup).await;
-                return Err(e);
+    if opts.sim && opts.rig.is_none() {
+        return Err(RuntimeError::Rig(crate::rig::RigError::NoScenario));
+    }
+    // The external controller's listener is up, and its script connected,
+    // before the first frame; the robots are stopped meanwhile.
+    let mut bridge = match settings.controller.external() {
+        Some(_) => {
+            stop_every_robot(links, StopReason::Startup).await;
+            match open_bridge(settings, opts, &mut shutdown).await {
+                Ok(b) => Some(b),
+                Err(e) => return Err(e),
             }
-        },
+        }
         None => None,
     };
     // With camera nodes, time zero is agreed on the lab clock (UNIX ns).
     let remote_start =
         (opts.log.is_none() && !settings.cameras.is_empty()).then(|| opts.start_ns.unwrap_or_else(default_start));
-    let (started, mut rx) = match (&opts.log, remote_start) {
-        (Some(log), _) => start_log(&log.desc, log.take().ok_or(RuntimeError::LogTaken)?, opts.speed)?,
-        (None, Some(start_ns)) => start_remote(settings, start_ns, opts.refusals.clone())?,
-        (None, None) if opts.sim => match &opts.rig {
-            Some(rig) => super::sim_feed::start_sim(rig.clone(), settings.controller.period(), opts.speed)?,
-            None => return Err(RuntimeError::Rig(crate::rig::RigError::NoScenario)),
+    let source = match (&opts.log, remote_start) {
+        (Some(log), _) => log
+            .take()
+            .ok_or(RuntimeError::LogTaken)
+            .and_then(|frames| start_log(&log.desc, frames, opts.speed)),
+        (None, Some(start_ns)) => start_remote(settings, start_ns, opts.refusals.clone()),
+        (None, None) => match &opts.rig {
+            Some(rig) if opts.sim => super::sim_feed::start_sim(rig.clone(), settings.controller.period(), opts.speed),
+            _ => start_vision(
+                settings,
+                opts.speed,
+                opts.rig.as_deref(),
+                counts.clone(),
+                opts.recorder.clone(),
+            ),
         },
-        (None, None) => start_vision(
-            settings,
-            opts.speed,
-            opts.rig.as_deref(),
-            counts.clone(),
-            opts.recorder.clone(),
-        )?,
+    };
+    let (started, mut rx) = match source {
+        Ok(s) => s,
+        Err(e) => {
+            // A source that does not open ends the session before it began.
+            stop_every_robot(links, StopReason::Fatal).await;
+            if let Some(b) = bridge.take() {
+                b.end().await;
+            }
+            return Err(e);
+        }
     };
     if let Some(rec) = &opts.recorder {
         // The recording's times: time zero on the wall clock.
@@ -275,6 +293,8 @@ pub async fn run_session(
         control: ControlLoop::new(settings),
         bridge,
         refusals: opts.refusals.clone(),
+        holds: opts.operator.as_ref().map(|i| (i.estop.clone(), i.paused.clone())),
+        speed: opts.speed,
     };
     let mut books = Books::new(
         settings,

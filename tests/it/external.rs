@@ -145,10 +145,12 @@ fn go_to_goal_in_python_brings_both_teams_home_in_simulation() {
     let ext = &sum["external"];
     let (asked, answered) = (ext["asked"].as_u64().unwrap(), ext["answered"].as_u64().unwrap());
     assert!(asked > 200 && answered * 100 >= asked * 98, "{ext}");
-    assert!(
-        sum["refused"].get("controller-over-speed").is_none(),
-        "the example keeps the limits: {sum}"
-    );
+    for reason in ["controller-over-speed", "controller-over-accel"] {
+        assert!(
+            sum["refused"].get(reason).is_none(),
+            "the example keeps the limits: {sum}"
+        );
+    }
 }
 
 #[test]
@@ -207,33 +209,50 @@ fn segclu_in_python_segregates_interleaved_teams_in_simulation() {
     );
 }
 
-/// A dry-run replay of the default footage driven by `tests/python/scripted.py ARGS`:
-/// the server's commands (JSON lines), its summary, and the script's log.
-fn scripted_replay(args: &[&str]) -> (Vec<serde_json::Value>, serde_json::Value, Vec<serde_json::Value>) {
+/// The demo lab (`configs/demo.toml`, the default footage) with `extra`
+/// appended, in `dir`.
+fn demo_lab(dir: &Path, extra: &str) -> PathBuf {
+    let demo = std::fs::read_to_string(common::path("configs/demo.toml")).expect("demo");
+    let root = common::root();
+    let text = demo
+        .replace("../fixtures/", &format!("{}/fixtures/", root.display()))
+        .replace("../calibration/", &format!("{}/calibration/", root.display()))
+        + extra;
+    common::write(dir, "lab.toml", &text)
+}
+
+/// A dry-run replay of the default footage on the lab `config` at `--speed
+/// max`, driven by `tests/python/scripted.py ARGS`: the server's commands
+/// (JSON lines), its summary, and the script's log; with `external` on
+/// `--controller external`. The replay waits for
+/// the script to connect, and at `--speed max` for each answer (a lock step).
+fn scripted_replay(
+    config: &Path,
+    external: bool,
+    args: &[&str],
+) -> (Vec<serde_json::Value>, serde_json::Value, Vec<serde_json::Value>) {
     let run = tempfile::tempdir().expect("tempdir");
     let log = run.path().join("log.jsonl");
-    let mut full = vec!["configs/demo.toml", "--log", log.to_str().expect("utf-8")];
+    let config = config.to_str().expect("utf-8");
+    let mut full = vec![config, "--log", log.to_str().expect("utf-8")];
     full.extend_from_slice(args);
-    // The script first: it waits for the server's socket, so no world is missed for want of it.
     let ctl = controller("tests/python/scripted.py", &full, run.path());
-    std::thread::sleep(std::time::Duration::from_millis(300));
-    let srv = server(
-        &[
-            "replay",
-            "fixtures/default",
-            "--config",
-            "configs/demo.toml",
-            "--dry-run",
-            "--controller",
-            "external",
-            "--speed",
-            "max",
-            "--no-view",
-            "--format",
-            "json",
-        ],
-        run.path(),
-    );
+    let mut replay = vec![
+        "replay",
+        "fixtures/default",
+        "--config",
+        config,
+        "--dry-run",
+        "--speed",
+        "max",
+        "--no-view",
+        "--format",
+        "json",
+    ];
+    if external {
+        replay.extend(["--controller", "external"]);
+    }
+    let srv = server(&replay, run.path());
     let (s, c) = finish(srv, ctl);
     assert!(s.status.success(), "{}", common::stderr(&s));
     assert!(c.status.success(), "{}", common::stderr(&c));
@@ -256,7 +275,7 @@ fn at(commands: &[serde_json::Value], t: f64) -> Vec<&serde_json::Value> {
 
 #[test]
 fn a_silent_controller_holds_every_robot_at_once_and_answering_again_resumes() {
-    let (commands, sum, log) = scripted_replay(&["--silent", "6", "5"]);
+    let (commands, sum, log) = scripted_replay(&common::path("configs/demo.toml"), true, &["--silent", "6", "5"]);
     let did = |what: &str| -> Vec<f64> {
         log.iter()
             .filter(|l| l["did"] == what)
@@ -288,14 +307,17 @@ fn a_silent_controller_holds_every_robot_at_once_and_answering_again_resumes() {
         "{driving} of {}",
         resumed.len()
     );
-    let ext = &sum["external"];
-    assert!(ext["late"].as_u64().unwrap() >= 5, "{ext}");
+    // The replay waited for the script and, at --speed max, for each
+    // answer: the silent ticks are the late ones (one more, if an answer
+    // took longer than the lock step's second on a loaded machine).
+    let late = sum["external"]["late"].as_u64().unwrap();
+    assert!((5..=6).contains(&late), "{sum}");
     assert!(sum["safety_stops"]["controller-late"].as_u64().unwrap() >= 11, "{sum}");
 }
 
 #[test]
 fn nan_unknown_names_and_excess_speed_are_refused_or_clamped_and_counted() {
-    let (commands, sum, log) = scripted_replay(&["--bad", "4", "3"]);
+    let (commands, sum, log) = scripted_replay(&common::path("configs/demo.toml"), true, &["--bad", "4", "3"]);
     let bad: Vec<f64> = log
         .iter()
         .filter(|l| l["did"] == "bad")
@@ -317,22 +339,26 @@ fn nan_unknown_names_and_excess_speed_are_refused_or_clamped_and_counted() {
     for c in commands.iter().filter(|c| c["kind"] == "drive") {
         assert!(c["v"].as_f64().unwrap().abs() <= 0.11, "{c}");
     }
-    // The NaN robot was held; the 5 m/s one drove (clamped).
+    // The NaN robot was held; the 5 m/s one drove (clamped). A bad answer
+    // that missed its deadline (the whole tick late) says nothing either way.
+    let mut judged = 0;
     for t in &bad {
         let tick = at(&commands, *t);
         let of = |name: &str| tick.iter().find(|c| c["robot"] == name).copied();
         let first = of("epuck-01").expect("epuck-01");
+        if first["reason"] == "controller-late" {
+            continue;
+        }
+        judged += 1;
         assert_eq!(
             (&first["kind"], &first["reason"]),
             (&"stop".into(), &"controller-refused".into()),
             "{first}"
         );
         let second = of("epuck-02").expect("epuck-02");
-        assert!(
-            second["kind"] == "drive" || second["reason"] == "controller-late",
-            "{second}"
-        );
+        assert_eq!(second["kind"], "drive", "{second}");
     }
+    assert!(judged >= 2, "{judged} of the bad answers in time");
 }
 
 #[test]
@@ -351,20 +377,29 @@ fn a_second_session_of_the_lab_is_refused_before_any_robot_moves() {
         "--no-view",
     ];
     let first = server(&args, run.path());
+    let log = run.path().join("log.jsonl");
+    let script = controller(
+        "tests/python/scripted.py",
+        &["configs/demo.toml", "--log", log.to_str().expect("utf-8")],
+        run.path(),
+    );
     let socket = run.path().join("swarmrig/demo.sock");
     let started = std::time::Instant::now();
     while !socket.exists() && started.elapsed().as_secs() < 20 {
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
-    let second = server(&args, run.path()).wait_with_output().expect("second");
+    let mut json = args.to_vec();
+    json.extend(["--format", "json"]);
+    let second = server(&json, run.path()).wait_with_output().expect("second");
     let err = common::stderr(&second);
     assert_eq!(second.status.code(), Some(2), "{err}");
     assert!(err.contains("another session of lab `demo` is running"), "{err}");
-    assert!(
-        !common::stdout(&second).lines().any(|l| l.contains("drive")),
-        "no robot moved"
-    );
-    let first = first.wait_with_output().expect("first");
+    for line in common::stdout(&second).lines() {
+        let c: serde_json::Value = serde_json::from_str(line).expect("a JSON command line");
+        assert_eq!(c["kind"], "stop", "no robot moved: {line}");
+    }
+    let (first, script) = finish(first, script);
+    assert!(script.status.success(), "{}", common::stderr(&script));
     assert!(first.status.success(), "{}", common::stderr(&first));
     assert!(!socket.exists(), "the socket is removed at the end");
 }
@@ -376,13 +411,11 @@ fn remote_lab(dir: &Path) -> PathBuf {
         .and_then(|l| l.local_addr())
         .expect("a free port")
         .port();
-    let demo = std::fs::read_to_string(common::path("configs/demo.toml")).expect("demo");
-    let root = common::root();
-    let text = demo
-        .replace("../fixtures/", &format!("{}/fixtures/", root.display()))
-        .replace("../calibration/", &format!("{}/calibration/", root.display()))
-        + &format!("\n[network]\nkeys = \"keys\"\n\n[controller.external]\nendpoint = \"tls/127.0.0.1:{port}\"\n");
-    let config = common::write(dir, "lab.toml", &text);
+    let config = demo_lab(
+        dir,
+        // A script that never gets in is waited for 3 s, not 30.
+        &format!("\n[network]\nkeys = \"keys\"\n\n[controller.external]\nendpoint = \"tls/127.0.0.1:{port}\"\nwait_s = 3.0\n"),
+    );
     let keys = common::swarmrig(&["keys", "--config", config.to_str().expect("utf-8")]);
     assert!(keys.status.success(), "{}", common::stderr(&keys));
     assert!(
@@ -393,13 +426,22 @@ fn remote_lab(dir: &Path) -> PathBuf {
     config
 }
 
-/// A dry-run replay of the default footage on `config`, with `tests/python/scripted.py`
-/// as its controller on `client_config`: the server's summary, how many
-/// worlds the script answered, and whether the script ended by itself
-/// (connected, then heard the end or nothing for its 10 s of silence) rather
-/// than still trying to connect.
-fn remote_replay(config: &Path, client_config: &Path, runtime: &Path) -> (serde_json::Value, usize, bool) {
-    let log = runtime.join("log.jsonl");
+/// How a remote script fared: its log, and whether it ended by itself
+/// (connected, then saw the end or its 10 s of silence) rather than still
+/// trying to connect when it was stopped, with its stderr.
+struct Remote {
+    log: Vec<serde_json::Value>,
+    ended_by_itself: bool,
+    stderr: String,
+}
+
+/// A dry-run replay of the default footage on `config`, with
+/// `tests/python/scripted.py` as its controller on `client_config`: the
+/// server's summary and how the script fared. Without a script the replay
+/// starts after its 30 s wait, so this takes a while for a script that
+/// never gets in.
+fn remote_replay(config: &Path, client_config: &Path, runtime: &Path) -> (serde_json::Value, Remote) {
+    let log = runtime.join(format!("log-{}.jsonl", rand_suffix()));
     let ctl = controller(
         "tests/python/scripted.py",
         &[
@@ -409,7 +451,6 @@ fn remote_replay(config: &Path, client_config: &Path, runtime: &Path) -> (serde_
         ],
         runtime,
     );
-    std::thread::sleep(std::time::Duration::from_millis(300));
     let srv = server(
         &[
             "replay",
@@ -429,7 +470,6 @@ fn remote_replay(config: &Path, client_config: &Path, runtime: &Path) -> (serde_
     );
     let s = srv.wait_with_output().expect("server");
     assert!(s.status.success(), "{}", common::stderr(&s));
-    // A script the server never let in waits for worlds until its silence runs out.
     let mut ctl = ctl;
     let started = std::time::Instant::now();
     let mut ended = None;
@@ -438,24 +478,41 @@ fn remote_replay(config: &Path, client_config: &Path, runtime: &Path) -> (serde_
         ended = ctl.try_wait().expect("wait");
     }
     let _ = ctl.kill();
-    let _ = ctl.wait();
-    let answered = std::fs::read_to_string(&log)
+    let out = ctl.wait_with_output().expect("script");
+    let log = std::fs::read_to_string(&log)
         .unwrap_or_default()
         .lines()
-        .filter(|l| l.contains("answered"))
-        .count();
-    (summary(&s), answered, ended.is_some_and(|e| e.success()))
+        .map(|l| serde_json::from_str(l).expect("log line"))
+        .collect();
+    let remote = Remote {
+        log,
+        ended_by_itself: ended.is_some_and(|e| e.success()),
+        stderr: common::stderr(&out),
+    };
+    (summary(&s), remote)
+}
+
+/// A name part no other call in this process uses.
+fn rand_suffix() -> u64 {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+}
+
+fn answered(r: &Remote) -> usize {
+    r.log.iter().filter(|l| l["did"] == "answered").count()
 }
 
 #[test]
 fn a_remote_controller_answers_over_mutual_tls_with_the_labs_controller_certificate() {
     let dir = tempfile::tempdir().expect("tempdir");
     let config = remote_lab(dir.path());
-    let (sum, answered, ended) = remote_replay(&config, &config, dir.path());
-    assert!(ended, "the script saw the session's end");
-    let ext = &sum["external"];
-    assert!(answered > 10, "{answered}: {sum}");
-    assert!(ext["answered"].as_u64().unwrap() > 10, "{ext}");
+    let (sum, remote) = remote_replay(&config, &config, dir.path());
+    assert!(answered(&remote) > 10, "{sum}");
+    assert!(sum["external"]["answered"].as_u64().unwrap() > 10, "{sum}");
+    // The end came as the server's message (a tick past the last), not as silence.
+    let end = remote.log.last().expect("log");
+    assert!(end["did"] == "ended" && end["tick"].is_u64(), "{end}");
+    assert!(remote.ended_by_itself, "{}", remote.stderr);
 }
 
 #[test]
@@ -475,32 +532,44 @@ fn a_client_with_another_identity_or_another_labs_keys_gets_no_world_and_moves_n
     ] {
         std::fs::copy(keys.join(from), impostor.join("keys").join(to)).expect("copy");
     }
-    let client = common::write(
-        &impostor,
-        "lab.toml",
-        &std::fs::read_to_string(&config).expect("config"),
+    let text = std::fs::read_to_string(&config).expect("config");
+    let client = common::write(&impostor, "lab.toml", &text);
+    let (sum, remote) = remote_replay(&config, &client, dir.path());
+    assert!(
+        remote.ended_by_itself,
+        "its TLS session opened (the same authority), then no world came: {}",
+        remote.stderr
     );
-    let (sum, answered, connected) = remote_replay(&config, &client, dir.path());
-    assert!(connected, "its TLS handshake succeeded (the same authority)");
-    assert_eq!(answered, 0, "{sum}");
+    assert_eq!(remote.log.len(), 1, "nothing but its end: {:?}", remote.log);
+    assert!(remote.log[0]["tick"].is_null(), "the end was silence: {:?}", remote.log);
     assert_eq!(sum["external"]["answered"], 0, "{sum}");
-    // Every command the controller would have given is a stop.
     assert!(sum["safety_stops"]["controller-late"].as_u64().unwrap() >= 12, "{sum}");
 
-    // Another lab's authority: the TLS handshake fails.
+    // Another lab's authority: no TLS session at all; the script is still
+    // trying to connect when it is stopped.
     let other = dir.path().join("other");
     std::fs::create_dir_all(&other).expect("dir");
-    let other_config = common::write(&other, "lab.toml", &std::fs::read_to_string(&config).expect("config"));
+    let other_config = common::write(&other, "lab.toml", &text);
     let made = common::swarmrig(&["keys", "--config", other_config.to_str().expect("utf-8")]);
     assert!(made.status.success(), "{}", common::stderr(&made));
-    let (sum, answered, connected) = remote_replay(&config, &other_config, dir.path());
-    assert!(!connected, "no session with another lab's authority");
-    assert_eq!(answered, 0, "{sum}");
+    let (sum, remote) = remote_replay(&config, &other_config, dir.path());
+    assert!(
+        !remote.ended_by_itself && remote.log.is_empty(),
+        "{:?} {}",
+        remote.log,
+        remote.stderr
+    );
+    assert!(
+        !remote.stderr.contains("Error"),
+        "it failed for another reason: {}",
+        remote.stderr
+    );
     assert_eq!(sum["external"]["answered"], 0, "{sum}");
 }
 
 #[test]
 fn an_external_controller_beside_vgvo_drives_its_team_only() {
+    // The outcome: VGVO brings team A across, the script team B, no collision.
     let dir = tempfile::tempdir().expect("tempdir");
     let config = rig_config(dir.path(), |_| {});
     let text = std::fs::read_to_string(&config).expect("config") + "\n[controller.external]\nteams = [\"B\"]\n";
@@ -533,11 +602,37 @@ fn an_external_controller_beside_vgvo_drives_its_team_only() {
         (Some(0), Some(0)),
         "{rig}"
     );
-    // The script was shown only team B as its robots, and answered for them alone.
-    assert!(sum["refused"].get("controller-not-its-robot").is_none(), "{sum}");
     let ext = &sum["external"];
-    assert!(
-        ext["answered"].as_u64().unwrap() * 100 >= ext["asked"].as_u64().unwrap() * 98,
-        "{ext}"
-    );
+    let (asked, answered) = (ext["asked"].as_u64().unwrap(), ext["answered"].as_u64().unwrap());
+    assert!(asked > 100 && answered * 100 >= asked * 98, "{ext}");
+
+    // Who drives whom: the script is given team B's six robots only, and
+    // while it is silent they stop while VGVO keeps team A driving.
+    let lab = demo_lab(dir.path(), "\n[controller.external]\nteams = [\"B\"]\n");
+    let (commands, sum, log) = scripted_replay(&lab, false, &["--silent", "6", "5"]);
+    let team_b: Vec<String> = (7..=12).map(|i| format!("epuck-{i:02}")).collect();
+    for l in log.iter().filter(|l| l["did"] != "ended") {
+        let robots: Vec<String> = serde_json::from_value(l["robots"].clone()).expect("robots");
+        assert_eq!(robots, team_b, "{l}");
+    }
+    let silent: Vec<f64> = log
+        .iter()
+        .filter(|l| l["did"] == "silent")
+        .map(|l| l["t"].as_f64().unwrap())
+        .collect();
+    assert_eq!(silent.len(), 5, "{log:?}");
+    for t in &silent {
+        for c in at(&commands, *t) {
+            let b = team_b.iter().any(|n| c["robot"] == n.as_str());
+            if b {
+                assert!(c["reason"] == "controller-late" || c["reason"] == "lost", "{c}");
+            }
+        }
+        let a_driving = at(&commands, *t)
+            .iter()
+            .filter(|c| c["kind"] == "drive" && !team_b.iter().any(|n| c["robot"] == n.as_str()))
+            .count();
+        assert!(a_driving >= 4, "VGVO drives team A at t = {t}: {a_driving}");
+    }
+    assert!(sum["refused"].get("controller-not-its-robot").is_none(), "{sum}");
 }

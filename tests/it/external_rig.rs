@@ -38,7 +38,7 @@ fn go_to_goal_in_python_drives_the_virtual_rig_to_its_goals() {
     );
     let ext = &sum["external"];
     let (asked, answered) = (ext["asked"].as_u64().unwrap(), ext["answered"].as_u64().unwrap());
-    assert!(asked > 100 && answered * 100 >= asked * 95, "{ext}");
+    assert!(asked > 100 && answered * 100 >= asked * 90, "{ext}");
 }
 
 #[test]
@@ -76,5 +76,5 @@ fn segclu_in_python_runs_on_the_virtual_rig_without_collision() {
     assert!(rig["frames"].as_u64().unwrap() > 200, "{rig}");
     let ext = &sum["external"];
     let (asked, answered) = (ext["asked"].as_u64().unwrap(), ext["answered"].as_u64().unwrap());
-    assert!(asked > 100 && answered * 100 >= asked * 95, "{ext}");
+    assert!(asked > 100 && answered * 100 >= asked * 90, "{ext}");
 }

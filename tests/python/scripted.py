@@ -10,7 +10,9 @@ limits), except:
                         first robot, 5 m/s for the second, and a robot name
                         the lab does not have.
 
-Every world's tick, time and what was done go to --log as JSON lines.
+Every world waited for goes to --log as a JSON line (tick, time, what was
+done, the robots it was given to drive), and the end as {"did": "ended"}
+with the tick of the server's last world (or null when it fell silent).
 """
 
 from __future__ import annotations
@@ -44,11 +46,17 @@ def main() -> None:
     ap.add_argument("--log", required=True)
     a = ap.parse_args()
     seen = 0
+    last_tick = -1
     with open(a.log, "w") as log, swarmrig.connect(a.config) as rig:
         while rig.running():
             world = rig.step()
             if world.ended:
+                # The server's end message comes as a world of its own (a tick
+                # past the last); silence leaves the last world's.
+                ended = world.tick if world.tick != last_tick and world.session != 0 else None
+                log.write(json.dumps({"did": "ended", "tick": ended}) + "\n")
                 break
+            last_tick = world.tick
             if not world.wait:
                 continue
             k, seen = seen, seen + 1
@@ -65,7 +73,8 @@ def main() -> None:
             else:
                 rig.set_velocities({r.name: gentle(r, world) for r in world.robots})
                 did = "answered"
-            log.write(json.dumps({"tick": world.tick, "t": world.t, "did": did}) + "\n")
+            robots = [r.name for r in world.robots]
+            log.write(json.dumps({"tick": world.tick, "t": world.t, "did": did, "robots": robots}) + "\n")
             log.flush()
 
 
