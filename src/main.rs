@@ -13,11 +13,12 @@ fn main() -> ExitCode {
     // zenoh's own logs only from -vv on (its session ids and opens/closes
     // are noise to a lab session), its warnings always, but for its TLS
     // accept loop's (a refused peer, with a misleading hint): the camera feed
-    // reports those itself (swarmrig::nodes::watch).
+    // reports those itself (swarmrig::nodes::watch); nor its peer routing's
+    // note that gossip is off, which swarmrig turns off on purpose.
     let default = match (cli.quiet, cli.verbose) {
-        (true, _) => "warn,zenoh_link_tls=error",
-        (false, 0) => "info,zenoh=warn,zenoh_link_tls=error",
-        (false, 1) => "debug,zenoh=warn,zenoh_link_tls=error",
+        (true, _) => "warn,zenoh_link_tls=error,zenoh::net::routing::hat::peer=error",
+        (false, 0) => "info,zenoh=warn,zenoh_link_tls=error,zenoh::net::routing::hat::peer=error",
+        (false, 1) => "debug,zenoh=warn,zenoh_link_tls=error,zenoh::net::routing::hat::peer=error",
         _ => "trace",
     };
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default));
