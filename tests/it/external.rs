@@ -104,47 +104,63 @@ pub fn checkerboard(i: usize) -> (f64, f64) {
     (0.72 + 0.25 * col as f64, 0.33 + 0.27 * row as f64)
 }
 
-#[test]
-fn go_to_goal_in_python_brings_both_teams_home_in_simulation() {
-    let run = tempfile::tempdir().expect("tempdir");
-    let srv = server(
-        &[
-            "run",
-            "--config",
-            "configs/virtual-rig.toml",
-            "--controller",
-            "external",
-            "--sim",
-            "--speed",
-            "max",
-            "--no-view",
-            "--format",
-            "json",
-        ],
-        run.path(),
-    );
-    let ctl = controller("examples/go_to_goal.py", &["configs/virtual-rig.toml"], run.path());
+/// `swarmrig ARGS --no-view --format json` with `SCRIPT SCRIPT_ARGS` as its
+/// controller, both with their sockets under `runtime`: both must succeed
+/// (the script ends when the session does); the server's summary.
+pub fn session(args: &[&str], script: &str, script_args: &[&str], runtime: &Path) -> serde_json::Value {
+    let mut args = args.to_vec();
+    args.extend(["--no-view", "--format", "json"]);
+    let srv = server(&args, runtime);
+    let ctl = controller(script, script_args, runtime);
     let (s, c) = finish(srv, ctl);
     assert!(s.status.success(), "{}", common::stderr(&s));
     assert!(
         c.status.success(),
-        "the script ends when the session does: {}",
+        "the script ends with the session: {}",
         common::stderr(&c)
     );
-    let sum = summary(&s);
-    assert_eq!(sum["controller"], "external");
+    summary(&s)
+}
+
+/// By the ground truth: no collision, no robot out of the arena.
+pub fn assert_safe(sum: &serde_json::Value) {
     let rig = &sum["rig"];
-    assert_eq!(rig["reached_goal"], 12, "{rig}");
-    assert_eq!(rig["at_goal_at_end"], 12, "{rig}");
-    assert_eq!(
-        (rig["collisions"].as_u64(), rig["boundary_violations"].as_u64()),
-        (Some(0), Some(0)),
-        "{rig}"
-    );
-    // The server waited for the script (start-up), so nearly every tick was answered.
+    let found = (rig["collisions"].as_u64(), rig["boundary_violations"].as_u64());
+    assert_eq!(found, (Some(0), Some(0)), "{rig}");
+}
+
+/// More than `min_asked` ticks waited for the script, at least `percent` % answered in time.
+pub fn assert_answered(sum: &serde_json::Value, min_asked: u64, percent: u64) {
     let ext = &sum["external"];
     let (asked, answered) = (ext["asked"].as_u64().unwrap(), ext["answered"].as_u64().unwrap());
-    assert!(asked > 200 && answered * 100 >= asked * 98, "{ext}");
+    assert!(asked > min_asked && answered * 100 >= asked * percent, "{ext}");
+}
+
+#[test]
+fn go_to_goal_in_python_brings_both_teams_home_in_simulation() {
+    let run = tempfile::tempdir().expect("tempdir");
+    let lab = "configs/virtual-rig.toml";
+    let args = [
+        "run",
+        "--config",
+        lab,
+        "--controller",
+        "external",
+        "--sim",
+        "--speed",
+        "max",
+    ];
+    let sum = session(&args, "examples/go_to_goal.py", &[lab], run.path());
+    assert_eq!(sum["controller"], "external");
+    let rig = &sum["rig"];
+    assert_eq!(
+        (&rig["reached_goal"], &rig["at_goal_at_end"]),
+        (&12.into(), &12.into()),
+        "{rig}"
+    );
+    assert_safe(&sum);
+    // The session waited for the script, then for each answer (a lock step).
+    assert_answered(&sum, 200, 98);
     for reason in ["controller-over-speed", "controller-over-accel"] {
         assert!(
             sum["refused"].get(reason).is_none(),
@@ -161,36 +177,22 @@ fn segclu_in_python_segregates_interleaved_teams_in_simulation() {
         doc["duration"] = toml_edit::value(30.0);
     });
     let truth = dir.path().join("truth.csv");
-    let config_s = config.to_str().expect("utf-8");
-    let srv = server(
-        &[
-            "run",
-            "--config",
-            config_s,
-            "--controller",
-            "external",
-            "--sim",
-            "--speed",
-            "max",
-            "--no-view",
-            "--format",
-            "json",
-            "--truth",
-            truth.to_str().expect("utf-8"),
-        ],
-        dir.path(),
-    );
-    let ctl = controller("examples/segclu.py", &[config_s], dir.path());
-    let (s, c) = finish(srv, ctl);
-    assert!(s.status.success(), "{}", common::stderr(&s));
-    assert!(c.status.success(), "{}", common::stderr(&c));
-    let sum = summary(&s);
-    let rig = &sum["rig"];
-    assert_eq!(
-        (rig["collisions"].as_u64(), rig["boundary_violations"].as_u64()),
-        (Some(0), Some(0)),
-        "{rig}"
-    );
+    let (lab, truth_s) = (config.to_str().expect("utf-8"), truth.to_str().expect("utf-8"));
+    let args = [
+        "run",
+        "--config",
+        lab,
+        "--controller",
+        "external",
+        "--sim",
+        "--speed",
+        "max",
+        "--truth",
+        truth_s,
+    ];
+    let sum = session(&args, "examples/segclu.py", &[lab], dir.path());
+    assert_safe(&sum);
+    assert_answered(&sum, 200, 98);
     // Eq. 4.16 from the simulator's ground truth: broken at the start
     // (interleaved), held by a clear margin at the end.
     let frames = crate::virtual_rig::read_truth(&truth);
@@ -201,11 +203,6 @@ fn segclu_in_python_segregates_interleaved_teams_in_simulation() {
     assert!(
         ab > 1.5 * aa.max(bb),
         "segregated at the end: d_AA {aa:.3}, d_BB {bb:.3}, d_AB {ab:.3}"
-    );
-    let ext = &sum["external"];
-    assert!(
-        ext["answered"].as_u64().unwrap() * 100 >= ext["asked"].as_u64().unwrap() * 98,
-        "{ext}"
     );
 }
 
@@ -574,37 +571,17 @@ fn an_external_controller_beside_vgvo_drives_its_team_only() {
     let config = rig_config(dir.path(), |_| {});
     let text = std::fs::read_to_string(&config).expect("config") + "\n[controller.external]\nteams = [\"B\"]\n";
     let config = common::write(dir.path(), "lab.toml", &text);
-    let config = config.to_str().expect("utf-8");
-    let srv = server(
-        &[
-            "run",
-            "--config",
-            config,
-            "--sim",
-            "--speed",
-            "max",
-            "--no-view",
-            "--format",
-            "json",
-        ],
+    let lab = config.to_str().expect("utf-8");
+    let sum = session(
+        &["run", "--config", lab, "--sim", "--speed", "max"],
+        "examples/go_to_goal.py",
+        &[lab],
         dir.path(),
     );
-    let ctl = controller("examples/go_to_goal.py", &[config], dir.path());
-    let (s, c) = finish(srv, ctl);
-    assert!(s.status.success(), "{}", common::stderr(&s));
-    assert!(c.status.success(), "{}", common::stderr(&c));
-    let sum = summary(&s);
     assert_eq!(sum["controller"], "vgvo", "the built-in controller drives team A");
-    let rig = &sum["rig"];
-    assert_eq!(rig["reached_goal"], 12, "{rig}");
-    assert_eq!(
-        (rig["collisions"].as_u64(), rig["boundary_violations"].as_u64()),
-        (Some(0), Some(0)),
-        "{rig}"
-    );
-    let ext = &sum["external"];
-    let (asked, answered) = (ext["asked"].as_u64().unwrap(), ext["answered"].as_u64().unwrap());
-    assert!(asked > 100 && answered * 100 >= asked * 98, "{ext}");
+    assert_eq!(sum["rig"]["reached_goal"], 12, "{sum}");
+    assert_safe(&sum);
+    assert_answered(&sum, 100, 98);
 
     // Who drives whom: the script is given team B's six robots only, and
     // while it is silent they stop while VGVO keeps team A driving.

@@ -4,41 +4,27 @@
 //! configs/virtual-rig.toml --controller external`). Real time on two
 //! cores: these run on their own (scripts/test).
 
-use crate::common;
-use crate::external::{checkerboard, controller, finish, place_robots, rig_config, server, summary};
+use crate::external::{assert_answered, assert_safe, checkerboard, place_robots, rig_config, session};
 
 #[test]
 fn go_to_goal_in_python_drives_the_virtual_rig_to_its_goals() {
     let run = tempfile::tempdir().expect("tempdir");
-    let srv = server(
-        &[
-            "run",
-            "--config",
-            "configs/virtual-rig.toml",
-            "--controller",
-            "external",
-            "--no-view",
-            "--format",
-            "json",
-        ],
+    let lab = "configs/virtual-rig.toml";
+    let sum = session(
+        &["run", "--config", lab, "--controller", "external"],
+        "examples/go_to_goal.py",
+        &[lab],
         run.path(),
     );
-    let ctl = controller("examples/go_to_goal.py", &["configs/virtual-rig.toml"], run.path());
-    let (s, c) = finish(srv, ctl);
-    assert!(s.status.success(), "{}", common::stderr(&s));
-    assert!(c.status.success(), "{}", common::stderr(&c));
-    let sum = summary(&s);
     let rig = &sum["rig"];
-    assert_eq!(rig["reached_goal"], 12, "{rig}");
-    assert_eq!(rig["at_goal_at_end"], 12, "{rig}");
     assert_eq!(
-        (rig["collisions"].as_u64(), rig["boundary_violations"].as_u64()),
-        (Some(0), Some(0)),
+        (&rig["reached_goal"], &rig["at_goal_at_end"]),
+        (&12.into(), &12.into()),
         "{rig}"
     );
-    let ext = &sum["external"];
-    let (asked, answered) = (ext["asked"].as_u64().unwrap(), ext["answered"].as_u64().unwrap());
-    assert!(asked > 100 && answered * 100 >= asked * 90, "{ext}");
+    assert_safe(&sum);
+    // Real time: a deadline of half a 15 Hz tick, on a loaded machine.
+    assert_answered(&sum, 100, 90);
 }
 
 #[test]
@@ -48,33 +34,14 @@ fn segclu_in_python_runs_on_the_virtual_rig_without_collision() {
         place_robots(doc, checkerboard);
         doc["duration"] = toml_edit::value(20.0);
     });
-    let config = config.to_str().expect("utf-8");
-    let srv = server(
-        &[
-            "run",
-            "--config",
-            config,
-            "--controller",
-            "external",
-            "--no-view",
-            "--format",
-            "json",
-        ],
+    let lab = config.to_str().expect("utf-8");
+    let sum = session(
+        &["run", "--config", lab, "--controller", "external"],
+        "examples/segclu.py",
+        &[lab],
         dir.path(),
     );
-    let ctl = controller("examples/segclu.py", &[config], dir.path());
-    let (s, c) = finish(srv, ctl);
-    assert!(s.status.success(), "{}", common::stderr(&s));
-    assert!(c.status.success(), "{}", common::stderr(&c));
-    let sum = summary(&s);
-    let rig = &sum["rig"];
-    assert_eq!(
-        (rig["collisions"].as_u64(), rig["boundary_violations"].as_u64()),
-        (Some(0), Some(0)),
-        "{rig}"
-    );
-    assert!(rig["frames"].as_u64().unwrap() > 200, "{rig}");
-    let ext = &sum["external"];
-    let (asked, answered) = (ext["asked"].as_u64().unwrap(), ext["answered"].as_u64().unwrap());
-    assert!(asked > 100 && answered * 100 >= asked * 90, "{ext}");
+    assert_safe(&sum);
+    assert!(sum["rig"]["frames"].as_u64().unwrap() > 200, "{sum}");
+    assert_answered(&sum, 100, 90);
 }
