@@ -273,9 +273,11 @@ pub async fn run_session(
     let (started, mut rx) = match source {
         Ok(s) => s,
         Err(e) => {
-            // A source that does not open ends the session before it began.
-            stop_every_robot(links, StopReason::Fatal).await;
+            // A source that does not open ends the session before it began:
+            // no robot was commanded, unless the external controller's
+            // start-up stopped them (then they are told the session is over).
             if let Some(b) = bridge.take() {
+                stop_every_robot(links, StopReason::Fatal).await;
                 b.end().await;
             }
             return Err(e);
