@@ -60,7 +60,8 @@ class Robot:
     #: Its place in its team's formation at the goal.
     target: tuple[float, float]
     #: The velocity the server passed on for it last tick, after its clamps and
-    #: safety checks (zero when stopped): where this tick's acceleration limit starts.
+    #: safety checks (zero when stopped): where this tick's acceleration limit
+    #: starts. Zero for robots this controller does not drive.
     commanded: tuple[float, float]
     #: Driven by this controller (otherwise by a built-in one).
     driven: bool

@@ -83,6 +83,10 @@ pub struct Bridge {
     /// This session's number: answers from an earlier session are stale.
     id: u64,
     tick: u64,
+    /// A tick whose wait a hold cut short: its answer is not refused as stale.
+    withdrawn: Option<u64>,
+    /// An answer to this tick is being waited for.
+    waiting: bool,
     last: Option<WorldMsg>,
     /// What the exchanges did, for the summary.
     pub stats: ExchangeStats,
@@ -97,6 +101,8 @@ pub struct ExchangeStats {
     pub asked: u64,
     /// Of those, answered before the deadline.
     pub answered: u64,
+    /// Of those, no longer waited for: an e-stop or pause came first.
+    pub withdrawn: u64,
     /// Round trips, publish to answer, ms.
     pub round_trips: Vec<f64>,
 }
@@ -147,10 +153,11 @@ impl Bridge {
             worlds,
             answers,
             _subscriber: subscriber,
-
             refusals,
             id: rand::random::<u64>() >> 11,
             tick: 0,
+            withdrawn: None,
+            waiting: false,
             last: None,
             stats: ExchangeStats::default(),
         })
@@ -175,17 +182,29 @@ impl Bridge {
             return None;
         }
         self.stats.asked += 1;
-        loop {
+        self.waiting = true;
+        let answer = loop {
             let bytes = match tokio::time::timeout_at(due, self.answers.recv()).await {
                 Ok(Some(b)) => b,
-                Ok(None) | Err(_) => return None,
+                Ok(None) | Err(_) => break None,
             };
             if let Some(answer) = self.check(&bytes) {
                 self.stats.answered += 1;
                 self.stats.round_trips.push(started.elapsed().as_secs_f64() * 1e3);
-                return Some(answer);
+                break Some(answer);
             }
+        };
+        self.waiting = false;
+        answer
+    }
+
+    /// The wait for this tick's answer was given up (an e-stop or pause):
+    /// not late, and an answer that still comes is dropped quietly.
+    pub fn withdraw(&mut self) {
+        if std::mem::take(&mut self.waiting) {
+            self.stats.withdrawn += 1;
         }
+        self.withdrawn = Some(self.tick);
     }
 
     /// An answer to this tick, or `None` (refused and counted).
@@ -197,6 +216,9 @@ impl Bridge {
                 return None;
             }
         };
+        if msg.session == self.id && Some(msg.tick) == self.withdrawn {
+            return None;
+        }
         if msg.session != self.id || msg.tick != self.tick {
             self.refusals.refuse(
                 "controller-stale",

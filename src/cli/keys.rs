@@ -55,7 +55,7 @@ pub fn run(args: Args) -> Result<()> {
             .split_once('/')
             .and_then(|(_, hp)| hp.rsplit_once(':'))
             .map(|(h, _)| h.trim_start_matches('[').trim_end_matches(']').to_string())
-            .filter(|h| !matches!(h.as_str(), "0.0.0.0" | "::"))
+            .filter(|h| h.parse::<std::net::IpAddr>().map_or(true, |ip| !ip.is_unspecified()))
     };
     let mut hosts: Vec<String> = [Some(s.network.endpoint.as_str()), controller_endpoint]
         .into_iter()
@@ -78,7 +78,7 @@ pub fn run(args: Args) -> Result<()> {
         crate::keys::server_names(&dir)?.join(", ")
     );
     println!(
-        "copy {} and a node's camera-<name>.pem and camera-<name>.key to its computer's {}; keep {} off the lab network",
+        "copy {} and a node's camera-<name>.pem and camera-<name>.key (an external controller's controller.pem and controller.key) to its computer's {}; keep {} off the lab network",
         dir.join(CA_CERT).display(),
         dir.display(),
         dir.join(CA_KEY).display()

@@ -85,6 +85,7 @@ fn the_rate_and_durations_are_bounded() {
     for (from, to, field) in [
         ("rate_hz = 20.0", "rate_hz = 1e-300", "controller.rate_hz"),
         ("rate_hz = 20.0", "rate_hz = 0.001", "controller.rate_hz"),
+        ("rate_hz = 20.0", "rate_hz = nan", "controller.rate_hz"),
         (
             "heading_offset_deg = 0.0",
             "heading_offset_deg = nan",

@@ -105,7 +105,11 @@ impl ExternalSection {
             deadline,
             team_names: self.teams.clone(),
             endpoint,
-            wait: Duration::from_secs_f64(wait_s.clamp(0.1, 3600.0)),
+            wait: Duration::from_secs_f64(if wait_s.is_finite() {
+                wait_s.clamp(0.1, 3600.0)
+            } else {
+                30.0
+            }),
         }
     }
 }
@@ -120,10 +124,12 @@ pub fn host_port(s: &str) -> Option<(&str, u16)> {
         Some(v6) => v6.parse::<std::net::Ipv6Addr>().is_ok(),
         None => host.parse::<std::net::Ipv4Addr>().is_ok(),
     };
-    let name = host.len() <= 253
-        && host
-            .split('.')
-            .all(|l| !l.is_empty() && l.len() <= 63 && l.chars().all(|c| c.is_ascii_alphanumeric() || c == '-'));
+    let labels_ok = host
+        .split('.')
+        .all(|l| !l.is_empty() && l.len() <= 63 && l.chars().all(|c| c.is_ascii_alphanumeric() || c == '-'));
+    // All digits is an address, and not a valid one if it did not parse as one.
+    let numeric = host.split('.').all(|l| l.chars().all(|c| c.is_ascii_digit()));
+    let name = host.len() <= 253 && labels_ok && !numeric;
     (ip || name).then_some((host, port))
 }
 
@@ -168,7 +174,8 @@ pub struct RobotMsg {
     pub target: [f64; 2],
     /// The velocity the server passed on for it last tick, m/s, after every
     /// clamp and safety check (zero when it was stopped): where the next
-    /// tick's acceleration limit starts from.
+    /// tick's acceleration limit starts from. Zero for robots the external
+    /// controller does not drive.
     pub commanded: [f64; 2],
     /// The robots within the sensing radius (eq. 4.9), nearest first, as
     /// indices into `robots`.
@@ -395,6 +402,12 @@ impl Gate {
     /// the one [`Gate::settle`]d (the drive's feed-forward).
     pub fn acceleration(&self, i: usize) -> Option<Vec2> {
         self.accel.get(i).copied()
+    }
+
+    /// Every driven robot was stopped at once (a hold): each ramps up from rest.
+    pub fn rest(&mut self) {
+        self.last.iter_mut().for_each(|v| *v = Vec2::zeros());
+        self.accel.iter_mut().for_each(|a| *a = Vec2::zeros());
     }
 
     /// Robot `i` is finally sent velocity `v` this tick, after every check
@@ -684,6 +697,32 @@ mod tests {
         assert_eq!(w.t, 0.5);
         let json = serde_json::to_string(&w).unwrap();
         assert_eq!(serde_json::from_str::<WorldMsg>(&json).unwrap(), w);
+    }
+
+    #[test]
+    fn endpoints_are_an_address_or_a_host_name_and_a_port_and_nothing_more() {
+        assert_eq!(host_port("10.0.0.5:7448"), Some(("10.0.0.5", 7448)));
+        assert_eq!(host_port("[::1]:7448"), Some(("[::1]", 7448)));
+        assert_eq!(host_port("lab-server.local:7448"), Some(("lab-server.local", 7448)));
+        for bad in [
+            "999.1.1.1:7448",
+            "host:0",
+            ":7448",
+            "0.0.0.0:7448#enable_mtls=false",
+            "host?x=1:7448",
+            "[nonsense]:7448",
+            "a..b:7448",
+        ] {
+            assert_eq!(host_port(bad), None, "{bad}");
+        }
+        // A NaN wait is a problem, not a panic.
+        let mut p = Problems::new();
+        let nan = ExternalSection {
+            wait_s: Some(f64::NAN),
+            ..Default::default()
+        };
+        nan.validate(Duration::from_millis(50), true, &mut p);
+        assert_eq!(p.into_vec()[0].field, "external.wait_s");
     }
 
     #[test]

@@ -212,7 +212,13 @@ impl ControllerSection {
         } else {
             None
         };
-        let period = Duration::from_secs_f64(1.0 / self.rate_hz.clamp(1.0, 1000.0));
+        // A rate refused above (NaN included) still gives the external section a period to check against.
+        let rate = if self.rate_hz.is_finite() {
+            self.rate_hz.clamp(1.0, 1000.0)
+        } else {
+            20.0
+        };
+        let period = Duration::from_secs_f64(1.0 / rate);
         let external = match (&self.external, kind) {
             (section, ControllerKind::External) => Some(section.clone().unwrap_or_default().validate(period, true, p)),
 

@@ -50,8 +50,8 @@ pub struct SimRobot {
     pub odometer: f64,
     /// Commands not yet in effect: `(effective time, left, right)`.
     pending: VecDeque<(Duration, i32, i32)>,
-    /// When the newest command was handed over.
-    pub last_command: Option<Duration>,
+    /// Commands handed over so far.
+    pub commands: u64,
 }
 
 impl SimRobot {
@@ -105,7 +105,7 @@ impl SimWorld {
                     model: *m,
                     odometer: 0.0,
                     pending: VecDeque::new(),
-                    last_command: None,
+                    commands: 0,
                 })
                 .collect(),
             t: Duration::ZERO,
@@ -134,7 +134,7 @@ impl SimWorld {
         let when = at + self.params.latency;
         if let Some(r) = self.robots.get_mut(i) {
             r.pending.push_back((when, left, right));
-            r.last_command = Some(r.last_command.map_or(at, |l| l.max(at)));
+            r.commands += 1;
         }
     }
 

@@ -192,11 +192,11 @@ impl VirtualRig {
         Some(truth)
     }
 
-    /// Whether every robot has been commanded at or after `t` (the control
-    /// loop has acted on the world of time `t`).
-    pub fn commanded_since(&self, t: std::time::Duration) -> bool {
+    /// How many commands each robot has been handed so far: once every
+    /// count has grown, the control loop has acted on the world it last saw.
+    pub fn command_counts(&self) -> Vec<u64> {
         let w = self.world.lock().expect("sim world poisoned");
-        w.robots().iter().all(|r| r.last_command.is_some_and(|c| c >= t))
+        w.robots().iter().map(|r| r.commands).collect()
     }
 
     /// What the ground truth says about the run so far.

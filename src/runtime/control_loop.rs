@@ -171,6 +171,11 @@ impl ControlLoop {
     /// Hold every robot stopped (e-stop) until [`ControlLoop::release`].
     pub fn hold(&mut self, reason: StopReason) {
         self.held = Some(reason);
+        // The hold stops them at once: an external controller's next
+        // velocities ramp up from rest.
+        if let Some((gate, _)) = &mut self.external {
+            gate.rest();
+        }
     }
 
     /// The hold in force, if any.

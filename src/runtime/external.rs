@@ -41,19 +41,31 @@ impl Control {
             return self.control.tick(t, tracks, last_frame);
         };
         let plan = self.control.plan(t, tracks, last_frame);
+        let configured = self.control.deadline().unwrap_or_default();
         let deadline = match self.speed {
-            Speed::Max => LOCKSTEP_WAIT,
-            Speed::Realtime(k) => self.control.deadline().unwrap_or_default().div_f64(k),
+            // No script connected (none yet, or it died): no lock step to keep.
+            Speed::Max if bridge.connected().await => LOCKSTEP_WAIT,
+            Speed::Max => configured,
+            Speed::Realtime(k) => configured.div_f64(k),
         };
         let answer = match self.control.world_msg(&plan) {
             Some(mut world) => {
                 world.deadline = deadline.as_secs_f64();
                 let exchange = bridge.exchange(world, deadline);
                 match &mut self.holds {
-                    Some((estop, paused)) => tokio::select! {
-                        a = exchange => a,
-                        _ = pressed(estop, paused) => None,
-                    },
+                    // The exchange first: a world is published every tick,
+                    // also while a hold is on (then it is not waited for).
+                    Some((estop, paused)) => {
+                        let withdrawn = tokio::select! {
+                            biased;
+                            a = exchange => Ok(a),
+                            _ = pressed(estop, paused) => Err(()),
+                        };
+                        withdrawn.unwrap_or_else(|()| {
+                            bridge.withdraw();
+                            None
+                        })
+                    }
                     None => exchange.await,
                 }
             }
@@ -135,22 +147,25 @@ pub(super) async fn open_bridge(
     Ok(bridge)
 }
 
-/// Send stop to every robot and wait for delivery (for exits before the session's loop).
-pub(super) async fn stop_every_robot(links: &mut [Box<dyn Link>], reason: StopReason) {
+/// Send stop to every robot (before the session's loop: at its start, or
+/// an exit before the loop); with `deliver`, then wait for every link to
+/// deliver it, all at once, each within its own deadline.
+pub(super) async fn stop_every_robot(links: &mut [Box<dyn Link>], reason: StopReason, deliver: bool) {
     for link in links.iter_mut() {
-        if let Err(e) = link
-            .send(Outgoing {
-                t: Duration::ZERO,
-                command: Command::Stop(reason),
-            })
-            .await
-        {
+        let stop = Outgoing {
+            t: Duration::ZERO,
+            command: Command::Stop(reason),
+        };
+        if let Err(e) = link.send(stop).await {
             tracing::error!(robot = link.robot(), error = %e, "stop not sent");
         }
     }
-    for link in links.iter_mut() {
-        if let Err(e) = link.flush().await {
-            tracing::error!(robot = link.robot(), error = %e, "stop not delivered");
-        }
+    if deliver {
+        futures_util::future::join_all(links.iter_mut().map(|link| async move {
+            if let Err(e) = link.flush().await {
+                tracing::error!(robot = link.robot(), error = %e, "stop not delivered");
+            }
+        }))
+        .await;
     }
 }

@@ -242,7 +242,8 @@ pub async fn run_session(
     // before the first frame; the robots are stopped meanwhile.
     let mut bridge = match settings.controller.external() {
         Some(_) => {
-            stop_every_robot(links, StopReason::Startup).await;
+            // Sent, not awaited: hardware links deliver it as they connect.
+            stop_every_robot(links, StopReason::Startup, false).await;
             match open_bridge(settings, opts, &mut shutdown).await {
                 Ok(b) => Some(b),
                 Err(e) => return Err(e),
@@ -277,7 +278,7 @@ pub async fn run_session(
             // no robot was commanded, unless the external controller's
             // start-up stopped them (then they are told the session is over).
             if let Some(b) = bridge.take() {
-                stop_every_robot(links, StopReason::Fatal).await;
+                stop_every_robot(links, StopReason::Fatal, true).await;
                 b.end().await;
             }
             return Err(e);

@@ -3,8 +3,10 @@
 //! true poses go to the control task as perfectly tracked robots, so a
 //! controller can be tried faster than real time. At `--speed max` the feed
 //! is in lock step with the control loop: the world of period k+1 is made
-//! only once every robot has been commanded on the world of period k (or a
-//! second of wall time has passed, when a tick does not follow a frame).
+//! only once every robot has been commanded after the world of period k was
+//! handed over (or [`LOCKSTEP_WAIT`] of wall time has passed, when a tick
+//! does not follow a frame): longer than a tick waits for its external
+//! controller, so a tick that gives up still acts before the world moves on.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -18,7 +20,7 @@ use crate::rig::VirtualRig;
 use crate::vision::{Track, VisionOutput};
 
 /// How long, at most, a lock-stepped feed waits for the control loop.
-const LOCKSTEP_WAIT: Duration = Duration::from_secs(1);
+pub const LOCKSTEP_WAIT: Duration = Duration::from_secs(2);
 
 /// Feed the rig's true poses every `period`, paced at `speed`.
 pub(super) fn start_sim(
@@ -32,6 +34,8 @@ pub(super) fn start_sim(
         .name("sim".into())
         .spawn(move || {
             let mut k: u32 = 0;
+            // Each robot's commands when the last world was handed over.
+            let mut handed: Vec<u64> = Vec::new();
             loop {
                 let t = period * k;
                 match speed {
@@ -42,9 +46,9 @@ pub(super) fn start_sim(
                         }
                     }
                     Speed::Max if k > 0 => {
-                        let acted_on = period * (k - 1);
+                        let acted = |now: &[u64]| now.iter().zip(&handed).all(|(n, h)| n > h);
                         let since = Instant::now();
-                        while !rig.commanded_since(acted_on) && since.elapsed() < LOCKSTEP_WAIT {
+                        while !acted(&rig.command_counts()) && since.elapsed() < LOCKSTEP_WAIT {
                             if tx.is_closed() {
                                 return;
                             }
@@ -54,6 +58,7 @@ pub(super) fn start_sim(
                     Speed::Max => {}
                 }
                 let Some(truth) = rig.truth_at(t) else { break };
+                handed = rig.command_counts();
                 let tracks = truth
                     .into_iter()
                     .enumerate()

@@ -50,6 +50,8 @@ pub struct ExternalSummary {
     pub answered: u64,
     /// Of those, not answered in time: its robots were held (`controller-late`).
     pub late: u64,
+    /// Of those, no longer waited for because an e-stop or pause came first.
+    pub withdrawn: u64,
     /// Publish-to-answer round trip of the answered ticks.
     pub round_trip: Latency,
 }
@@ -61,7 +63,8 @@ impl ExternalSummary {
             worlds: s.worlds,
             asked: s.asked,
             answered: s.answered,
-            late: s.asked - s.answered,
+            late: s.asked - s.answered - s.withdrawn,
+            withdrawn: s.withdrawn,
             round_trip: Latency::from_samples(s.round_trips.clone()),
         }
     }
@@ -177,8 +180,17 @@ impl fmt::Display for Summary {
         if let Some(e) = &self.external {
             writeln!(
                 f,
-                "  external controller: {} worlds, {} waited for, {} answered, {} late; round trip p50 {:.2} ms, p99 {:.2} ms",
-                e.worlds, e.asked, e.answered, e.late, e.round_trip.p50_ms, e.round_trip.p99_ms
+                "  external controller: {} worlds, {} waited for, {} answered, {} late{}; round trip p50 {:.2} ms, p99 {:.2} ms",
+                e.worlds,
+                e.asked,
+                e.answered,
+                e.late,
+                match e.withdrawn {
+                    0 => String::new(),
+                    n => format!(", {n} cut short by e-stop or pause"),
+                },
+                e.round_trip.p50_ms,
+                e.round_trip.p99_ms
             )?;
         }
         if !self.refused.is_empty() {
