@@ -25,6 +25,7 @@ session's summary. See ``docs/controllers-python.md``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -246,13 +247,11 @@ class Rig:
         return world
 
     def _final(self) -> World:
+        """The end as the script sees it: the last world (an empty one, if
+        none came), not waited for, ended."""
         if self._last is None:
             return World(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0), (), (), False, True)
-        w = self._last
-        return World(
-            w.tick, w.t, w.dt, w.deadline, w.sensing_radius, w.max_speed, w.max_accel, w.arena,
-            w.teams, w.all_robots, False, True, w.session,
-        )  # fmt: skip
+        return dataclasses.replace(self._last, wait=False, ended=True)
 
     def set_velocities(self, cmds: Mapping[str, tuple[float, float]]) -> None:
         """Answer the last world: ``{robot name: (vx, vy)}`` in m/s. Robots

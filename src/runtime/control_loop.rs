@@ -196,11 +196,6 @@ impl ControlLoop {
         self.finish(plan, None).0
     }
 
-    /// Whether an external controller is configured.
-    pub fn external(&self) -> bool {
-        self.external.is_some()
-    }
-
     /// The external controller's deadline, when one is configured.
     pub fn deadline(&self) -> Option<Duration> {
         self.external.as_ref().map(|(g, _)| g.deadline())

@@ -7,6 +7,7 @@ use std::time::Duration;
 use tokio::sync::watch;
 
 use super::control_loop::{ControlLoop, TickOutput};
+use super::operator_feed::Holds;
 use super::pipeline::{SessionOptions, Speed};
 use super::shutdown::Shutdown;
 use super::RuntimeError;
@@ -71,11 +72,15 @@ impl Control {
             }
             None => None,
         };
+        // A press the pipeline has not seen yet holds this tick, by the holds' own order.
         if let Some((estop, paused)) = &self.holds {
-            if *estop.borrow() {
-                self.control.hold(StopReason::EStop);
-            } else if *paused.borrow() && self.control.held().is_none() {
-                self.control.hold(StopReason::Paused);
+            let now = Holds {
+                estop: *estop.borrow(),
+                paused: *paused.borrow(),
+                startup: self.control.held() == Some(StopReason::Startup),
+            };
+            if let Some(reason) = now.reason() {
+                self.control.hold(reason);
             }
         }
         let (tick, refused) = self.control.finish(plan, answer.as_ref());

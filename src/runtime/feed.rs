@@ -65,6 +65,29 @@ impl FeedCounts {
 /// period is dropped before localisation, and counted.
 type Pacing = Option<(tokio::time::Instant, f64)>;
 
+/// Sleep until time `t` of a source is due when it plays at `k` × real time from `epoch`.
+pub(super) fn sleep_until_due(epoch: tokio::time::Instant, t: Duration, k: f64) {
+    let due = epoch.into_std() + t.div_f64(k);
+    if let Some(wait) = due.checked_duration_since(Instant::now()) {
+        std::thread::sleep(wait);
+    }
+}
+
+/// Hand `tracks` at time `t` to the control task as a frame without
+/// detections (from a feed that tracks without a camera); false once the
+/// control task has gone.
+pub(super) fn send_tracks(tx: &mpsc::Sender<VisionMsg>, t: Duration, tracks: Vec<crate::vision::Track>) -> bool {
+    let out = VisionOutput {
+        t,
+        detections: Vec::new(),
+        markers: Vec::new(),
+        tracks,
+        events: Default::default(),
+    };
+    tx.blocking_send(VisionMsg::Frame(Box::new(out), Duration::ZERO))
+        .is_ok()
+}
+
 /// Feed recorded tracks to the control task as if vision had produced them,
 /// paced like footage.
 pub(super) fn start_log(
@@ -86,22 +109,9 @@ pub(super) fn start_log(
                     }
                 };
                 if let Speed::Realtime(k) = speed {
-                    let due = epoch.into_std() + t.div_f64(k);
-                    if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                        std::thread::sleep(wait);
-                    }
+                    sleep_until_due(epoch, t, k);
                 }
-                let out = VisionOutput {
-                    t,
-                    detections: Vec::new(),
-                    markers: Vec::new(),
-                    tracks,
-                    events: Default::default(),
-                };
-                if tx
-                    .blocking_send(VisionMsg::Frame(Box::new(out), Duration::ZERO))
-                    .is_err()
-                {
+                if !send_tracks(&tx, t, tracks) {
                     return;
                 }
             }

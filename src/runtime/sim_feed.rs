@@ -13,11 +13,11 @@ use std::time::{Duration, Instant};
 
 use tokio::sync::mpsc;
 
-use super::feed::{Started, VisionMsg};
+use super::feed::{send_tracks, sleep_until_due, Started, VisionMsg};
 use super::pipeline::Speed;
 use super::RuntimeError;
 use crate::rig::VirtualRig;
-use crate::vision::{Track, VisionOutput};
+use crate::vision::Track;
 
 /// How long, at most, a lock-stepped feed waits for the control loop.
 pub const LOCKSTEP_WAIT: Duration = Duration::from_secs(2);
@@ -39,12 +39,7 @@ pub(super) fn start_sim(
             loop {
                 let t = period * k;
                 match speed {
-                    Speed::Realtime(rate) => {
-                        let due = epoch.into_std() + t.div_f64(rate);
-                        if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                            std::thread::sleep(wait);
-                        }
-                    }
+                    Speed::Realtime(rate) => sleep_until_due(epoch, t, rate),
                     Speed::Max if k > 0 => {
                         let acted = |now: &[u64]| now.iter().zip(&handed).all(|(n, h)| n > h);
                         let since = Instant::now();
@@ -71,17 +66,7 @@ pub(super) fn start_sim(
                         velocity,
                     })
                     .collect();
-                let out = VisionOutput {
-                    t,
-                    detections: Vec::new(),
-                    markers: Vec::new(),
-                    tracks,
-                    events: Default::default(),
-                };
-                if tx
-                    .blocking_send(VisionMsg::Frame(Box::new(out), Duration::ZERO))
-                    .is_err()
-                {
+                if !send_tracks(&tx, t, tracks) {
                     return;
                 }
                 k += 1;

@@ -122,6 +122,13 @@ pub fn session(args: &[&str], script: &str, script_args: &[&str], runtime: &Path
     summary(&s)
 }
 
+/// By the ground truth: every one of the 12 robots reached its goal region and is in it at the end.
+pub fn assert_all_home(sum: &serde_json::Value) {
+    let rig = &sum["rig"];
+    let home = (rig["reached_goal"].as_u64(), rig["at_goal_at_end"].as_u64());
+    assert_eq!(home, (Some(12), Some(12)), "{rig}");
+}
+
 /// By the ground truth: no collision, no robot out of the arena.
 pub fn assert_safe(sum: &serde_json::Value) {
     let rig = &sum["rig"];
@@ -152,12 +159,7 @@ fn go_to_goal_in_python_brings_both_teams_home_in_simulation() {
     ];
     let sum = session(&args, "examples/go_to_goal.py", &[lab], run.path());
     assert_eq!(sum["controller"], "external");
-    let rig = &sum["rig"];
-    assert_eq!(
-        (&rig["reached_goal"], &rig["at_goal_at_end"]),
-        (&12.into(), &12.into()),
-        "{rig}"
-    );
+    assert_all_home(&sum);
     assert_safe(&sum);
     // The session waited for the script, then for each answer (a lock step).
     assert_answered(&sum, 200, 98);

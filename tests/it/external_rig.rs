@@ -4,7 +4,7 @@
 //! configs/virtual-rig.toml --controller external`). Real time on two
 //! cores: these run on their own (scripts/test).
 
-use crate::external::{assert_answered, assert_safe, checkerboard, place_robots, rig_config, session};
+use crate::external::{assert_all_home, assert_answered, assert_safe, checkerboard, place_robots, rig_config, session};
 
 #[test]
 fn go_to_goal_in_python_drives_the_virtual_rig_to_its_goals() {
@@ -16,12 +16,7 @@ fn go_to_goal_in_python_drives_the_virtual_rig_to_its_goals() {
         &[lab],
         run.path(),
     );
-    let rig = &sum["rig"];
-    assert_eq!(
-        (&rig["reached_goal"], &rig["at_goal_at_end"]),
-        (&12.into(), &12.into()),
-        "{rig}"
-    );
+    assert_all_home(&sum);
     assert_safe(&sum);
     // Real time: a deadline of half a 15 Hz tick, on a loaded machine.
     assert_answered(&sum, 100, 90);
