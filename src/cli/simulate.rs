@@ -104,8 +104,10 @@ pub enum PotentialArg {
 /// `--controller`.
 #[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
 pub enum ControllerArg {
-    /// Virtual Group Velocity Obstacle.
+    /// Virtual Group Velocity Obstacle, the dissertation's (eqs. 4.9–4.15).
     Vgvo,
+    /// VGVO with the keep-left social rule (`side_bias` 2).
+    VgvoSocial,
     /// Reciprocal Velocity Obstacle.
     Rvo,
     /// Attractive/repulsive potential field.
@@ -244,9 +246,28 @@ fn print_report<P: Serialize>(
             for r in runs.iter().filter(|r| r.invalid.is_some()) {
                 println!("  seed {}: no verdict, {}", r.seed, r.invalid.as_deref().unwrap_or(""));
             }
+            print_summary(&aggregate);
         }
     }
     Ok(())
+}
+
+/// The aggregate's counts with their 95 % intervals.
+fn print_summary(a: &Aggregate) {
+    println!("  segregated:             {}", a.segregated);
+    if let Some(m) = a.m_zero_throughout {
+        println!("  M = 0 at every step:    {m}");
+    }
+    println!("  no contact event:       {}", a.no_contact);
+    if let Some(h) = a.held_without_contact {
+        println!("  eq. 4.16 and no contact: {h}");
+    }
+    if let Some(c) = a.completion_step {
+        println!(
+            "  completion step:        {:.0} ± {:.0} (95 % CI of the mean, {} runs)",
+            c.mean, c.ci95, c.n
+        );
+    }
 }
 
 /// CSV per run, the mean ± sd plot over runs, and snapshots of the first run.
@@ -449,6 +470,10 @@ fn run_nav(
     let mut controller: Box<dyn SwarmController> = match c {
         ControllerArg::Vgvo => Box::new(Sampled {
             params: vo(VoParams::vgvo())?,
+            seed,
+        }),
+        ControllerArg::VgvoSocial => Box::new(Sampled {
+            params: vo(VoParams::vgvo_social())?,
             seed,
         }),
         ControllerArg::Rvo => Box::new(Sampled {

@@ -42,7 +42,8 @@ pub struct HierParams {
 impl Default for HierParams {
     fn default() -> Self {
         Self {
-            team_speed: 0.6,
+            // The preferred speed of the other controllers (equal-speed comparison).
+            team_speed: 1.0,
             aspect: 1.5,
             density: 0.5,
             clearance: 1.0,

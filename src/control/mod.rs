@@ -9,6 +9,7 @@
 //! (the clustering potential), over the helpers [`geom`] and [`grid`]
 //! (virtual neighbour sensing).
 
+pub mod alpha;
 pub mod apf;
 pub mod external;
 pub mod formation;
@@ -101,14 +102,14 @@ pub fn build(settings: &ControllerSettings, radii: &[f64], seed: u64) -> Box<dyn
         (K::GoToGoal, _) => return Box::new(GoToGoal::new(settings, radii.len())),
         // Its velocities come from outside, through the runtime (`external::Gate`).
         (K::External, _) => return Box::new(Held("external")),
-        (K::Vgvo | K::Rvo, Some(SwarmParams::Vo(params))) => Box::new(swarm::Sampled { params, seed }),
+        (K::Vgvo | K::VgvoSocial | K::Rvo, Some(SwarmParams::Vo(params))) => Box::new(swarm::Sampled { params, seed }),
         (K::Apf, Some(SwarmParams::Apf(params))) => Box::new(apf::Apf { params }),
         (K::Hierarchical, Some(SwarmParams::Hierarchical(params))) => {
             Box::new(hierarchical::Hierarchical::new(params, seed))
         }
         // Validation gives every swarm controller its own parameters; anything
         // else is a bug, and the robots are held rather than driven by another controller.
-        (K::Vgvo | K::Rvo | K::Apf | K::Hierarchical, _) => {
+        (K::Vgvo | K::VgvoSocial | K::Rvo | K::Apf | K::Hierarchical, _) => {
             tracing::error!(
                 controller = settings.kind.as_str(),
                 "controller without its parameters: robots held"

@@ -18,8 +18,10 @@ use crate::checks::Problems;
 pub enum ControllerKind {
     /// Straight to the team goal (the walking skeleton's controller).
     GoToGoal,
-    /// Virtual Group Velocity Obstacle.
+    /// Virtual Group Velocity Obstacle (eqs. 4.9–4.15).
     Vgvo,
+    /// VGVO with the keep-left social rule.
+    VgvoSocial,
     /// Reciprocal Velocity Obstacle.
     Rvo,
     /// Attractive/repulsive potential field.
@@ -35,6 +37,7 @@ impl ControllerKind {
     pub const NAMES: &'static [(&'static str, ControllerKind)] = &[
         ("go-to-goal", ControllerKind::GoToGoal),
         ("vgvo", ControllerKind::Vgvo),
+        ("vgvo-social", ControllerKind::VgvoSocial),
         ("rvo", ControllerKind::Rvo),
         ("apf", ControllerKind::Apf),
         ("hierarchical", ControllerKind::Hierarchical),
@@ -243,7 +246,7 @@ impl ControllerSection {
     /// top. VGVO and RVO are scaled consistently from the dissertation's
     /// values (docs/controllers.md, "In the lab"): lengths (`fade_distance`,
     /// and `omega`, the length that weighs ω/T against a speed) by
-    /// `scale.length`, times (`horizon`) by `length / speed`; the speeds,
+    /// `scale.length`, `alpha_radius` too, times (`horizon`, `inside_scale`) by `length / speed`; the speeds,
     /// acceleration and sensing radius are the section's own.
     fn swarm_params(&self, kind: ControllerKind, scale: LabScale, p: &mut Problems) -> Option<SwarmParams> {
         let vo = |base: VoParams| VoParams {
@@ -252,8 +255,10 @@ impl ControllerSection {
             max_accel: self.max_accel,
             sensing_radius: self.sensing_radius,
             fade_distance: base.fade_distance * scale.length,
+            alpha_radius: base.alpha_radius * scale.length,
             omega: base.omega * scale.length,
             horizon: scale.time(base.horizon),
+            inside_scale: scale.time(base.inside_scale),
             ..base
         };
         let out = match kind {
@@ -271,6 +276,7 @@ impl ControllerSection {
                 return None;
             }
             ControllerKind::Vgvo => apply_params(vo(VoParams::vgvo()), &self.params).map(SwarmParams::Vo),
+            ControllerKind::VgvoSocial => apply_params(vo(VoParams::vgvo_social()), &self.params).map(SwarmParams::Vo),
             ControllerKind::Rvo => apply_params(vo(VoParams::rvo()), &self.params).map(SwarmParams::Vo),
             ControllerKind::Apf => apply_params(
                 ApfParams {

@@ -56,7 +56,9 @@ pub struct Sampled {
 
 impl SwarmController for Sampled {
     fn name(&self) -> &'static str {
-        if self.params.group_obstacles {
+        if self.params.group_obstacles && self.params.side_bias > 0.0 {
+            "vgvo-social"
+        } else if self.params.group_obstacles {
             "vgvo"
         } else {
             "rvo"

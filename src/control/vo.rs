@@ -13,16 +13,28 @@
 //! 5. the penalty `ω / T + ‖v_flock − v‖` (eq. 4.14) and its argmin (eq. 4.15).
 //!
 //! Special cases, after the original RVO library and the notes on prototypes:
-//! "no collision ahead" is T = ∞ (penalty 0); robots avoid each other at the
-//! avoidance radius (physical radius × `margin`); a robot overlapping
-//! neighbours at that radius considers only them, ignores its preferred
-//! velocity and takes the candidate that leaves the overlap fastest; a robot already inside another team's
-//! grown shape ranks candidates by the time to exit that shape instead of a
-//! permanent "inside" penalty, so the individual RVO terms stay visible.
+//! "no collision ahead" is T = ∞ (penalty 0); entering a group's shape within
+//! one step is entering it now (its T is taken as at least `dt`, so its ω/T is
+//! at most ω/dt; a neighbour's RVO is not clamped); robots avoid
+//! each other at the avoidance radius (physical radius × `margin`); a robot
+//! overlapping neighbours at that radius considers only them, ignores its
+//! preferred velocity and takes the candidate that leaves the overlap fastest.
+//!
+//! A robot already inside another team's grown shape is in collision with that
+//! group obstacle now (T = 0), where eq. 4.14 is infinite for every candidate.
+//! It is charged [`inside_penalty`]: ω/dt, what entering within the next step
+//! costs and so at least what any entering candidate pays, plus as much again
+//! over the horizon by the time the candidate needs to leave the shape. Being
+//! inside thus never costs less than entering, the candidates are ranked by how
+//! soon they get out, and the individual RVO terms still count beside it.
+//!
+//! [`VoParams::vgvo`] is eqs. 4.9–4.15 and nothing else; additions are named
+//! variants ([`VoParams::vgvo_social`]).
 
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
+use super::alpha::AlphaShape;
 use super::geom::{self, convex_hull, ray_circle_exit, smallest_enclosing_disc};
 use super::grid::Grid;
 use super::group::Group;
@@ -37,6 +49,10 @@ pub enum Shape {
     Disc,
     /// Convex hull.
     ConvexHull,
+    /// α-shape (Edelsbrunner et al. 1983) of radius `alpha_radius`: the
+    /// Delaunay triangles whose circumradius is at most that radius, which
+    /// follows a concave team where the hull would bridge it.
+    AlphaShape,
 }
 
 /// Where candidates are drawn from.
@@ -51,8 +67,8 @@ pub enum Sampling {
 }
 
 /// Parameters of the sampled update. Defaults are the crossroad values that
-/// kept eq. 4.16 on prototypes (β = 0.3, α = 0.5, ω = 10, 150 samples), with
-/// the exit scale and side bias chosen by the sweep in docs/results.md.
+/// kept eq. 4.16 on prototypes (β = 0.3, α = 0.5, ω = 10, 150 samples);
+/// docs/results.md says which seeds chose what.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VoParams {
@@ -82,15 +98,21 @@ pub struct VoParams {
     pub group_obstacles: bool,
     /// Shape operator for VGVOs.
     pub shape: Shape,
-    /// Time horizon used to scale the exit-time penalty, seconds.
+    /// Radius of the α-shape (`shape = "alpha-shape"`), metres.
+    pub alpha_radius: f64,
+    /// Time horizon over which the time to exit another team's shape is
+    /// charged ([`inside_penalty`]), seconds.
     pub horizon: f64,
-    /// Inside another team's shape the penalty is `ω · t_exit / (horizon · exit_scale)`.
-    pub exit_scale: f64,
+    /// Staying inside another team's shape for the whole horizon costs as
+    /// much more as a collision this many seconds ahead ([`inside_penalty`]).
+    pub inside_scale: f64,
     /// Candidate distribution.
     pub sampling: Sampling,
-    /// Social rule for VGVOs: penalty per unit of passing another team ahead
-    /// on its wrong side (keeping it on the left of the relative motion is
-    /// free), so that teams agree early on which side to pass (0 = off).
+    /// Social rule, not in the dissertation (its future work; `vgvo-social`):
+    /// penalty per unit of passing another team ahead on its wrong side
+    /// (keeping it on the left of the relative motion is free), charged to
+    /// every candidate whose relative motion heads towards the team, so that
+    /// teams agree early on which side to pass (0 = off, the dissertation's VGVO).
     pub side_bias: f64,
 }
 
@@ -102,7 +124,8 @@ impl VoParams {
             max_speed: 1.0,
             pref_speed: 1.0,
             max_accel: 2.0,
-            sensing_radius: 6.0,
+            // Chosen on seeds 1–30 (docs/results.md): 6 kept eq. 4.16 in 4 of 10 four-team runs, 9 in 18 of 20.
+            sensing_radius: 9.0,
             max_neighbours: None,
             fade_distance: 2.0,
             omega: 10.0,
@@ -111,10 +134,20 @@ impl VoParams {
             margin: 1.07,
             group_obstacles: true,
             shape: Shape::Disc,
+            alpha_radius: 3.0,
             horizon: 10.0,
-            exit_scale: 10.0,
+            inside_scale: 1.0,
             sampling: Sampling::Admissible,
+            side_bias: 0.0,
+        }
+    }
+
+    /// `vgvo-social`: VGVO with the keep-left social rule of `side_bias` 2
+    /// (the dissertation's suggestion for its reciprocal dances).
+    pub fn vgvo_social() -> Self {
+        Self {
             side_bias: 2.0,
+            ..Self::vgvo()
         }
     }
 
@@ -141,14 +174,20 @@ impl VoParams {
             ("sensing_radius", self.sensing_radius),
             ("margin", self.margin),
             ("horizon", self.horizon),
-            ("exit_scale", self.exit_scale),
+            ("alpha_radius", self.alpha_radius),
+            ("inside_scale", self.inside_scale),
             ("fade_distance", self.fade_distance),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{name} must be positive, got {v}"));
             }
         }
-        for (name, v) in [("omega", self.omega), ("alpha", self.alpha), ("beta", self.beta)] {
+        for (name, v) in [
+            ("omega", self.omega),
+            ("alpha", self.alpha),
+            ("beta", self.beta),
+            ("side_bias", self.side_bias),
+        ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{name} must be zero or positive, got {v}"));
             }
@@ -167,6 +206,25 @@ pub fn admissible(v: Vec2, current: Vec2, max_speed: f64, max_dv: f64) -> Vec2 {
         out *= max_speed / s;
     }
     out
+}
+
+/// The collision term of eq. 4.14 for a time to collision `t` (∞: none ahead, 0).
+pub fn collision_penalty(omega: f64, t: f64) -> f64 {
+    if t.is_infinite() {
+        0.0
+    } else {
+        omega / t.max(1e-9)
+    }
+}
+
+/// The group term for a robot already inside another team's grown shape,
+/// for a candidate that leaves it after `t_exit` seconds (∞ or beyond the
+/// horizon: not within the horizon). It is at least ω/dt, the most a
+/// candidate that would enter the shape is charged, and grows by
+/// ω/`inside_scale` more for a candidate that stays in for the whole horizon
+/// (a collision `inside_scale` seconds ahead).
+pub fn inside_penalty(omega: f64, dt: f64, t_exit: f64, horizon: f64, inside_scale: f64) -> f64 {
+    omega / dt + omega / inside_scale * t_exit.min(horizon) / horizon
 }
 
 /// Deterministic per-robot, per-step random stream.
@@ -331,6 +389,11 @@ fn robot_update(
                     grow,
                     velocity,
                 },
+                Shape::AlphaShape => Group::Alpha {
+                    shape: AlphaShape::new(&pts, p.alpha_radius),
+                    grow,
+                    velocity,
+                },
             });
         }
     }
@@ -380,8 +443,8 @@ fn robot_update(
             for (g, &is_inside) in groups.iter().zip(&inside) {
                 let rel = v - g.velocity();
                 if is_inside {
-                    let te = g.exit(qi, rel).unwrap_or(p.horizon).min(p.horizon);
-                    exit_penalty += p.omega * te / (p.horizon * p.exit_scale);
+                    let te = g.exit(qi, rel, p.horizon).unwrap_or(f64::INFINITY);
+                    exit_penalty += inside_penalty(p.omega, dt, te, p.horizon, p.inside_scale);
                 } else if p.side_bias > 0.0 {
                     let to = g.centre() - qi;
                     let (nr, nt) = (rel.norm(), to.norm());
@@ -403,7 +466,7 @@ fn robot_update(
                 if let Some(tc) = r.time(v) {
                     if tc < t {
                         t = tc;
-                        beaten = floor + p.omega / t.max(1e-9) >= best.0;
+                        beaten = floor + collision_penalty(p.omega, t) >= best.0;
                     }
                 }
             }
@@ -412,10 +475,12 @@ fn robot_update(
                     break;
                 }
                 if !is_inside {
-                    if let Some(tc) = g.hit(qi, v - g.velocity()) {
+                    // Entering a group's virtual shape within one step is
+                    // entering it now: ω/dt at most, what being inside costs at least.
+                    if let Some(tc) = g.hit(qi, v - g.velocity()).map(|tc| tc.max(dt)) {
                         if tc < t {
                             t = tc;
-                            beaten = floor + p.omega / t.max(1e-9) >= best.0;
+                            beaten = floor + collision_penalty(p.omega, t) >= best.0;
                         }
                     }
                 }
@@ -423,8 +488,7 @@ fn robot_update(
             if beaten {
                 continue;
             }
-            let collision = if t.is_infinite() { 0.0 } else { p.omega / t.max(1e-9) };
-            collision + floor
+            collision_penalty(p.omega, t) + floor
         };
         if penalty < best.0 {
             best = (penalty, v);
@@ -509,12 +573,17 @@ mod tests {
         let s = state(&q, &vec![(0.0, 0.0); n], &team, &goals);
         let mut s1 = s.clone();
         s1.v[0] = Vec2::new(1.0, 0.0);
-        let with = step(&s1, &VoParams::vgvo(), 0.1, 3, 0)[0];
+        // Sensing two of the line (at 9 m the robot would be inside the disc of all five).
+        let vgvo = VoParams {
+            sensing_radius: 6.0,
+            ..VoParams::vgvo()
+        };
+        let with = step(&s1, &vgvo, 0.1, 3, 0)[0];
         let without = step(
             &s1,
             &VoParams {
                 group_obstacles: false,
-                ..VoParams::vgvo()
+                ..vgvo
             },
             0.1,
             3,
@@ -525,6 +594,118 @@ mod tests {
             "RVO keeps going: {without:?}"
         );
         assert!(with.x < without.x - 0.05, "VGVO {with:?} vs RVO {without:?}");
+    }
+
+    /// A team of six ahead on the course, its centre `offset` to the side
+    /// (+y), coming the other way.
+    fn team_ahead(robot_v: (f64, f64), dir: f64, offset: f64) -> SwarmState {
+        let mut q = vec![(0.0, 0.0)];
+        let mut v = vec![robot_v];
+        let mut team = vec![0];
+        for k in 0..6 {
+            q.push((dir * (5.0 + (k / 2) as f64 * 1.2), (k % 2) as f64 * 1.2 - 0.6 + offset));
+            v.push((-dir * 0.5, 0.0));
+            team.push(1);
+        }
+        let mut goals = vec![(dir * 20.0, 0.0)];
+        goals.extend(q[1..].iter().map(|&(x, y)| (x - dir * 20.0, y)));
+        state(&q, &v, &team, &goals)
+    }
+
+    /// A team ahead, a little to the right of the course: the dissertation's
+    /// VGVO dodges it by the short way, to the left, passing it on its wrong
+    /// side; the social rule keeps the other team on the left of the relative
+    /// motion and dodges right (−y going +x; mirrored, +y going −x).
+    #[test]
+    fn side_rule_passes_another_team_keeping_it_on_the_left() {
+        assert_eq!(
+            VoParams::vgvo().side_bias,
+            0.0,
+            "vgvo is the dissertation's, without the rule"
+        );
+        let (social, plain) = (VoParams::vgvo_social(), VoParams::vgvo());
+        let (east, west) = (team_ahead((1.0, 0.0), 1.0, -0.5), team_ahead((-1.0, 0.0), -1.0, 0.5));
+        let mut short_way = Vec::new();
+        for seed in 1..=8 {
+            assert!(
+                step(&east, &social, 0.1, seed, 0)[0].y < -0.02,
+                "seed {seed}: keep it on the left"
+            );
+            assert!(
+                step(&west, &social, 0.1, seed, 0)[0].y > 0.02,
+                "seed {seed}: keep it on the left"
+            );
+            short_way.push((
+                step(&east, &plain, 0.1, seed, 0)[0].y,
+                -step(&west, &plain, 0.1, seed, 0)[0].y,
+            ));
+        }
+        // Sampled: the plain update's dodge is the short way on most seeds.
+        let left = short_way.iter().filter(|(e, w)| *e > 0.0 && *w > 0.0).count();
+        assert!(left >= 5, "plain VGVO: {short_way:?}");
+    }
+
+    /// Being inside another team's grown shape costs at least what entering it
+    /// costs, and more the longer a candidate stays in.
+    #[test]
+    fn inside_never_costs_less_than_entering() {
+        let (omega, dt, horizon, scale) = (10.0, 0.1, 10.0, 1.0);
+        for t_enter in [0.0, 1e-6, 0.05, 0.1, 0.5, 3.0, 100.0] {
+            // Group hit times are taken as at least one step.
+            let entering = collision_penalty(omega, f64::max(t_enter, dt));
+            for t_exit in [0.0, 0.1, 2.0, 10.0, f64::INFINITY] {
+                assert!(
+                    inside_penalty(omega, dt, t_exit, horizon, scale) >= entering,
+                    "{t_enter} {t_exit}"
+                );
+            }
+        }
+        assert!(inside_penalty(omega, dt, 1.0, horizon, scale) < inside_penalty(omega, dt, 2.0, horizon, scale));
+        assert_eq!(
+            inside_penalty(omega, dt, f64::INFINITY, horizon, scale),
+            omega / dt + omega
+        );
+    }
+
+    /// A robot inside another team's grown disc (at its rim), its goal
+    /// straight across the team: it leaves by the near side instead of crossing.
+    #[test]
+    fn a_robot_inside_another_team_leaves_it_by_the_nearest_way() {
+        let mut q = vec![(3.6, 0.0)];
+        let mut team = vec![0];
+        for k in 0..10 {
+            let a = (k as f64 + 0.5) * std::f64::consts::TAU / 10.0;
+            q.push((3.0 * a.cos(), 3.0 * a.sin()));
+            team.push(1);
+        }
+        let n = q.len();
+        let mut goals = vec![(-20.0, 0.0)];
+        goals.extend(q[1..].iter().copied());
+        let s = state(&q, &vec![(0.0, 0.0); n], &team, &goals);
+        for seed in 1..=5 {
+            let v = step(&s, &VoParams::vgvo(), 0.1, seed, 0)[0];
+            assert!(v.x > 0.1, "seed {seed}: {v:?} heads into the team");
+        }
+    }
+
+    /// The VGVO ray is v − v(Φ): a team moving away as fast as the robot
+    /// blocks nothing, the same team coming towards it does.
+    #[test]
+    fn a_moving_team_is_an_obstacle_by_its_relative_velocity() {
+        let mut s = team_ahead((1.0, 0.0), 1.0, 0.0);
+        for v in &mut s.v[1..] {
+            *v = Vec2::new(1.0, 0.0);
+        }
+        for g in &mut s.goal[1..] {
+            *g += Vec2::new(40.0, 0.0);
+        }
+        let away = step(&s, &VoParams::vgvo(), 0.1, 2, 0)[0];
+        assert!((away - Vec2::new(1.0, 0.0)).norm() < 0.02, "following: {away:?}");
+        for v in &mut s.v[1..] {
+            *v = Vec2::new(-1.0, 0.0);
+        }
+        let towards = step(&s, &VoParams::vgvo(), 0.1, 2, 0)[0];
+        assert!((towards - Vec2::new(1.0, 0.0)).norm() > 0.05, "head-on: {towards:?}");
     }
 
     #[test]

@@ -238,6 +238,7 @@ pub fn run(setup: &ClusteringSetup, seed: u64) -> (RunResult, Series) {
         // A void run has no verdict.
         segregated: invalid.is_none().then_some(zero_since.is_some()),
         final_m: last_m,
+        max_m: None,
         collisions: contacts,
         min_separation: min_sep,
         completion_step: zero_since.filter(|_| invalid.is_none()),

@@ -22,6 +22,9 @@ pub struct RunResult {
     /// M at the end (2D clustering and navigation); 3D clustering: the
     /// number of ordered type pairs whose convex hulls intersect.
     pub final_m: Option<f64>,
+    /// Navigation: the largest M (eq. 3.15) over all steps; 0 means no two
+    /// teams' convex hulls ever overlapped.
+    pub max_m: Option<f64>,
     /// Distinct contact events (pairs closer than the sum of their radii).
     pub collisions: u64,
     /// Smallest centre distance seen.
@@ -94,6 +97,11 @@ pub struct MeanStd {
     pub mean: f64,
     /// Population standard deviation.
     pub std: f64,
+    /// Half-width of the 95 % confidence interval of the mean (Student's t
+    /// with the sample standard deviation; 0 for a single value).
+    pub ci95: f64,
+    /// Number of values.
+    pub n: usize,
 }
 
 impl MeanStd {
@@ -105,8 +113,75 @@ impl MeanStd {
         }
         let n = v.len() as f64;
         let mean = v.iter().sum::<f64>() / n;
-        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
-        Some(Self { mean, std: var.sqrt() })
+        let ss = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>();
+        let ci95 = if v.len() > 1 {
+            t95(v.len() - 1) * (ss / (n - 1.0)).sqrt() / n.sqrt()
+        } else {
+            0.0
+        };
+        Some(Self {
+            mean,
+            std: (ss / n).sqrt(),
+            ci95,
+            n: v.len(),
+        })
+    }
+}
+
+/// The 97.5 % quantile of Student's t with `df` degrees of freedom, by its
+/// Cornish–Fisher expansion around the normal quantile (within 0.3 % of the
+/// tables from 5 degrees of freedom on, 2.5 % at 3).
+pub fn t95(df: usize) -> f64 {
+    let z: f64 = 1.959_964;
+    let d = df.max(1) as f64;
+    z + (z.powi(3) + z) / (4.0 * d) + (5.0 * z.powi(5) + 16.0 * z.powi(3) + 3.0 * z) / (96.0 * d * d)
+}
+
+/// How many of the runs have a property, with the 95 % Wilson score interval
+/// of the fraction (which stays inside [0, 1] and is honest at 0 or n of n).
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct Proportion {
+    /// Runs with the property.
+    pub count: usize,
+    /// Runs.
+    pub runs: usize,
+    /// 95 % interval of the fraction.
+    pub ci95: [f64; 2],
+}
+
+impl Proportion {
+    /// `count` of `runs`.
+    pub fn of(count: usize, runs: usize) -> Self {
+        if runs == 0 {
+            return Self {
+                count,
+                runs,
+                ci95: [0.0, 1.0],
+            };
+        }
+        let (k, n, z) = (count as f64, runs as f64, 1.959_964f64);
+        let p = k / n;
+        let denom = 1.0 + z * z / n;
+        let centre = (p + z * z / (2.0 * n)) / denom;
+        let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / denom;
+        Self {
+            count,
+            runs,
+            ci95: [(centre - half).max(0.0), (centre + half).min(1.0)],
+        }
+    }
+}
+
+impl std::fmt::Display for Proportion {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{}/{} [{:.0}–{:.0} %]",
+            self.count,
+            self.runs,
+            self.ci95[0] * 100.0,
+            self.ci95[1] * 100.0
+        )
     }
 }
 
@@ -119,6 +194,16 @@ pub struct Aggregate {
     pub fraction_segregated: f64,
     /// Runs that make no verdict (`RunResult::invalid`).
     pub invalid: usize,
+    /// Runs with a verdict that segregated (clustering: M reached 0 and
+    /// stayed; navigation: eq. 4.16 at every step).
+    pub segregated: Proportion,
+    /// Navigation: runs in which M (eq. 3.15) was 0 at every step.
+    pub m_zero_throughout: Option<Proportion>,
+    /// Runs without a single contact event.
+    pub no_contact: Proportion,
+    /// Navigation: runs that keep eq. 4.16 at every step with no contact
+    /// event (the dissertation's claim for VGVO).
+    pub held_without_contact: Option<Proportion>,
     /// Final M.
     pub final_m: Option<MeanStd>,
     /// Collisions.
@@ -145,6 +230,8 @@ impl Aggregate {
             .map(|(r, s)| (r, *s))
             .unzip();
         let n = valid.len().max(1) as f64;
+        let count = |f: &dyn Fn(&RunResult) -> bool| Proportion::of(valid.iter().filter(|r| f(r)).count(), valid.len());
+        let navigation = valid.iter().any(|r| r.max_m.is_some());
         let series = series_mean_std(&series)
             .into_iter()
             .map(|(name, pts)| {
@@ -163,6 +250,10 @@ impl Aggregate {
             runs: runs.len(),
             fraction_segregated: valid.iter().filter(|r| r.segregated == Some(true)).count() as f64 / n,
             invalid: runs.len() - valid.len(),
+            segregated: count(&|r| r.segregated == Some(true)),
+            m_zero_throughout: navigation.then(|| count(&|r| r.max_m == Some(0.0))),
+            no_contact: count(&|r| r.collisions == 0),
+            held_without_contact: navigation.then(|| count(&|r| r.segregated == Some(true) && r.collisions == 0)),
             final_m: MeanStd::of(valid.iter().filter_map(|r| r.final_m)),
             collisions: MeanStd::of(valid.iter().map(|r| r.collisions as f64)),
             min_separation: MeanStd::of(valid.iter().map(|r| r.min_separation)),

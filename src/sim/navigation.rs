@@ -159,6 +159,7 @@ pub fn run(
     let mut completion = None;
     let mut at_goal = None;
     let mut last_m = None;
+    let mut max_m: f64 = 0.0;
     let mut steps = 0;
     for step in 0..=setup.max_steps {
         let (pairs, sep) = contacts(&s.q, &s.radius, search);
@@ -191,6 +192,7 @@ pub fn run(
             let m = hull_overlap(&s.q, &s.team, k);
             row.push(m);
             last_m = Some(m);
+            max_m = max_m.max(m);
         }
         row.push(sep);
         series.rows.push((step, row));
@@ -220,6 +222,7 @@ pub fn run(
         steps,
         segregated: setup.team_metrics.then_some(min_margin > 0.0),
         final_m: last_m,
+        max_m: setup.team_metrics.then_some(max_m),
         collisions,
         min_separation: min_sep,
         completion_step: completion,

@@ -81,8 +81,9 @@ fn run_ideal(settings: &Settings, seconds: f64, noise: f64) -> RigReport {
     judge.report()
 }
 
-/// The lab's design: VGVO with virtual neighbour sensing, converted to wheel
-/// speeds by dynamic feedback linearisation (the virtual rig's config), and
+/// The lab's design: VGVO (the social variant, `vgvo-social`) with virtual
+/// neighbour sensing, converted to wheel speeds by dynamic feedback
+/// linearisation (the virtual rig's config), and
 /// the same with the static offset-point map.
 #[test]
 fn two_teams_swap_sides_under_vgvo_with_ideal_sensing_for_several_noise_seeds() {

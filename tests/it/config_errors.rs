@@ -186,23 +186,29 @@ fn a_missing_file_is_exit_2_and_named() {
 #[test]
 fn swarm_controllers_take_params_and_reject_unknown_ones() {
     let text = base().replace(
-        "kind = \"vgvo\"",
-        "kind = \"vgvo\"\nparams = { omega = 5.0, shape = \"convex-hull\", max_neighbours = 8 }",
+        "kind = \"vgvo-social\"",
+        "kind = \"vgvo-social\"\nparams = { omega = 5.0, shape = \"convex-hull\", max_neighbours = 8 }",
     );
     let (code, err) = check(&text);
     assert_eq!(code, 0, "{err}");
 
-    let text = base().replace("kind = \"vgvo\"", "kind = \"vgvo\"\nparams = { omgea = 5.0 }");
+    let text = base().replace(
+        "kind = \"vgvo-social\"",
+        "kind = \"vgvo-social\"\nparams = { omgea = 5.0 }",
+    );
     let (code, err) = check(&text);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("controller.params.omgea: unknown parameter"), "{err}");
 
-    let text = base().replace("kind = \"vgvo\"", "kind = \"vgvo\"\nparams = { samples = 0 }");
+    let text = base().replace(
+        "kind = \"vgvo-social\"",
+        "kind = \"vgvo-social\"\nparams = { samples = 0 }",
+    );
     let (code, err) = check(&text);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("samples must be at least 1"), "{err}");
 
-    let text = base().replace("kind = \"vgvo\"", "kind = \"teleport\"");
+    let text = base().replace("kind = \"vgvo-social\"", "kind = \"teleport\"");
     let (code, err) = check(&text);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("controller.kind: unknown controller `teleport`"), "{err}");

@@ -580,7 +580,10 @@ fn an_external_controller_beside_vgvo_drives_its_team_only() {
         &[lab],
         dir.path(),
     );
-    assert_eq!(sum["controller"], "vgvo", "the built-in controller drives team A");
+    assert_eq!(
+        sum["controller"], "vgvo-social",
+        "the built-in controller drives team A"
+    );
     assert_eq!(sum["rig"]["reached_goal"], 12, "{sum}");
     assert_safe(&sum);
     assert_answered(&sum, 100, 98);

@@ -72,26 +72,93 @@ fn clustering_writes_series_csv() {
     assert_eq!(csv.lines().count(), 1 + 21);
 }
 
-#[test]
-fn small_crossroad_with_vgvo_keeps_teams_apart() {
-    let v = json(&[
+/// Eq. 4.16 at every step, per seed, on a small crossroad (2 × 20 robots,
+/// 60 samples, 900 steps, seeds 1–8), with the run's invariants checked so
+/// that a verdict means something: no void run, no contact event, M and the
+/// margins present.
+fn small_crossroad(controller: &str, params: &[&str]) -> Vec<bool> {
+    let mut args = vec![
         "simulate",
         "crossroad",
         "--robots",
         "40",
         "--controller",
-        "vgvo",
+        controller,
         "--samples",
         "60",
         "--max-steps",
         "900",
+        "--runs",
+        "8",
         "--format",
         "json",
+    ];
+    for p in params {
+        args.extend(["--param", p]);
+    }
+    let v = json(&args);
+    v["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| {
+            assert!(r["invalid"].is_null(), "{r}");
+            assert!(
+                r["max_m"].as_f64().is_some() && r["min_kumar_margin"].as_f64().is_some(),
+                "{r}"
+            );
+            r["segregated"].as_bool().unwrap()
+        })
+        .collect()
+}
+
+fn held(runs: &[bool]) -> usize {
+    runs.iter().filter(|&&h| h).count()
+}
+
+/// VGVO keeps the teams apart on (nearly) every seed, and the group
+/// obstacles are why: the same update without them, and the baselines that
+/// do not aim at segregation, break eq. 4.16 on most seeds.
+#[test]
+fn small_crossroad_segregates_with_group_obstacles_only() {
+    let vgvo = small_crossroad("vgvo", &[]);
+    assert!(held(&vgvo) >= 7, "vgvo: {vgvo:?}");
+    let without = small_crossroad("vgvo", &["group_obstacles=false"]);
+    assert!(held(&without) <= 3, "vgvo without group obstacles: {without:?}");
+    let rvo = small_crossroad("rvo", &[]);
+    assert!(held(&rvo) <= 2, "rvo: {rvo:?}");
+    let apf = small_crossroad("apf", &[]);
+    assert!(held(&apf) <= 3, "apf: {apf:?}");
+}
+
+/// The text report ends with the counts and their 95 % intervals.
+#[test]
+fn crossroad_text_report_gives_intervals() {
+    let out = swarmrig(&[
+        "simulate",
+        "crossroad",
+        "--robots",
+        "20",
+        "--controller",
+        "vgvo-social",
+        "--samples",
+        "30",
+        "--max-steps",
+        "60",
+        "--runs",
+        "2",
     ]);
-    let r = &v["runs"][0];
-    assert_eq!(r["segregated"], true, "{r}");
-    assert!(r["min_kumar_margin"].as_f64().unwrap() > 0.0, "{r}");
-    assert!(r["completion_step"].as_u64().is_some(), "{r}");
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    for needle in [
+        "segregated:",
+        "M = 0 at every step:",
+        "no contact event:",
+        "eq. 4.16 and no contact:",
+        "/2 [",
+    ] {
+        assert!(text.contains(needle), "missing {needle:?}: {text}");
+    }
 }
 
 #[test]

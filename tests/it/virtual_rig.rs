@@ -65,7 +65,7 @@ fn two_teams_of_six_swap_sides_under_vgvo_on_the_rendered_closed_loop() {
     let err = common::stderr(&out);
     assert!(out.status.success(), "{err}");
     let summary: serde_json::Value = serde_json::from_str(&common::stdout(&out)).expect("json summary");
-    assert_eq!(summary["controller"], "vgvo");
+    assert_eq!(summary["controller"], "vgvo-social");
     assert_eq!(summary["ended_by"], "end-of-input", "{summary}");
     // The whole path ran: frames were localised for every robot, commands sent.
     let frames = summary["frames"].as_u64().expect("frames");
