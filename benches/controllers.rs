@@ -20,7 +20,11 @@ fn agent_steps_per_s(n: usize, params: VoParams, steps: u64) -> f64 {
     // Keep the crossroad's density: σ = 3 for 100 per team, growing with √n.
     let sigma = 3.0 * ((n as f64 / 200.0).sqrt()).max(1.0);
     let setup = navigation::crossroad(n, 2, 6.0 * sigma, sigma, 1).expect("scene");
-    let mut c = Sampled { params, seed: 1 };
+    let mut c = Sampled {
+        name: "bench",
+        params,
+        seed: 1,
+    };
     let mut s = setup.state.clone();
     // Warm up: get the teams moving.
     for k in 0..5 {

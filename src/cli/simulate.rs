@@ -254,7 +254,9 @@ fn print_report<P: Serialize>(
 
 /// The aggregate's counts with their 95 % intervals.
 fn print_summary(a: &Aggregate) {
-    println!("  segregated:             {}", a.segregated);
+    if let Some(s) = a.segregated {
+        println!("  segregated:             {s}");
+    }
     if let Some(m) = a.m_zero_throughout {
         println!("  M = 0 at every step:    {m}");
     }
@@ -469,14 +471,17 @@ fn run_nav(
     };
     let mut controller: Box<dyn SwarmController> = match c {
         ControllerArg::Vgvo => Box::new(Sampled {
+            name: "vgvo",
             params: vo(VoParams::vgvo())?,
             seed,
         }),
         ControllerArg::VgvoSocial => Box::new(Sampled {
+            name: "vgvo-social",
             params: vo(VoParams::vgvo_social())?,
             seed,
         }),
         ControllerArg::Rvo => Box::new(Sampled {
+            name: "rvo",
             params: vo(VoParams::rvo())?,
             seed,
         }),

@@ -58,10 +58,10 @@ impl Group {
     }
 
     /// Time until the ray from `p` (inside) along `rel` leaves the shape
-    /// (`None`: it never does, or for the α-shape not within `horizon`).
-    pub(super) fn exit(&self, p: Vec2, rel: Vec2, horizon: f64) -> Option<f64> {
+    /// (`None`: it never does, `rel` being zero).
+    pub(super) fn exit(&self, p: Vec2, rel: Vec2) -> Option<f64> {
         match self {
-            Group::Alpha { shape, grow, .. } => shape.exit(p, rel, *grow, horizon),
+            Group::Alpha { shape, grow, .. } => shape.exit(p, rel, *grow),
             Group::Disc { centre, radius, .. } => ray_circle_exit(p, rel, *centre, *radius),
             Group::Hull { hull, grow, .. } => {
                 if rel.norm_squared() <= 0.0 {

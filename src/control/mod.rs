@@ -102,7 +102,11 @@ pub fn build(settings: &ControllerSettings, radii: &[f64], seed: u64) -> Box<dyn
         (K::GoToGoal, _) => return Box::new(GoToGoal::new(settings, radii.len())),
         // Its velocities come from outside, through the runtime (`external::Gate`).
         (K::External, _) => return Box::new(Held("external")),
-        (K::Vgvo | K::VgvoSocial | K::Rvo, Some(SwarmParams::Vo(params))) => Box::new(swarm::Sampled { params, seed }),
+        (K::Vgvo | K::VgvoSocial | K::Rvo, Some(SwarmParams::Vo(params))) => Box::new(swarm::Sampled {
+            name: settings.kind.as_str(),
+            params,
+            seed,
+        }),
         (K::Apf, Some(SwarmParams::Apf(params))) => Box::new(apf::Apf { params }),
         (K::Hierarchical, Some(SwarmParams::Hierarchical(params))) => {
             Box::new(hierarchical::Hierarchical::new(params, seed))

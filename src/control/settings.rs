@@ -246,7 +246,8 @@ impl ControllerSection {
     /// top. VGVO and RVO are scaled consistently from the dissertation's
     /// values (docs/controllers.md, "In the lab"): lengths (`fade_distance`,
     /// and `omega`, the length that weighs ω/T against a speed) by
-    /// `scale.length`, `alpha_radius` too, times (`horizon`, `inside_scale`) by `length / speed`; the speeds,
+    /// `scale.length`, `alpha_radius` too, times (`horizon`, `inside_scale`) by `length / speed`,
+    /// `side_bias` (a speed, added to ‖v_flock − v‖) by `speed`; the speeds,
     /// acceleration and sensing radius are the section's own.
     fn swarm_params(&self, kind: ControllerKind, scale: LabScale, p: &mut Problems) -> Option<SwarmParams> {
         let vo = |base: VoParams| VoParams {
@@ -259,6 +260,8 @@ impl ControllerSection {
             omega: base.omega * scale.length,
             horizon: scale.time(base.horizon),
             inside_scale: scale.time(base.inside_scale),
+            // Added to ‖v_flock − v‖: a speed.
+            side_bias: base.side_bias * scale.speed,
             ..base
         };
         let out = match kind {
@@ -423,6 +426,15 @@ mod tests {
         let base = VoParams::vgvo();
         assert!((vo.fade_distance - base.fade_distance * 0.125).abs() < 1e-12);
         assert!((vo.horizon - base.horizon * 0.125 / 0.08).abs() < 1e-12);
+        assert!((vo.inside_scale - base.inside_scale * 0.125 / 0.08).abs() < 1e-12);
+        assert!((vo.alpha_radius - base.alpha_radius * 0.125).abs() < 1e-12);
+        // The social rule's bias is a speed.
+        section.kind = "vgvo-social".into();
+        let Some(SwarmParams::Vo(social)) = section.validate(scale, &mut Problems::new()).swarm else {
+            panic!("VO params")
+        };
+        assert!((social.side_bias - VoParams::vgvo_social().side_bias * 0.08).abs() < 1e-12);
+        section.kind = "vgvo".into();
 
         section.params.push(("omgea".into(), serde_json::json!(5.0)));
         let mut p = Problems::new();

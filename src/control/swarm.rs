@@ -48,6 +48,8 @@ pub trait SwarmController: Send {
 /// VGVO or RVO through the sampled update.
 #[derive(Debug, Clone)]
 pub struct Sampled {
+    /// The controller's name, as configured (`vgvo`, `vgvo-social`, `rvo`).
+    pub name: &'static str,
     /// Parameters.
     pub params: super::vo::VoParams,
     /// Seed of the sampling streams.
@@ -56,13 +58,7 @@ pub struct Sampled {
 
 impl SwarmController for Sampled {
     fn name(&self) -> &'static str {
-        if self.params.group_obstacles && self.params.side_bias > 0.0 {
-            "vgvo-social"
-        } else if self.params.group_obstacles {
-            "vgvo"
-        } else {
-            "rvo"
-        }
+        self.name
     }
 
     fn velocities(&mut self, state: &SwarmState, dt: f64, step: u64) -> Vec<Vec2> {

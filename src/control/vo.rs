@@ -21,15 +21,18 @@
 //! preferred velocity and takes the candidate that leaves the overlap fastest.
 //!
 //! A robot already inside another team's grown shape is in collision with that
-//! group obstacle now (T = 0), where eq. 4.14 is infinite for every candidate.
-//! It is charged [`inside_penalty`]: ω/dt, what entering within the next step
-//! costs and so at least what any entering candidate pays, plus as much again
-//! over the horizon by the time the candidate needs to leave the shape. Being
-//! inside thus never costs less than entering, the candidates are ranked by how
-//! soon they get out, and the individual RVO terms still count beside it.
+//! group obstacle now (T = 0), where eq. 4.14 is infinite for every candidate
+//! and its argmin says nothing. It is charged [`inside_penalty`]: ω/dt, at
+//! least what any entering candidate pays for that group (hence the clamp
+//! above), plus ω/`inside_scale` over the horizon by the time the candidate
+//! needs to leave the shape. The ω/dt is common to all of the robot's
+//! candidates and does not change its choice; the exit term does: the robot
+//! prefers the candidates that get it out soonest, and the individual RVO
+//! terms, unbounded as a real collision nears, still count beside it.
 //!
-//! [`VoParams::vgvo`] is eqs. 4.9–4.15 and nothing else; additions are named
-//! variants ([`VoParams::vgvo_social`]).
+//! [`VoParams::vgvo`] is eqs. 4.9–4.15 with only these special cases, which
+//! every controller of this module shares; additions are named variants
+//! ([`VoParams::vgvo_social`]).
 
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
@@ -124,7 +127,8 @@ impl VoParams {
             max_speed: 1.0,
             pref_speed: 1.0,
             max_accel: 2.0,
-            // Chosen on seeds 1–30 (docs/results.md): 6 kept eq. 4.16 in 4 of 10 four-team runs, 9 in 18 of 20.
+            // Chosen on tuning seeds 1–30 (docs/results.md): with 6, eq. 4.16 held in 4 of 10
+            // four-team runs; with 9, in 18 of 20.
             sensing_radius: 9.0,
             max_neighbours: None,
             fade_distance: 2.0,
@@ -443,7 +447,7 @@ fn robot_update(
             for (g, &is_inside) in groups.iter().zip(&inside) {
                 let rel = v - g.velocity();
                 if is_inside {
-                    let te = g.exit(qi, rel, p.horizon).unwrap_or(f64::INFINITY);
+                    let te = g.exit(qi, rel).unwrap_or(f64::INFINITY);
                     exit_penalty += inside_penalty(p.omega, dt, te, p.horizon, p.inside_scale);
                 } else if p.side_bias > 0.0 {
                     let to = g.centre() - qi;

@@ -128,10 +128,17 @@ impl MeanStd {
     }
 }
 
-/// The 97.5 % quantile of Student's t with `df` degrees of freedom, by its
-/// Cornish–Fisher expansion around the normal quantile (within 0.3 % of the
-/// tables from 5 degrees of freedom on, 2.5 % at 3).
+/// The 97.5 % quantile of Student's t with `df` degrees of freedom: the
+/// table's values up to 30 (3 decimals), above that its Cornish–Fisher
+/// expansion around the normal quantile (within 0.01 % from 30 on).
 pub fn t95(df: usize) -> f64 {
+    const TABLE: [f64; 30] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
+        2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
+    ];
+    if (1..=30).contains(&df) {
+        return TABLE[df - 1];
+    }
     let z: f64 = 1.959_964;
     let d = df.max(1) as f64;
     z + (z.powi(3) + z) / (4.0 * d) + (5.0 * z.powi(5) + 16.0 * z.powi(3) + 3.0 * z) / (96.0 * d * d)
@@ -195,8 +202,9 @@ pub struct Aggregate {
     /// Runs that make no verdict (`RunResult::invalid`).
     pub invalid: usize,
     /// Runs with a verdict that segregated (clustering: M reached 0 and
-    /// stayed; navigation: eq. 4.16 at every step).
-    pub segregated: Proportion,
+    /// stayed; navigation: eq. 4.16 at every step); none for scenarios
+    /// without teams (Circle).
+    pub segregated: Option<Proportion>,
     /// Navigation: runs in which M (eq. 3.15) was 0 at every step.
     pub m_zero_throughout: Option<Proportion>,
     /// Runs without a single contact event.
@@ -250,7 +258,10 @@ impl Aggregate {
             runs: runs.len(),
             fraction_segregated: valid.iter().filter(|r| r.segregated == Some(true)).count() as f64 / n,
             invalid: runs.len() - valid.len(),
-            segregated: count(&|r| r.segregated == Some(true)),
+            segregated: valid
+                .iter()
+                .any(|r| r.segregated.is_some())
+                .then(|| count(&|r| r.segregated == Some(true))),
             m_zero_throughout: navigation.then(|| count(&|r| r.max_m == Some(0.0))),
             no_contact: count(&|r| r.collisions == 0),
             held_without_contact: navigation.then(|| count(&|r| r.segregated == Some(true) && r.collisions == 0)),
@@ -260,5 +271,42 @@ impl Aggregate {
             completion_step: MeanStd::of(valid.iter().filter_map(|r| r.completion_step.map(|s| s as f64))),
             all_at_goal_step: MeanStd::of(valid.iter().filter_map(|r| r.all_at_goal_step.map(|s| s as f64))),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn intervals_match_the_tables() {
+        // Wilson 95 % intervals (e.g. Newcombe 1998, table I: 0/10 and 18/20).
+        let p = Proportion::of(0, 10);
+        assert!(
+            (p.ci95[0] - 0.0).abs() < 1e-4 && (p.ci95[1] - 0.2775).abs() < 1e-4,
+            "{p:?}"
+        );
+        let p = Proportion::of(18, 20);
+        assert!(
+            (p.ci95[0] - 0.6990).abs() < 1e-3 && (p.ci95[1] - 0.9721).abs() < 1e-3,
+            "{p:?}"
+        );
+        // Student's t, 97.5 %: the table and its expansion beyond.
+        for (df, t) in [
+            (1, 12.706),
+            (2, 4.303),
+            (5, 2.571),
+            (10, 2.228),
+            (30, 2.042),
+            (60, 2.000),
+            (99, 1.984),
+            (120, 1.980),
+        ] {
+            assert!((t95(df) - t).abs() < 5e-4 * t, "df {df}: {} vs {t}", t95(df));
+        }
+        // The mean's interval uses the sample standard deviation.
+        let m = MeanStd::of([1.0, 2.0, 3.0]).unwrap();
+        assert!((m.ci95 - 4.303 * 1.0 / 3f64.sqrt()).abs() < 1e-9, "{m:?}");
+        assert!((m.std - (2.0f64 / 3.0).sqrt()).abs() < 1e-12);
     }
 }

@@ -74,8 +74,7 @@ fn clustering_writes_series_csv() {
 
 /// Eq. 4.16 at every step, per seed, on a small crossroad (2 × 20 robots,
 /// 60 samples, 900 steps, seeds 1–8), with the run's invariants checked so
-/// that a verdict means something: no void run, no contact event, M and the
-/// margins present.
+/// that a verdict means something: no void run, M and the margins present.
 fn small_crossroad(controller: &str, params: &[&str]) -> Vec<bool> {
     let mut args = vec![
         "simulate",
