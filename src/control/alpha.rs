@@ -215,9 +215,12 @@ impl AlphaShape {
         );
         spans.extend(self.lone.iter().filter_map(|&q| ray_interval_circle(o, v, q, grow)));
         spans.sort_by(|a, b| a.0.total_cmp(&b.0));
+        // Neighbouring pieces share a boundary computed twice: join across a
+        // nanometre of rounding, whatever the speed.
+        let slack = 1e-9 / v.norm();
         let mut t = 0.0f64;
         for (t0, t1) in spans {
-            if t0 > t + 1e-12 {
+            if t0 > t + slack {
                 break;
             }
             t = t.max(t1);

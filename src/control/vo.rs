@@ -12,7 +12,8 @@
 //!    `v − v(Φ_k)` against the team's shape grown by the radii, eqs. 4.10–4.11);
 //! 5. the penalty `ω / T + ‖v_flock − v‖` (eq. 4.14) and its argmin (eq. 4.15).
 //!
-//! Special cases, after the original RVO library and the notes on prototypes:
+//! Special cases, after the original RVO library and the notes on prototypes
+//! (the flocking terms also fade out within `fade_distance` of the goal):
 //! "no collision ahead" is T = ∞ (penalty 0); entering a group's shape within
 //! one step is entering it now (its T is taken as at least `dt`, so its ω/T is
 //! at most ω/dt; a neighbour's RVO is not clamped); robots avoid
