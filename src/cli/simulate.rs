@@ -108,6 +108,8 @@ pub enum ControllerArg {
     Vgvo,
     /// VGVO with the keep-left social rule (`side_bias` 2).
     VgvoSocial,
+    /// `vgvo-social` with weaker cohesion (β 0.1) and ω 5, for completion time.
+    VgvoFast,
     /// Reciprocal Velocity Obstacle.
     Rvo,
     /// Attractive/repulsive potential field.
@@ -478,6 +480,11 @@ fn run_nav(
         ControllerArg::VgvoSocial => Box::new(Sampled {
             name: "vgvo-social",
             params: vo(VoParams::vgvo_social())?,
+            seed,
+        }),
+        ControllerArg::VgvoFast => Box::new(Sampled {
+            name: "vgvo-fast",
+            params: vo(VoParams::vgvo_fast())?,
             seed,
         }),
         ControllerArg::Rvo => Box::new(Sampled {

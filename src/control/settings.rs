@@ -22,6 +22,8 @@ pub enum ControllerKind {
     Vgvo,
     /// VGVO with the keep-left social rule.
     VgvoSocial,
+    /// `vgvo-social` tuned for completion time (weaker cohesion, bolder avoidance).
+    VgvoFast,
     /// Reciprocal Velocity Obstacle.
     Rvo,
     /// Attractive/repulsive potential field.
@@ -38,6 +40,7 @@ impl ControllerKind {
         ("go-to-goal", ControllerKind::GoToGoal),
         ("vgvo", ControllerKind::Vgvo),
         ("vgvo-social", ControllerKind::VgvoSocial),
+        ("vgvo-fast", ControllerKind::VgvoFast),
         ("rvo", ControllerKind::Rvo),
         ("apf", ControllerKind::Apf),
         ("hierarchical", ControllerKind::Hierarchical),
@@ -280,6 +283,7 @@ impl ControllerSection {
             }
             ControllerKind::Vgvo => apply_params(vo(VoParams::vgvo()), &self.params).map(SwarmParams::Vo),
             ControllerKind::VgvoSocial => apply_params(vo(VoParams::vgvo_social()), &self.params).map(SwarmParams::Vo),
+            ControllerKind::VgvoFast => apply_params(vo(VoParams::vgvo_fast()), &self.params).map(SwarmParams::Vo),
             ControllerKind::Rvo => apply_params(vo(VoParams::rvo()), &self.params).map(SwarmParams::Vo),
             ControllerKind::Apf => apply_params(
                 ApfParams {

@@ -156,6 +156,17 @@ impl VoParams {
         }
     }
 
+    /// `vgvo-fast`: `vgvo-social` with weaker cohesion (β 0.1)
+    /// and a bolder avoidance weight (ω 5), chosen on tuning seeds 1–20 for
+    /// completion time (docs/results.md).
+    pub fn vgvo_fast() -> Self {
+        Self {
+            beta: 0.1,
+            omega: 5.0,
+            ..Self::vgvo_social()
+        }
+    }
+
     /// RVO baseline: the same update with α = β = 0 and no VGVO.
     pub fn rvo() -> Self {
         Self {

@@ -115,13 +115,15 @@ fn held(runs: &[bool]) -> usize {
     runs.iter().filter(|&&h| h).count()
 }
 
-/// VGVO keeps the teams apart on (nearly) every seed, and the group
+/// VGVO and its variants keep the teams apart on (nearly) every seed, and the group
 /// obstacles are why: the same update without them, and the baselines that
 /// do not aim at segregation, break eq. 4.16 on most seeds.
 #[test]
 fn small_crossroad_segregates_with_group_obstacles_only() {
-    let vgvo = small_crossroad("vgvo", &[]);
-    assert!(held(&vgvo) >= 7, "vgvo: {vgvo:?}");
+    for variant in ["vgvo", "vgvo-social", "vgvo-fast"] {
+        let runs = small_crossroad(variant, &[]);
+        assert!(held(&runs) >= 7, "{variant}: {runs:?}");
+    }
     let without = small_crossroad("vgvo", &["group_obstacles=false"]);
     assert!(held(&without) <= 3, "vgvo without group obstacles: {without:?}");
     let rvo = small_crossroad("rvo", &[]);
