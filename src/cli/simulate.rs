@@ -15,6 +15,7 @@ use crate::control::hierarchical::{HierParams, Hierarchical};
 use crate::control::segclu::{Potential, SegCluParams};
 use crate::control::swarm::{Sampled, SwarmController};
 use crate::control::vo::{Sampling, VoParams};
+use crate::control::ControllerKind;
 use crate::sim::clustering::{self, ClusteringSetup};
 use crate::sim::navigation::{self, NavSetup};
 use crate::sim::{plot, series_mean_std, Aggregate, RunResult, Series};
@@ -116,6 +117,20 @@ pub enum ControllerArg {
     Apf,
     /// Hierarchical abstraction.
     Hierarchical,
+}
+
+impl ControllerArg {
+    /// The controller of that name.
+    fn kind(self) -> ControllerKind {
+        match self {
+            ControllerArg::Vgvo => ControllerKind::Vgvo,
+            ControllerArg::VgvoSocial => ControllerKind::VgvoSocial,
+            ControllerArg::VgvoFast => ControllerKind::VgvoFast,
+            ControllerArg::Rvo => ControllerKind::Rvo,
+            ControllerArg::Apf => ControllerKind::Apf,
+            ControllerArg::Hierarchical => ControllerKind::Hierarchical,
+        }
+    }
 }
 
 /// `simulate crossroad`.
@@ -472,26 +487,14 @@ fn run_nav(
         Ok(p)
     };
     let mut controller: Box<dyn SwarmController> = match c {
-        ControllerArg::Vgvo => Box::new(Sampled {
-            name: "vgvo",
-            params: vo(VoParams::vgvo())?,
-            seed,
-        }),
-        ControllerArg::VgvoSocial => Box::new(Sampled {
-            name: "vgvo-social",
-            params: vo(VoParams::vgvo_social())?,
-            seed,
-        }),
-        ControllerArg::VgvoFast => Box::new(Sampled {
-            name: "vgvo-fast",
-            params: vo(VoParams::vgvo_fast())?,
-            seed,
-        }),
-        ControllerArg::Rvo => Box::new(Sampled {
-            name: "rvo",
-            params: vo(VoParams::rvo())?,
-            seed,
-        }),
+        ControllerArg::Vgvo | ControllerArg::VgvoSocial | ControllerArg::VgvoFast | ControllerArg::Rvo => {
+            let kind = c.kind();
+            Box::new(Sampled {
+                name: kind.as_str(),
+                params: vo(kind.vo_defaults().expect("a sampled-VO controller"))?,
+                seed,
+            })
+        }
         ControllerArg::Apf => {
             let base = if circle {
                 ApfParams {

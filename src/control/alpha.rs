@@ -14,7 +14,7 @@
 //! around every boundary edge, a disc around every lone point), and the exit
 //! is where the ray's intervals in them stop overlapping.
 
-use super::geom::{cross, point_segment_distance, ray_rounded_polygon};
+use super::geom::{circumcentre_offset, cross, point_segment_distance, ray_rounded_polygon};
 use crate::geometry::Vec2;
 
 /// Delaunay triangulation (Bowyer–Watson), counter-clockwise index triples.
@@ -94,14 +94,10 @@ impl Circum {
 /// Centre and squared radius of the circle through three points (an
 /// infinitely large one for collinear points).
 fn circumcircle(a: Vec2, b: Vec2, c: Vec2) -> (Vec2, f64) {
-    let (bx, by, cx, cy) = (b.x - a.x, b.y - a.y, c.x - a.x, c.y - a.y);
-    let d = 2.0 * (bx * cy - by * cx);
-    if d.abs() < 1e-300 {
-        return (a, f64::INFINITY);
+    match circumcentre_offset(a, b, c) {
+        Some(u) => (Vec2::new(a.x + u.x, a.y + u.y), u.x * u.x + u.y * u.y),
+        None => (a, f64::INFINITY),
     }
-    let ux = (cy * (bx * bx + by * by) - by * (cx * cx + cy * cy)) / d;
-    let uy = (bx * (cx * cx + cy * cy) - cx * (bx * bx + by * by)) / d;
-    (Vec2::new(a.x + ux, a.y + uy), ux * ux + uy * uy)
 }
 
 /// The α-shape of a point set.

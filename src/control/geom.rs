@@ -110,19 +110,29 @@ fn disc2(a: Vec2, b: Vec2) -> Disc {
     }
 }
 
-fn disc3(a: Vec2, b: Vec2, c: Vec2) -> Disc {
+/// The centre of the circle through three points, as an offset from `a`
+/// (`None` for collinear points).
+pub fn circumcentre_offset(a: Vec2, b: Vec2, c: Vec2) -> Option<Vec2> {
     let (bx, by, cx, cy) = (b.x - a.x, b.y - a.y, c.x - a.x, c.y - a.y);
     let d = 2.0 * (bx * cy - by * cx);
     if d.abs() < 1e-300 {
+        return None;
+    }
+    let ux = (cy * (bx * bx + by * by) - by * (cx * cx + cy * cy)) / d;
+    let uy = (bx * (cx * cx + cy * cy) - cx * (bx * bx + by * by)) / d;
+    Some(Vec2::new(ux, uy))
+}
+
+fn disc3(a: Vec2, b: Vec2, c: Vec2) -> Disc {
+    let Some(u) = circumcentre_offset(a, b, c) else {
         // Collinear: the widest pair.
         let cands = [disc2(a, b), disc2(a, c), disc2(b, c)];
         return cands
             .into_iter()
             .max_by(|x, y| x.radius.total_cmp(&y.radius))
             .expect("three");
-    }
-    let ux = (cy * (bx * bx + by * by) - by * (cx * cx + cy * cy)) / d;
-    let uy = (bx * (cx * cx + cy * cy) - cx * (bx * bx + by * by)) / d;
+    };
+    let (ux, uy) = (u.x, u.y);
     let centre = Vec2::new(a.x + ux, a.y + uy);
     Disc {
         centre,

@@ -47,6 +47,21 @@ impl ControllerKind {
         ("external", ControllerKind::External),
     ];
 
+    /// The simulations' parameters of a sampled-VO controller (`vgvo`, its
+    /// variants, `rvo`); `None` for the others.
+    pub fn vo_defaults(self) -> Option<VoParams> {
+        match self {
+            ControllerKind::Vgvo => Some(VoParams::vgvo()),
+            ControllerKind::VgvoSocial => Some(VoParams::vgvo_social()),
+            ControllerKind::VgvoFast => Some(VoParams::vgvo_fast()),
+            ControllerKind::Rvo => Some(VoParams::rvo()),
+            ControllerKind::GoToGoal
+            | ControllerKind::Apf
+            | ControllerKind::Hierarchical
+            | ControllerKind::External => None,
+        }
+    }
+
     /// Config spelling.
     pub fn as_str(self) -> &'static str {
         Self::NAMES
@@ -281,10 +296,10 @@ impl ControllerSection {
                 }
                 return None;
             }
-            ControllerKind::Vgvo => apply_params(vo(VoParams::vgvo()), &self.params).map(SwarmParams::Vo),
-            ControllerKind::VgvoSocial => apply_params(vo(VoParams::vgvo_social()), &self.params).map(SwarmParams::Vo),
-            ControllerKind::VgvoFast => apply_params(vo(VoParams::vgvo_fast()), &self.params).map(SwarmParams::Vo),
-            ControllerKind::Rvo => apply_params(vo(VoParams::rvo()), &self.params).map(SwarmParams::Vo),
+            ControllerKind::Vgvo | ControllerKind::VgvoSocial | ControllerKind::VgvoFast | ControllerKind::Rvo => {
+                let base = kind.vo_defaults().expect("a sampled-VO controller");
+                apply_params(vo(base), &self.params).map(SwarmParams::Vo)
+            }
             ControllerKind::Apf => apply_params(
                 ApfParams {
                     attract_distance: 0.1,

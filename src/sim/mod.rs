@@ -253,15 +253,16 @@ impl Aggregate {
                 (name, thin)
             })
             .collect();
+        let segregated = valid
+            .iter()
+            .any(|r| r.segregated.is_some())
+            .then(|| count(&|r| r.segregated == Some(true)));
         Self {
             series,
             runs: runs.len(),
-            fraction_segregated: valid.iter().filter(|r| r.segregated == Some(true)).count() as f64 / n,
+            fraction_segregated: segregated.map_or(0.0, |p| p.count as f64 / n),
             invalid: runs.len() - valid.len(),
-            segregated: valid
-                .iter()
-                .any(|r| r.segregated.is_some())
-                .then(|| count(&|r| r.segregated == Some(true))),
+            segregated,
             m_zero_throughout: navigation.then(|| count(&|r| r.max_m == Some(0.0))),
             no_contact: count(&|r| r.collisions == 0),
             held_without_contact: navigation.then(|| count(&|r| r.segregated == Some(true) && r.collisions == 0)),
