@@ -406,7 +406,10 @@ pub fn run(cmd: Command) -> Result<()> {
         }
         Command::Circle(a) => {
             if a.controller == ControllerArg::Hierarchical {
-                return Err(BadInput("circle runs vgvo, rvo or apf".into()).into());
+                return Err(BadInput(
+                    "circle has one team: it runs vgvo, vgvo-social, vgvo-fast, rvo or apf, not hierarchical".into(),
+                )
+                .into());
             }
             let mut setup = navigation::circle(a.agents);
             setup.max_steps = a.max_steps;

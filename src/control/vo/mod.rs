@@ -70,6 +70,18 @@ pub enum Sampling {
     SpeedDisc,
 }
 
+/// Where the social rule ([`VoParams::side_bias`]) measures the side of
+/// another team from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SideReference {
+    /// From the robot itself: each robot picks its own side of the other team.
+    Robot,
+    /// From the centroid of the robot's team in η_i (itself included): the
+    /// robots of a team pick the same side, so the team passes as one body.
+    Team,
+}
+
 /// Parameters of the sampled update. Defaults are the crossroad values that
 /// kept eq. 4.16 on prototypes (β = 0.3, α = 0.5, ω = 10, 150 samples);
 /// docs/results.md says which seeds chose what.
@@ -118,6 +130,8 @@ pub struct VoParams {
     /// every candidate whose relative motion heads towards the team, so that
     /// teams agree early on which side to pass (0 = off, the dissertation's VGVO).
     pub side_bias: f64,
+    /// Where the social rule measures the side from.
+    pub side_reference: SideReference,
 }
 
 impl VoParams {
@@ -144,6 +158,7 @@ impl VoParams {
             inside_scale: 1.0,
             sampling: Sampling::Admissible,
             side_bias: 0.0,
+            side_reference: SideReference::Robot,
         }
     }
 
@@ -414,6 +429,17 @@ fn robot_update(
         }
     }
     let inside: Vec<bool> = groups.iter().map(|g| g.contains(qi)).collect();
+    // The point the social rule measures sides from.
+    let side_from = match p.side_reference {
+        SideReference::Robot => qi,
+        SideReference::Team => {
+            let (n, sum) = near
+                .iter()
+                .filter(|x| state.team[x.1] == ti)
+                .fold((1.0, qi), |(n, sum), x| (n + 1.0, sum + state.q[x.1]));
+            sum / n
+        }
+    };
 
     let mut rng = rng_for(seed, step_index, i);
     let mut best = (f64::INFINITY, vi);
@@ -462,7 +488,7 @@ fn robot_update(
                     let te = g.exit(qi, rel).unwrap_or(f64::INFINITY);
                     exit_penalty += inside_penalty(p.omega, dt, te, p.horizon, p.inside_scale);
                 } else if p.side_bias > 0.0 {
-                    let to = g.centre() - qi;
+                    let to = g.centre() - side_from;
                     let (nr, nt) = (rel.norm(), to.norm());
                     if nr > 1e-9 && nt > 1e-9 && rel.dot(&to) > 0.0 {
                         // sin of the angle from the relative motion to the group: < 0 when the
@@ -517,223 +543,4 @@ fn robot_update(
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn state(q: &[(f64, f64)], v: &[(f64, f64)], team: &[usize], goal: &[(f64, f64)]) -> SwarmState {
-        SwarmState {
-            q: q.iter().map(|&(x, y)| Vec2::new(x, y)).collect(),
-            v: v.iter().map(|&(x, y)| Vec2::new(x, y)).collect(),
-            team: team.to_vec(),
-            goal: goal.iter().map(|&(x, y)| Vec2::new(x, y)).collect(),
-            radius: vec![0.5; q.len()],
-        }
-    }
-
-    #[test]
-    fn free_robot_takes_its_preferred_velocity_within_limits() {
-        let s = state(&[(0.0, 0.0)], &[(0.0, 0.0)], &[0], &[(10.0, 0.0)]);
-        let p = VoParams::rvo();
-        let v = step(&s, &p, 0.1, 1, 0)[0];
-        // Δv limited to a_max·dt = 0.2, straight at the goal.
-        assert!((v - Vec2::new(0.2, 0.0)).norm() < 1e-9, "{v:?}");
-    }
-
-    #[test]
-    fn head_on_pair_swaps_without_collision() {
-        let mut s = state(
-            &[(-5.0, 0.0), (5.0, 0.0)],
-            &[(0.0, 0.0); 2],
-            &[0, 1],
-            &[(5.0, 0.0), (-5.0, 0.0)],
-        );
-        let p = VoParams::rvo();
-        let mut min_d = f64::INFINITY;
-        for k in 0..300 {
-            let v = step(&s, &p, 0.1, 7, k);
-            for (q, vi) in s.q.iter_mut().zip(&v) {
-                *q += vi * 0.1;
-            }
-            s.v = v;
-            min_d = min_d.min((s.q[0] - s.q[1]).norm());
-        }
-        assert!(min_d >= 1.0, "collided: {min_d}");
-        assert!((s.q[0] - Vec2::new(5.0, 0.0)).norm() < 0.5 && (s.q[1] - Vec2::new(-5.0, 0.0)).norm() < 0.5);
-    }
-
-    #[test]
-    fn overlapping_robots_move_apart() {
-        let s = state(
-            &[(0.0, 0.0), (0.6, 0.0)],
-            &[(0.0, 0.0); 2],
-            &[0, 0],
-            &[(0.0, 0.0), (0.6, 0.0)],
-        );
-        let v = step(&s, &VoParams::rvo(), 0.1, 1, 0);
-        assert!(v[0].x < 0.0 && v[1].x > 0.0, "escape: {v:?}");
-    }
-
-    #[test]
-    fn group_obstacle_blocks_the_way_into_another_team() {
-        // Robot 0 (team 0) heads for a gap in a sparse line of team 1: the RVOs
-        // alone let it through at speed; the VGVO of the line does not.
-        let mut q = vec![(0.0, 1.5)];
-        let mut team = vec![0];
-        for k in -2..=2 {
-            q.push((4.0, k as f64 * 3.0));
-            team.push(1);
-        }
-        let n = q.len();
-        let mut goals = vec![(20.0, 1.5)];
-        goals.extend(q[1..].iter().copied());
-        let s = state(&q, &vec![(0.0, 0.0); n], &team, &goals);
-        let mut s1 = s.clone();
-        s1.v[0] = Vec2::new(1.0, 0.0);
-        // Sensing two of the line (at 9 m the robot would be inside the disc of all five).
-        let vgvo = VoParams {
-            sensing_radius: 6.0,
-            ..VoParams::vgvo()
-        };
-        let with = step(&s1, &vgvo, 0.1, 3, 0)[0];
-        let without = step(
-            &s1,
-            &VoParams {
-                group_obstacles: false,
-                ..vgvo
-            },
-            0.1,
-            3,
-            0,
-        )[0];
-        assert!(
-            (without - Vec2::new(1.0, 0.0)).norm() < 0.05,
-            "RVO keeps going: {without:?}"
-        );
-        assert!(with.x < without.x - 0.05, "VGVO {with:?} vs RVO {without:?}");
-    }
-
-    /// A team of six ahead on the course, its centre `offset` to the side
-    /// (+y), coming the other way.
-    fn team_ahead(robot_v: (f64, f64), dir: f64, offset: f64) -> SwarmState {
-        let mut q = vec![(0.0, 0.0)];
-        let mut v = vec![robot_v];
-        let mut team = vec![0];
-        for k in 0..6 {
-            q.push((dir * (5.0 + (k / 2) as f64 * 1.2), (k % 2) as f64 * 1.2 - 0.6 + offset));
-            v.push((-dir * 0.5, 0.0));
-            team.push(1);
-        }
-        let mut goals = vec![(dir * 20.0, 0.0)];
-        goals.extend(q[1..].iter().map(|&(x, y)| (x - dir * 20.0, y)));
-        state(&q, &v, &team, &goals)
-    }
-
-    /// A team ahead, a little to the right of the course: the dissertation's
-    /// VGVO dodges it by the short way, to the left, passing it on its wrong
-    /// side; the social rule keeps the other team on the left of the relative
-    /// motion and dodges right (−y going +x; mirrored, +y going −x).
-    #[test]
-    fn side_rule_passes_another_team_keeping_it_on_the_left() {
-        assert_eq!(
-            VoParams::vgvo().side_bias,
-            0.0,
-            "vgvo is the dissertation's, without the rule"
-        );
-        let (social, plain) = (VoParams::vgvo_social(), VoParams::vgvo());
-        let (east, west) = (team_ahead((1.0, 0.0), 1.0, -0.5), team_ahead((-1.0, 0.0), -1.0, 0.5));
-        let mut short_way = Vec::new();
-        for seed in 1..=8 {
-            assert!(
-                step(&east, &social, 0.1, seed, 0)[0].y < -0.02,
-                "seed {seed}: keep it on the left"
-            );
-            assert!(
-                step(&west, &social, 0.1, seed, 0)[0].y > 0.02,
-                "seed {seed}: keep it on the left"
-            );
-            short_way.push((
-                step(&east, &plain, 0.1, seed, 0)[0].y,
-                -step(&west, &plain, 0.1, seed, 0)[0].y,
-            ));
-        }
-        // Sampled: the plain update's dodge is the short way on most seeds.
-        let left = short_way.iter().filter(|(e, w)| *e > 0.0 && *w > 0.0).count();
-        assert!(left >= 5, "plain VGVO: {short_way:?}");
-    }
-
-    /// Being inside another team's grown shape costs at least what entering it
-    /// costs, and more the longer a candidate stays in.
-    #[test]
-    fn inside_never_costs_less_than_entering() {
-        let (omega, dt, horizon, scale) = (10.0, 0.1, 10.0, 1.0);
-        for t_enter in [0.0, 1e-6, 0.05, 0.1, 0.5, 3.0, 100.0] {
-            // Group hit times are taken as at least one step.
-            let entering = collision_penalty(omega, f64::max(t_enter, dt));
-            for t_exit in [0.0, 0.1, 2.0, 10.0, f64::INFINITY] {
-                assert!(
-                    inside_penalty(omega, dt, t_exit, horizon, scale) >= entering,
-                    "{t_enter} {t_exit}"
-                );
-            }
-        }
-        assert!(inside_penalty(omega, dt, 1.0, horizon, scale) < inside_penalty(omega, dt, 2.0, horizon, scale));
-        assert_eq!(
-            inside_penalty(omega, dt, f64::INFINITY, horizon, scale),
-            omega / dt + omega
-        );
-    }
-
-    /// A robot inside another team's grown disc (at its rim), its goal
-    /// straight across the team: it leaves by the near side instead of crossing.
-    #[test]
-    fn a_robot_inside_another_team_leaves_it_by_the_nearest_way() {
-        let mut q = vec![(3.6, 0.0)];
-        let mut team = vec![0];
-        for k in 0..10 {
-            let a = (k as f64 + 0.5) * std::f64::consts::TAU / 10.0;
-            q.push((3.0 * a.cos(), 3.0 * a.sin()));
-            team.push(1);
-        }
-        let n = q.len();
-        let mut goals = vec![(-20.0, 0.0)];
-        goals.extend(q[1..].iter().copied());
-        let s = state(&q, &vec![(0.0, 0.0); n], &team, &goals);
-        for seed in 1..=5 {
-            let v = step(&s, &VoParams::vgvo(), 0.1, seed, 0)[0];
-            assert!(v.x > 0.1, "seed {seed}: {v:?} heads into the team");
-        }
-    }
-
-    /// The VGVO ray is v − v(Φ): a team moving away as fast as the robot
-    /// blocks nothing, the same team coming towards it does.
-    #[test]
-    fn a_moving_team_is_an_obstacle_by_its_relative_velocity() {
-        let mut s = team_ahead((1.0, 0.0), 1.0, 0.0);
-        for v in &mut s.v[1..] {
-            *v = Vec2::new(1.0, 0.0);
-        }
-        for g in &mut s.goal[1..] {
-            *g += Vec2::new(40.0, 0.0);
-        }
-        let away = step(&s, &VoParams::vgvo(), 0.1, 2, 0)[0];
-        assert!((away - Vec2::new(1.0, 0.0)).norm() < 0.02, "following: {away:?}");
-        for v in &mut s.v[1..] {
-            *v = Vec2::new(-1.0, 0.0);
-        }
-        let towards = step(&s, &VoParams::vgvo(), 0.1, 2, 0)[0];
-        assert!((towards - Vec2::new(1.0, 0.0)).norm() > 0.05, "head-on: {towards:?}");
-    }
-
-    #[test]
-    fn same_seed_same_velocities() {
-        let s = state(
-            &[(0.0, 0.0), (1.5, 0.2)],
-            &[(0.3, 0.0), (-0.3, 0.0)],
-            &[0, 1],
-            &[(5.0, 0.0), (-5.0, 0.0)],
-        );
-        let p = VoParams::vgvo();
-        assert_eq!(step(&s, &p, 0.1, 5, 3), step(&s, &p, 0.1, 5, 3));
-        assert!(VoParams { samples: 0, ..p }.check().is_err());
-    }
-}
+mod tests;
