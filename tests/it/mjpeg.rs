@@ -96,12 +96,29 @@ pub fn footage() -> Vec<Vec<u8>> {
 /// listening (the camera is unplugged); the frames sent (fewer when the
 /// client hangs up).
 pub fn serve(listener: TcpListener, frames: Vec<Vec<u8>>, phases: Vec<Phase>) -> u64 {
-    let (conn, _) = listener.accept().unwrap();
-    let mut reader = BufReader::new(conn.try_clone().unwrap());
-    let mut line = String::new();
-    while reader.read_line(&mut line).unwrap() > 0 && line != "\r\n" {
-        line.clear();
-    }
+    // A client that hung up while queued on the listener (an earlier
+    // command that tried the camera while no server ran, and gave up) is
+    // skipped: MJPG-Streamer serves each client on its own.
+    let conn = loop {
+        let (conn, _) = listener.accept().unwrap();
+        let mut reader = BufReader::new(conn.try_clone().unwrap());
+        let mut line = String::new();
+        let complete = loop {
+            line.clear();
+            match reader.read_line(&mut line) {
+                Ok(0) | Err(_) => break false,
+                Ok(_) if line == "\r\n" => break true,
+                Ok(_) => {}
+            }
+        };
+        // A client that gave up while queued has closed its end: EOF now.
+        conn.set_nonblocking(true).unwrap();
+        let gone = matches!(conn.peek(&mut [0u8; 1]), Ok(0));
+        conn.set_nonblocking(false).unwrap();
+        if complete && !gone {
+            break conn;
+        }
+    };
     let mut conn: TcpStream = conn;
     conn.write_all(
         b"HTTP/1.0 200 OK\r\nAccess-Control-Allow-Origin: *\r\nConnection: close\r\nServer: MJPG-Streamer/0.2\r\n\
