@@ -92,13 +92,15 @@ pub fn footage() -> Vec<Vec<u8>> {
     frames
 }
 
-/// Serve one client the phases, then close the connection and stop
+/// Serve the first client still connected the phases, then close the connection and stop
 /// listening (the camera is unplugged); the frames sent (fewer when the
 /// client hangs up).
 pub fn serve(listener: TcpListener, frames: Vec<Vec<u8>>, phases: Vec<Phase>) -> u64 {
-    // A client that hung up while queued on the listener (an earlier
-    // command that tried the camera while no server ran, and gave up) is
-    // skipped: MJPG-Streamer serves each client on its own.
+    // A client that hung up while queued on the listener (presumably an
+    // earlier command that tried the camera while no server ran, and gave
+    // up) is skipped: mjpg-streamer accepts every client and serves each on
+    // its own thread (plugins/output_http/httpd.c `server_thread`), so a dead
+    // one never holds the stream from a live one.
     let conn = loop {
         let (conn, _) = listener.accept().unwrap();
         let mut reader = BufReader::new(conn.try_clone().unwrap());
