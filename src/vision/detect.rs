@@ -63,6 +63,16 @@ pub fn family_size(name: &str) -> Option<u32> {
     })
 }
 
+/// Bits of error the library's decode table is built for: `bits_corrected`,
+/// but never more than `max_hamming`, since a code decoded farther than that
+/// is rejected anyway ([`TagDetector::accepted`]). The table is what a
+/// detector's memory is: for tag36h11 it holds every code within that many
+/// bit flips, 1 MB at one bit and 37 MB at two (measured with heaptrack on
+/// `swarmrig localize`), and a vision stage holds three detectors.
+fn table_bits(s: &DetectorSettings) -> usize {
+    s.bits_corrected.min(s.max_hamming as usize)
+}
+
 /// An AprilTag detector configured from [`DetectorSettings`].
 pub struct TagDetector {
     detector: apriltag::Detector,
@@ -81,7 +91,7 @@ impl TagDetector {
             .parse()
             .map_err(|_| DetectError::UnknownFamily(s.family.clone()))?;
         let mut detector = apriltag::DetectorBuilder::new()
-            .add_family_bits(family, s.bits_corrected)
+            .add_family_bits(family, table_bits(s))
             .build()
             .map_err(|e| DetectError::AprilTag(e.to_string()))?;
         detector.set_decimation(s.quad_decimate);
@@ -264,5 +274,56 @@ mod tests {
         assert!(b[1][1..9].iter().all(|&w| !w), "inner ring is black");
         assert_ne!(tag_bitmap("tag36h11", 0).unwrap(), tag_bitmap("tag36h11", 1).unwrap());
         assert!(tag_bitmap("tag36h11", 587).is_err());
+    }
+
+    /// Tag 5 drawn 12 px per cell on a white page, with `flips` of its data
+    /// cells (inside the black ring) inverted.
+    fn page_with_flips(flips: &[(usize, usize)]) -> Mat {
+        let mut bits = tag_bitmap("tag36h11", 5).unwrap();
+        for &(r, c) in flips {
+            bits[r][c] = !bits[r][c];
+        }
+        let (cell, pad) = (12, 40);
+        let side = 10 * cell + 2 * pad;
+        let mut page = Mat::new_rows_cols_with_default(side, side, opencv::core::CV_8UC1, 255.into()).unwrap();
+        for (r, row) in bits.iter().enumerate() {
+            for (c, &white) in row.iter().enumerate() {
+                for y in 0..cell {
+                    for x in 0..cell {
+                        *page
+                            .at_2d_mut::<u8>(pad + r as i32 * cell + y, pad + c as i32 * cell + x)
+                            .unwrap() = if white { 255 } else { 0 };
+                    }
+                }
+            }
+        }
+        page
+    }
+
+    /// The decode table is built only up to `max_hamming`: with the default
+    /// `bits_corrected` 2 and `max_hamming` 1, a tag with one flipped bit is
+    /// still corrected, and one with two is rejected, as it was with the
+    /// two-bit table.
+    #[test]
+    fn the_decode_table_corrects_up_to_max_hamming() {
+        let s = DetectorSettings::default();
+        assert_eq!((s.bits_corrected, s.max_hamming, table_bits(&s)), (2, 1, 1));
+        let mut det = TagDetector::new(&s).unwrap();
+        let found = |det: &mut TagDetector, flips: &[(usize, usize)]| -> Vec<(u32, u32)> {
+            det.detect(&page_with_flips(flips))
+                .unwrap()
+                .iter()
+                .map(|d| (d.id, d.hamming))
+                .collect()
+        };
+        assert_eq!(found(&mut det, &[]), [(5, 0)]);
+        assert_eq!(found(&mut det, &[(4, 4)]), [(5, 1)]);
+        assert_eq!(found(&mut det, &[(4, 4), (6, 5)]), []);
+        let two = DetectorSettings {
+            max_hamming: 2,
+            ..DetectorSettings::default()
+        };
+        assert_eq!(table_bits(&two), 2);
+        assert_eq!(found(&mut TagDetector::new(&two).unwrap(), &[(4, 4), (6, 5)]), [(5, 2)]);
     }
 }
