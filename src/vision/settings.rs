@@ -114,7 +114,8 @@ pub struct DetectorSettings {
     pub min_decision_margin: f32,
     /// Detect in windows around the predicted markers between full sweeps.
     pub roi_tracking: bool,
-    /// Full-frame sweep every this many frames (every 3 while a robot is missing).
+    /// Full-frame sweep every this many frames; after a robot goes missing,
+    /// also 1, 3, 7, … frames after the loss (doubling gaps up to this one).
     pub full_sweep_every: u32,
     /// Run the sweeps on their own thread, off the frames' critical path
     /// (a sweep's tags join the next frame's windows).
