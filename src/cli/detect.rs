@@ -110,6 +110,7 @@ pub fn run(args: Args) -> Result<()> {
             emit(&mut out, args.format, path, 0, &dets)?;
         } else {
             let mut src = FrameSource::open_video(path).with_context(|| format!("reading {}", path.display()))?;
+            src.set_gray_only(true);
             let bar =
                 super::progress_bar_beside_output(src.frame_count().unwrap_or(0), format!("detect {}", path.display()));
             while let Some(frame) = src.next_frame()? {

@@ -78,6 +78,9 @@ pub fn run(args: Args) -> Result<()> {
     }
     let calib = Calibration::load(&args.calibration)?;
     let mut src = FrameSource::open_video(&args.video).with_context(|| format!("reading {}", args.video.display()))?;
+    src.set_gray_only(true);
+    // Decode the next frames while this one is localised.
+    src.decode_ahead(2)?;
     if let Some((w, h)) = src.size() {
         if (w, h) != (calib.image_width, calib.image_height) {
             return Err(BadInput(format!(

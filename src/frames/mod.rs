@@ -8,7 +8,8 @@
 //! frame index divided by the frame rate (virtual time); for live sources it
 //! is the capture instant ([`live`]: the driver's timestamp where there is
 //! one) since the source was opened. Frames that fail to decode are skipped
-//! and counted, never fatal on their own.
+//! and counted, never fatal on their own. Rendered footage leaves the same
+//! way it comes in, as MJPG AVI ([`avi`]).
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -20,13 +21,16 @@ use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
 
 mod average;
+pub mod avi;
 pub mod device;
 mod latest;
 mod live;
+mod mjpg;
 mod pace;
 pub mod request;
 mod source;
 pub mod v4l2;
+mod video;
 
 pub use pace::{Pace, Pacer};
 pub use source::{resolve, CameraSection, CameraSettings, CameraSource, SourceValue};
@@ -38,7 +42,9 @@ pub struct Frame {
     pub index: u64,
     /// Capture time since the start of the source.
     pub t: Duration,
-    /// The frame as decoded (usually BGR).
+    /// The frame as decoded (usually BGR); empty when the source was set
+    /// to grayscale only ([`FrameSource::set_gray_only`]) and could decode
+    /// without it.
     pub image: Mat,
     /// 8-bit grayscale copy for detection.
     pub gray: Mat,
@@ -126,8 +132,10 @@ impl FrameError {
 const MAX_CONSECUTIVE_FAILURES: u32 = 25;
 
 enum Backend {
-    /// A video file.
-    Capture(VideoCapture),
+    /// A video file, read in line.
+    Capture(video::Video),
+    /// A video file decoded ahead on its own thread.
+    Ahead(video::Ahead),
     Latest(latest::Latest),
     Images {
         files: Vec<PathBuf>,
@@ -162,6 +170,9 @@ pub struct FrameSource {
     skipped_indices: Vec<u64>,
     size: Option<(u32, u32)>,
     applied: Option<device::Applied>,
+    gray_only: bool,
+    /// How long decoding the last frame took, where this source decodes.
+    last_decode: Option<Duration>,
 }
 
 /// Image file extensions read from folders.
@@ -201,6 +212,8 @@ impl FrameSource {
             skipped_indices: Vec::new(),
             size: opened.size,
             applied,
+            gray_only: false,
+            last_decode: None,
         })
     }
 
@@ -239,7 +252,7 @@ impl FrameSource {
                 (Backend::Images { files, next: 0 }, fps.unwrap_or(30.0))
             }
             other => {
-                let cap = match other {
+                let (cap, path) = match other {
                     CameraSource::Device(_) | CameraSource::V4l2(_) | CameraSource::Url(_) => {
                         return Self::open_camera(&CameraSettings::of(other.clone()))
                     }
@@ -247,7 +260,7 @@ impl FrameSource {
                         if !p.is_file() {
                             return Err(open_err("no such file".into()));
                         }
-                        VideoCapture::from_file(p.as_os_str(), videoio::CAP_ANY)?
+                        (VideoCapture::from_file(p.as_os_str(), videoio::CAP_ANY)?, p)
                     }
                     CameraSource::Virtual(_) => {
                         return Err(open_err("a virtual camera is opened by the virtual rig".into()))
@@ -263,7 +276,7 @@ impl FrameSource {
                 } else {
                     fps.unwrap_or(30.0)
                 };
-                (Backend::Capture(cap), fps)
+                (Backend::Capture(video::Video::new(cap, path)), fps)
             }
         };
         let mut src = Self {
@@ -276,8 +289,11 @@ impl FrameSource {
             skipped_indices: Vec::new(),
             size: None,
             applied: None,
+            gray_only: false,
+            last_decode: None,
         };
-        if let Backend::Capture(cap) = &src.backend {
+        if let Backend::Capture(video) = &src.backend {
+            let cap = video.capture();
             let w = cap.get(videoio::CAP_PROP_FRAME_WIDTH)?;
             let h = cap.get(videoio::CAP_PROP_FRAME_HEIGHT)?;
             if w > 0.0 && h > 0.0 {
@@ -299,7 +315,46 @@ impl FrameSource {
             skipped: 0,
             skipped_indices: Vec::new(),
             applied: None,
+            gray_only: false,
+            last_decode: None,
         }
+    }
+
+    /// Decode a video file up to `depth` frames ahead on a thread of its
+    /// own, overlapping decoding with the caller's work on the frames
+    /// before (same frames, same order); for footage processed as fast as
+    /// it can be, not at real time. Call before the first frame, after
+    /// [`FrameSource::set_gray_only`]; other sources are unchanged.
+    pub fn decode_ahead(&mut self, depth: usize) -> Result<(), FrameError> {
+        let placeholder = Backend::Images {
+            files: Vec::new(),
+            next: 0,
+        };
+        match std::mem::replace(&mut self.backend, placeholder) {
+            Backend::Capture(video) => {
+                let ahead = video::Ahead::start(video, self.gray_only, depth).map_err(|e| FrameError::Open {
+                    source_desc: self.desc.clone(),
+                    reason: format!("cannot start the decode thread: {e}"),
+                })?;
+                self.backend = Backend::Ahead(ahead);
+            }
+            other => self.backend = other,
+        }
+        Ok(())
+    }
+
+    /// How long decoding the last frame took, for a source decoded here
+    /// (video files, image folders; `None` for a live camera, decoded on its
+    /// capture thread). Decoded ahead, it is the decode thread's time.
+    pub fn last_decode(&self) -> Option<Duration> {
+        self.last_decode
+    }
+
+    /// Hand out frames in grayscale only, their `image` empty where that
+    /// saves work (an MJPG video then decodes its luma plane alone): what
+    /// the vision stage needs when nothing records or shows the colour image.
+    pub fn set_gray_only(&mut self, on: bool) {
+        self.gray_only = on;
     }
 
     /// When the source's clock started: live frames are stamped with the
@@ -342,10 +397,8 @@ impl FrameSource {
     /// (`None` for a live source or one that does not say).
     pub fn frame_count(&self) -> Option<u64> {
         match &self.backend {
-            Backend::Capture(cap) => {
-                let n = cap.get(videoio::CAP_PROP_FRAME_COUNT).ok()?;
-                (n.is_finite() && n >= 1.0).then_some(n as u64)
-            }
+            Backend::Capture(video) => video.frame_count(),
+            Backend::Ahead(ahead) => ahead.frame_count(),
             Backend::Images { files, .. } => Some(files.len() as u64),
             Backend::Latest(_) | Backend::Producer(_) => None,
         }
@@ -410,8 +463,8 @@ impl FrameSource {
         let mut failures = 0;
         loop {
             let index = self.index;
-            let mut image = Mat::default();
-            let ok = match &mut self.backend {
+            let reading = Instant::now();
+            let read = match &mut self.backend {
                 Backend::Latest(latest) => {
                     let taken = latest.take(None);
                     for i in latest.unreadable() {
@@ -439,31 +492,31 @@ impl FrameSource {
                             path,
                         });
                     }
-                    image = imgcodecs::imread(path.as_os_str(), imgcodecs::IMREAD_COLOR)?;
-                    !image.empty()
-                }
-                Backend::Capture(cap) => {
-                    let read = cap.read(&mut image);
-                    match read {
-                        Ok(true) if !image.empty() => true,
-                        Ok(_) => {
-                            // End of file, or a frame the decoder could not read.
-                            let pos = cap.get(videoio::CAP_PROP_POS_FRAMES).unwrap_or(0.0);
-                            let count = cap.get(videoio::CAP_PROP_FRAME_COUNT).unwrap_or(0.0);
-                            if pos + 1.0 >= count {
-                                return Ok(None);
-                            }
-                            false
-                        }
-                        _ => false,
+                    let image = imgcodecs::imread(path.as_os_str(), imgcodecs::IMREAD_COLOR)?;
+                    if image.empty() {
+                        video::Read::Unreadable
+                    } else {
+                        let gray = to_gray(&image)?;
+                        video::Read::Frame { image, gray }
                     }
                 }
+                Backend::Capture(video) => video.read(self.gray_only)?,
+                Backend::Ahead(ahead) => {
+                    let (read, took) = ahead.next()?;
+                    self.last_decode = Some(took);
+                    read
+                }
             };
+            if !matches!(self.backend, Backend::Ahead(_)) {
+                self.last_decode = Some(reading.elapsed());
+            }
+            if let video::Read::End = read {
+                return Ok(None);
+            }
             self.index += 1;
-            if ok {
-                let gray = to_gray(&image)?;
+            if let video::Read::Frame { image, gray } = read {
                 if self.size.is_none() {
-                    let s = image.size()?;
+                    let s = gray.size()?;
                     self.size = Some((s.width as u32, s.height as u32));
                 }
                 return Ok(Some(Frame {

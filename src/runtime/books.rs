@@ -15,6 +15,9 @@ pub(super) struct Books {
     pub stopped: Vec<Option<StopReason>>,
     pub lost_since: Vec<Option<Duration>>,
     pub latencies: Vec<f64>,
+    /// Per frame: decoding (recorded footage) and localisation, ms.
+    pub decode_ms: Vec<f64>,
+    pub localise_ms: Vec<f64>,
     pub recorder: Option<crate::record::Recorder>,
     /// Each link's status as last recorded.
     pub link_seen: Vec<Option<crate::link::manager::LinkStatus>>,
@@ -41,6 +44,8 @@ impl Books {
             stopped: vec![None; n],
             lost_since: vec![None; n],
             latencies: Vec::new(),
+            decode_ms: Vec::new(),
+            localise_ms: Vec::new(),
             recorder,
             link_seen: vec![None; n],
         }
@@ -123,6 +128,14 @@ impl Books {
         }
     }
 
+    /// Count what a frame cost the feed.
+    pub(super) fn frame_timing(&mut self, timing: &super::feed::FrameTiming) {
+        if let Some(d) = timing.decode {
+            self.decode_ms.push(d.as_secs_f64() * 1e3);
+        }
+        self.localise_ms.push(timing.localise.as_secs_f64() * 1e3);
+    }
+
     pub(super) fn finish(mut self, end: Duration, ended_by: &str) -> Summary {
         for (i, since) in self.lost_since.iter().enumerate() {
             if let Some(since) = since {
@@ -131,6 +144,8 @@ impl Books {
             }
         }
         self.summary.latency = Latency::from_samples(self.latencies);
+        self.summary.decode = Latency::from_samples(self.decode_ms);
+        self.summary.localisation = Latency::from_samples(self.localise_ms);
         self.summary.duration_s = end.as_secs_f64();
         self.summary.ended_by = ended_by.to_string();
         self.summary

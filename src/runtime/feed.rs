@@ -19,9 +19,26 @@ use crate::vision::{Vision, VisionOutput};
 
 /// What the feed hands to the control task.
 pub(super) enum VisionMsg {
-    Frame(Box<VisionOutput>, Duration),
+    Frame(Box<VisionOutput>, FrameTiming),
     Failed(RuntimeError),
     Done { corrupt: u64 },
+}
+
+/// What one frame cost the feed before the control task got it.
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct FrameTiming {
+    /// Reading and decoding it, when the feed decodes (recorded footage; a
+    /// live camera decodes on its capture thread, counted in the frame age).
+    pub decode: Option<Duration>,
+    /// Localising and tracking it.
+    pub localise: Duration,
+}
+
+impl FrameTiming {
+    /// Decoding and localisation together.
+    pub(super) fn total(&self) -> Duration {
+        self.decode.unwrap_or_default() + self.localise
+    }
 }
 
 pub(super) struct Started {
@@ -84,7 +101,7 @@ pub(super) fn send_tracks(tx: &mpsc::Sender<VisionMsg>, t: Duration, tracks: Vec
         tracks,
         events: Default::default(),
     };
-    tx.blocking_send(VisionMsg::Frame(Box::new(out), Duration::ZERO))
+    tx.blocking_send(VisionMsg::Frame(Box::new(out), FrameTiming::default()))
         .is_ok()
 }
 
@@ -140,7 +157,7 @@ pub(super) fn start_vision(
 ) -> Result<(Started, mpsc::Receiver<VisionMsg>), RuntimeError> {
     let calib_path: PathBuf = settings.camera.calibration.clone().ok_or(RuntimeError::NoCalibration)?;
     let calib = Calibration::load(&calib_path)?;
-    let source = match rig {
+    let mut source = match rig {
         Some(rig) => {
             let k = match speed {
                 Speed::Realtime(k) => k,
@@ -163,6 +180,12 @@ pub(super) fn start_vision(
     let (tx, rx) = mpsc::channel(2);
     let settings = settings.clone();
     let frames = recorder.filter(|r| r.wants_frames());
+    // Only a recording of the camera's frames needs them in colour.
+    source.set_gray_only(frames.is_none());
+    if pacing.is_none() {
+        // As fast as it goes: decode the next frames while this one is localised.
+        source.decode_ahead(2)?;
+    }
     let thread = std::thread::Builder::new()
         .name("vision".into())
         .spawn(move || {
@@ -225,6 +248,8 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
                 return;
             }
         };
+        // A live source's decoding was on its capture thread (None).
+        let decode = source.last_decode();
         let before = pacer.dropped();
         let elapsed = epoch.map(|e| e.elapsed()).unwrap_or_default();
         let pace = pacer.admit(frame.index, frame.t, elapsed);
@@ -253,7 +278,13 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
             return;
         }
         let msg = match vision.step(&frame.gray, frame.t) {
-            Ok(out) => VisionMsg::Frame(Box::new(out), read_at.elapsed()),
+            Ok(out) => VisionMsg::Frame(
+                Box::new(out),
+                FrameTiming {
+                    decode,
+                    localise: read_at.elapsed(),
+                },
+            ),
             Err(e) => VisionMsg::Failed(e.into()),
         };
         let failed = matches!(msg, VisionMsg::Failed(_));
@@ -294,7 +325,11 @@ pub(super) fn start_remote(
         .spawn(move || loop {
             match cameras.next(Duration::from_millis(50)) {
                 Ok(Fused::Frame(out, latency)) => {
-                    if tx.blocking_send(VisionMsg::Frame(out, latency)).is_err() {
+                    let timing = FrameTiming {
+                        decode: None,
+                        localise: latency,
+                    };
+                    if tx.blocking_send(VisionMsg::Frame(out, timing)).is_err() {
                         return;
                     }
                 }

@@ -25,7 +25,9 @@ use tokio::sync::watch;
 use super::books::Books;
 use super::control_loop::ControlLoop;
 use super::external::{open_bridge, stop_every_robot, Control};
-use super::feed::{start_log, start_remote, start_vision, wait_for_thread, FeedCounts, VisionMsg, THREAD_GRACE};
+use super::feed::{
+    start_log, start_remote, start_vision, wait_for_thread, FeedCounts, FrameTiming, VisionMsg, THREAD_GRACE,
+};
 use super::operator_feed::{operator_change, Change, Holds, View};
 use super::shutdown::{Shutdown, ShutdownKind};
 use super::summary::Summary;
@@ -353,7 +355,7 @@ pub async fn run_session(
         .cameras
         .is_some()
         .then_some(2 * settings.network.clock_tolerance + period + TICK_SLACK);
-    let mut waiting: Option<(Box<crate::vision::VisionOutput>, Duration, tokio::time::Instant)> = None;
+    let mut waiting: Option<(Box<crate::vision::VisionOutput>, FrameTiming, tokio::time::Instant)> = None;
     loop {
         let overdue = match opts.speed {
             Speed::Realtime(k) => wall_start + (next_tick + period).div_f64(k),
@@ -362,7 +364,7 @@ pub async fn run_session(
         let frame_due = waiting.as_ref().map(|w| w.2);
         let msg = tokio::select! {
             m = rx.recv(), if waiting.is_none() => match (m, opts.speed) {
-                (Some(VisionMsg::Frame(out, vision_time)), Speed::Realtime(k)) => {
+                (Some(VisionMsg::Frame(out, timing)), Speed::Realtime(k)) => {
                     let due = wall_start + out.t.div_f64(k);
                     if future_limit.is_some_and(|limit| due > tokio::time::Instant::now() + limit) {
                         books.summary.frames_future += 1;
@@ -374,14 +376,14 @@ pub async fn run_session(
                             );
                         }
                     } else {
-                        waiting = Some((out, vision_time, due));
+                        waiting = Some((out, timing, due));
                     }
                     continue;
                 }
                 (m, _) => m,
             },
             _ = tokio::time::sleep_until(frame_due.unwrap_or(overdue)), if frame_due.is_some() => {
-                waiting.take().map(|(out, vision_time, _)| VisionMsg::Frame(out, vision_time))
+                waiting.take().map(|(out, timing, _)| VisionMsg::Frame(out, timing))
             }
             _ = tokio::time::sleep_until(overdue) => {
                 tick_and_send(&mut control, links, &mut books, next_tick, &tracks, last_frame).await;
@@ -416,7 +418,8 @@ pub async fn run_session(
             _ = shutdown.recv() => { ended_by = StopReason::Shutdown; break; }
         };
         match msg {
-            Some(VisionMsg::Frame(out, vision_time)) => {
+            Some(VisionMsg::Frame(out, timing)) => {
+                books.frame_timing(&timing);
                 // A gap in the footage: the ticks it skipped, on the old
                 // tracks. Past the camera-stall time every one is a stop, so a
                 // longer gap (a recording with hours between two frames) runs
@@ -462,10 +465,11 @@ pub async fn run_session(
                 if out.t + TICK_SLACK >= next_tick {
                     let started = Instant::now();
                     tick_and_send(&mut control, links, &mut books, out.t, &tracks, last_frame).await;
-                    // From the decoded frame to the hand-off of its commands.
+                    // From reading the frame (decoding it, for recorded
+                    // footage) to the hand-off of its commands.
                     books
                         .latencies
-                        .push((vision_time + started.elapsed()).as_secs_f64() * 1e3);
+                        .push((timing.total() + started.elapsed()).as_secs_f64() * 1e3);
                     // This tick serves every due time up to its frame's: the
                     // next is due after it (a frame later than its due time
                     // would otherwise leave one due at or before `out.t`,

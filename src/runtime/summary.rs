@@ -119,9 +119,15 @@ pub struct Summary {
     pub safety_stops: BTreeMap<String, u64>,
     /// Per robot.
     pub robots: BTreeMap<String, RobotSummary>,
-    /// Frame-to-command latency: localising a frame (after decode) plus the
-    /// control tick that first uses it, up to the hand-off to the links.
+    /// Frame-to-command latency: reading a frame (with recorded footage,
+    /// decoding it), localising it, and the control tick that first uses
+    /// it, up to the hand-off to the links; a live camera's frame is decoded
+    /// on its capture thread, before this starts (see `frame_age`).
     pub latency: Latency,
+    /// Decoding each frame, when the feed decodes (recorded footage).
+    pub decode: Latency,
+    /// Localising and tracking each frame.
+    pub localisation: Latency,
     /// A live frame's age when its localisation began: from its capture
     /// (a V4L2 camera's driver timestamp; for a stream, when OpenCV returned
     /// it) through decoding and waiting for the vision thread. Capture to
@@ -165,11 +171,23 @@ impl fmt::Display for Summary {
                 self.frame_age.p50_ms, self.frame_age.p99_ms, self.frame_age.max_ms
             )?;
         }
+        let from = if self.decode.count > 0 {
+            "decode included"
+        } else {
+            "from localisation"
+        };
         writeln!(
             f,
-            "  latency frame→command (decode excluded): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms ({} samples)",
+            "  latency frame→command ({from}): p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms ({} samples)",
             self.latency.p50_ms, self.latency.p99_ms, self.latency.max_ms, self.latency.count
         )?;
+        if self.decode.count > 0 {
+            writeln!(
+                f,
+                "  per frame: decode p50 {:.2} ms, p99 {:.2} ms; localisation p50 {:.2} ms, p99 {:.2} ms",
+                self.decode.p50_ms, self.decode.p99_ms, self.localisation.p50_ms, self.localisation.p99_ms
+            )?;
+        }
         if self.frames_future > 0 {
             writeln!(
                 f,
