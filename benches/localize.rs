@@ -7,6 +7,14 @@
 //! and the default scenario re-rendered at 30 fps (a lab camera's rate) for
 //! 4 s at 1280×720 and 1920×1080. Five interleaved passes
 //! of each; the medians are reported.
+//!
+//! Then the whole loop with decoding counted, on lab-session footage
+//! (`fixtures/scenarios/lab-exit.toml`: a robot drives out of the view and
+//! stays out, a hand hides two robots for half a second, one spins; 30 fps,
+//! 8 s, at 720p and 1080p): `swarmrig`'s path (`FrameSource`, grayscale
+//! only, then `Vision::step`) against OpenCV's decoding to BGR, the gray
+//! conversion and the C library on the full frame at decimate 2 on all
+//! cores, each timed end to end over the file, with recall and peak memory.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -16,7 +24,7 @@ use swarmrig::config::{self, Overrides};
 use swarmrig::fixture::read_truth;
 use swarmrig::frames::FrameSource;
 use swarmrig::vision::DetectorSettings;
-use swarmrig::vision::Vision;
+use swarmrig::vision::{TagDetector, Vision};
 
 mod support;
 use support::render_default as render;
@@ -67,6 +75,159 @@ fn run(footage: &Footage, detector: DetectorSettings) -> (f64, f64) {
         footage.frames.len() as f64 / busy.as_secs_f64(),
         found as f64 / visible.max(1) as f64,
     )
+}
+
+/// One end-to-end pass over a video file, decoding included: frames per
+/// second, recall of the visible robot-frames, peak memory (MB).
+struct Whole {
+    fps: f64,
+    recall: f64,
+    peak_mb: f64,
+}
+
+/// The truth's visible robot-frames, as (frame, tag), and the lab config.
+fn visible(dir: &Path, config: &Path) -> (Vec<(u64, u32)>, swarmrig::config::Settings) {
+    let settings = config::load(config, &Overrides::default()).expect("lab config");
+    let truth = read_truth(&dir.join("truth.csv")).expect("truth");
+    let rows = truth
+        .iter()
+        .filter(|r| r.visible == 1)
+        .map(|r| (r.frame, r.tag))
+        .collect();
+    (rows, settings)
+}
+
+/// Share of the visible robot-frames of the first `frames` frames found.
+fn recall_of(rows: &[(u64, u32)], found: &std::collections::HashSet<(u64, u32)>, frames: u64) -> f64 {
+    let rows: Vec<_> = rows.iter().filter(|r| r.0 < frames).collect();
+    rows.iter().filter(|r| found.contains(r)).count() as f64 / rows.len().max(1) as f64
+}
+
+impl Whole {
+    /// The figures of a pass over `frames` frames that started at `t0`.
+    fn of(frames: u64, t0: Instant, rows: &[(u64, u32)], found: &std::collections::HashSet<(u64, u32)>) -> Self {
+        Self {
+            fps: frames as f64 / t0.elapsed().as_secs_f64(),
+            recall: recall_of(rows, found, frames),
+            peak_mb: support::peak_rss_mb(),
+        }
+    }
+}
+
+/// `swarmrig`'s localisation path over the file.
+fn whole_swarmrig(dir: &Path, config: &Path, quick: bool) -> Whole {
+    let (rows, settings) = visible(dir, config);
+    support::reset_peak_rss();
+    let cal_path = dir.join("camera.toml");
+    let calib = Calibration::load(&cal_path).expect("calibration");
+    let t0 = Instant::now();
+    let mut vision = Vision::new(&settings.vision(), calib, &cal_path).expect("vision");
+    let mut src = FrameSource::open_video(&dir.join("video.avi")).expect("video");
+    src.set_gray_only(true);
+    src.decode_ahead(2).expect("decode thread");
+    let mut found = std::collections::HashSet::new();
+    let mut n = 0u64;
+    while let Some(f) = src.next_frame().expect("frame") {
+        let out = vision.step(&f.gray, f.t).expect("step");
+        for (track, robot) in out.tracks.iter().zip(&settings.robots) {
+            if track.seen {
+                found.insert((f.index, robot.tag));
+            }
+        }
+        n += 1;
+        if quick && n >= 4 {
+            break;
+        }
+    }
+    Whole::of(n, t0, &rows, &found)
+}
+
+/// The baseline: OpenCV decodes each frame to BGR, converts it to gray, and
+/// the C library detects on the whole frame at decimate 2 on all cores.
+fn whole_baseline(dir: &Path, config: &Path, quick: bool) -> Whole {
+    use opencv::prelude::*;
+    let (rows, _) = visible(dir, config);
+    support::reset_peak_rss();
+    let t0 = Instant::now();
+    let mut detector = TagDetector::new(&DetectorSettings {
+        quad_decimate: 2.0,
+        threads: std::thread::available_parallelism().map_or(2, |n| n.get() as u8),
+        roi_tracking: false,
+        ..DetectorSettings::default()
+    })
+    .expect("detector");
+    let path = dir.join("video.avi");
+    let mut cap = opencv::videoio::VideoCapture::from_file(path.to_str().expect("path"), opencv::videoio::CAP_ANY)
+        .expect("video");
+    let (mut bgr, mut gray) = (opencv::core::Mat::default(), opencv::core::Mat::default());
+    let mut found = std::collections::HashSet::new();
+    let mut n = 0u64;
+    while cap.read(&mut bgr).expect("read") && !bgr.empty() {
+        opencv::imgproc::cvt_color_def(&bgr, &mut gray, opencv::imgproc::COLOR_BGR2GRAY).expect("gray");
+        for d in detector.detect(&gray).expect("detect") {
+            found.insert((n, d.id));
+        }
+        n += 1;
+        if quick && n >= 4 {
+            break;
+        }
+    }
+    Whole::of(n, t0, &rows, &found)
+}
+
+/// The decode-included comparison on lab-session footage.
+fn decoding_included(tmp: &Path, quick: bool) {
+    let seconds: f64 = if quick { 0.3 } else { 8.0 };
+    let (lab, demo) = (
+        Path::new("fixtures/scenarios/lab-exit.toml"),
+        Path::new("configs/demo.toml"),
+    );
+    let (crowd, crowd_config) = (
+        Path::new("fixtures/scenarios/crowd-4k.toml"),
+        Path::new("configs/crowd-4k.toml"),
+    );
+    println!();
+    println!("decoding included (lab-exit: a robot out of view, two hidden, one spinning; crowd-4k: 100 robots)");
+    println!(
+        "{:<14} {:>6} {:>9} {:>9} {:>6} {:>9} {:>9} {:>8} {:>8}",
+        "video", "frames", "ours fps", "base fps", "ratio", "ours rec", "base rec", "ours MB", "base MB"
+    );
+    let passes = if quick { 1 } else { 3 };
+    for (name, scenario, config, width) in [
+        ("720p 30 fps", lab, demo, 1280),
+        ("1080p 30 fps", lab, demo, 1920),
+        ("4K 100 robots", crowd, crowd_config, 3840),
+    ] {
+        let seconds = if scenario == crowd { seconds.min(4.0) } else { seconds };
+        let dir = support::render_scaled(scenario, tmp, width, 30.0, seconds);
+        let frames = read_truth(&dir.join("truth.csv"))
+            .expect("truth")
+            .iter()
+            .map(|r| r.frame)
+            .max()
+            .unwrap_or(0)
+            + 1;
+        let (mut ours, mut base) = (Vec::new(), Vec::new());
+        for _ in 0..passes {
+            ours.push(whole_swarmrig(&dir, config, quick));
+            base.push(whole_baseline(&dir, config, quick));
+        }
+        let med = |v: &mut Vec<Whole>| {
+            v.sort_by(|a, b| a.fps.total_cmp(&b.fps));
+            v.swap_remove(v.len() / 2)
+        };
+        let (o, b) = (med(&mut ours), med(&mut base));
+        println!(
+            "{name:<14} {frames:>6} {:>9.1} {:>9.1} {:>6.2} {:>9.3} {:>9.3} {:>8.0} {:>8.0}",
+            o.fps,
+            b.fps,
+            o.fps / b.fps,
+            o.recall,
+            b.recall,
+            o.peak_mb,
+            b.peak_mb
+        );
+    }
 }
 
 fn main() {
@@ -126,4 +287,5 @@ fn main() {
             inline_fps / full_fps
         );
     }
+    decoding_included(tmp.path(), quick);
 }
