@@ -106,6 +106,8 @@ impl CameraNode {
         };
         let half_diagonal = 0.5 * (calib.image_width as f64).hypot(calib.image_height as f64);
         let mut vision = Vision::new(&one.vision(), calib, &calib_path)?;
+        // A node always plays at real time.
+        vision.in_real_time();
         let robots: HashMap<u32, String> = one.robots.iter().map(|r| (r.tag, r.name.clone())).collect();
         let poses = session
             .declare_publisher(format!("{key}/poses"))
@@ -200,6 +202,7 @@ impl CameraNode {
                 .put(serde_json::to_vec(&msg).unwrap_or_default())
                 .wait()
                 .map_err(zerr("publish poses"))?;
+            vision.after_frame();
             report.frames += 1;
             last_capture = Some(capture_ns);
             let now = Instant::now();

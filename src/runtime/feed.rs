@@ -239,6 +239,9 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
             return;
         }
     };
+    if pacing.is_some() || source.is_live() {
+        vision.in_real_time();
+    }
     loop {
         let frame = match source.next_frame() {
             Ok(Some(f)) => f,
@@ -278,13 +281,19 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
             return;
         }
         let msg = match vision.step(&frame.gray, frame.t) {
-            Ok(out) => VisionMsg::Frame(
-                Box::new(out),
-                FrameTiming {
+            Ok(out) => {
+                let timing = FrameTiming {
                     decode,
                     localise: read_at.elapsed(),
-                },
-            ),
+                };
+                tracing::trace!(
+                    frame = frame.index,
+                    decode_us = timing.decode.map(|d| d.as_micros() as u64),
+                    localise_us = timing.localise.as_micros() as u64,
+                    "frame localised"
+                );
+                VisionMsg::Frame(Box::new(out), timing)
+            }
             Err(e) => VisionMsg::Failed(e.into()),
         };
         let failed = matches!(msg, VisionMsg::Failed(_));
@@ -301,6 +310,7 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
         } else if tx.blocking_send(msg).is_err() || failed {
             return;
         }
+        vision.after_frame();
     }
     let _ = tx.blocking_send(VisionMsg::Done {
         corrupt: source.skipped(),

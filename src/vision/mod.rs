@@ -74,6 +74,8 @@ pub struct Vision {
     window_detector: Option<TagDetector>,
     /// With ROI tracking and background sweeps: the sweep thread.
     sweeper: Option<sweep::Sweeper>,
+    /// Whether a frame waits for a background sweep that is not done.
+    collect: sweep::Collect,
 }
 
 /// The full-frame detector: as configured, or coarse (decimate ≥ 2) when it
@@ -137,22 +139,39 @@ impl Vision {
             return Ok(self.detector.detect(gray)?);
         };
         let size = gray.size().map_err(detect::DetectError::from)?;
+        let started = std::time::Instant::now();
+        let mut waited = Duration::ZERO;
+        let mut in_line = false;
+        let mut sweep_due = false;
         let windows = match self.sweeper.as_mut() {
             Some(sweeper) => {
                 // The previous frame's sweep joins this frame's windows.
                 let (mut windows, due) = planner.plan_background(size.width, size.height, self.missing);
-                if let Some(mut swept) = sweeper.collect()? {
+                let collect = std::time::Instant::now();
+                let swept = sweeper.collect(self.collect)?;
+                waited = collect.elapsed();
+                if let Some(mut swept) = swept {
                     // Reference markers lie still on the floor: no windows for them.
-                    swept.retain(|d| !self.references.contains(&d.id));
-                    windows.extend(roi::windows_around(&swept, size.width, size.height));
+                    swept.detections.retain(|d| !self.references.contains(&d.id));
+                    windows.extend(roi::windows_around(
+                        &swept.detections,
+                        size.width,
+                        size.height,
+                        swept.frames_old,
+                    ));
                     windows = roi::merge(windows);
                 }
                 if windows.is_empty() {
                     // Nothing to track (first frame, or every robot gone): sweep in line.
-                    roi::windows_around(&self.detector.detect(gray)?, size.width, size.height)
+                    in_line = true;
+                    roi::windows_around(&self.detector.detect(gray)?, size.width, size.height, 0)
                 } else {
+                    sweep_due = due;
                     if due {
                         sweeper.submit(gray)?;
+                        if self.collect == sweep::Collect::Wait {
+                            sweeper.hand_over();
+                        }
                     }
                     windows
                 }
@@ -160,13 +179,31 @@ impl Vision {
             None => match planner.plan(size.width, size.height, self.missing) {
                 // A sweep finds the tags coarsely (the sweep detector: decimate 2,
                 // all threads) and measures them in windows like tracked frames.
-                roi::Plan::Full => roi::windows_around(&self.detector.detect(gray)?, size.width, size.height),
+                roi::Plan::Full => {
+                    in_line = true;
+                    roi::windows_around(&self.detector.detect(gray)?, size.width, size.height, 0)
+                }
                 roi::Plan::Windows(w) => w,
             },
         };
+        let planned = started.elapsed();
         // Windows are disjoint after merging, so a tag is found at most once;
         // the same id twice is two physical markers (flagged by the tracker).
         let found = windowed.detect_windows(gray, &windows)?;
+        tracing::trace!(
+            windows = windows.len(),
+            window_px = windows
+                .iter()
+                .map(|r| i64::from(r.width) * i64::from(r.height))
+                .sum::<i64>(),
+            sweep_wait_us = waited.as_micros() as u64,
+            in_line_sweep = in_line,
+            sweep_due,
+            plan_us = planned.as_micros() as u64,
+            windows_us = (started.elapsed() - planned).as_micros() as u64,
+            found = found.len(),
+            "frame detected"
+        );
         // Reference markers lie still on the floor: no windows for them.
         let robots: Vec<Detection> = found
             .iter()
@@ -198,6 +235,7 @@ impl Vision {
             missing: true,
             window_detector: window_detector(&settings.detector)?,
             sweeper: sweeper(&settings.detector)?,
+            collect: sweep::Collect::Wait,
         })
     }
 
@@ -223,7 +261,26 @@ impl Vision {
             missing: true,
             window_detector: window_detector(detector)?,
             sweeper: sweeper(detector)?,
+            collect: sweep::Collect::Wait,
         })
+    }
+
+    /// For real time: a frame goes on without a background sweep that is
+    /// not done (the sweep joins a later frame), so sweeps never delay a
+    /// frame. By default a frame waits for it, so that a replay as fast as
+    /// it goes is deterministic (see [`sweep`]).
+    pub fn in_real_time(&mut self) {
+        self.collect = sweep::Collect::IfDone;
+    }
+
+    /// Start the background sweep this frame submitted, if any: in real
+    /// time call it once the frame's output has been passed on, since waking
+    /// the sweep thread can cost milliseconds ([`sweep::Sweeper::hand_over`]);
+    /// otherwise the next frame starts it.
+    pub fn after_frame(&mut self) {
+        if let Some(sweeper) = self.sweeper.as_mut() {
+            sweeper.hand_over();
+        }
     }
 
     /// Tag id of each track.

@@ -180,8 +180,11 @@ impl RoiPlanner {
     }
 }
 
-/// Windows around detections (for example a coarse full-frame sweep's), merged.
-pub fn windows_around(detections: &[Detection], width: i32, height: i32) -> Vec<Rect> {
+/// Windows around detections (for example a coarse full-frame sweep's),
+/// merged; `frames_old` frames after the detected one (0 for this frame's),
+/// each window grown by a tenth of the tag's size per frame, as
+/// [`RoiPlanner`] grows the window of a tag it has not seen.
+pub fn windows_around(detections: &[Detection], width: i32, height: i32, frames_old: u32) -> Vec<Rect> {
     let rects = detections
         .iter()
         .filter_map(|d| {
@@ -193,7 +196,8 @@ pub fn windows_around(detections: &[Detection], width: i32, height: i32) -> Vec<
                 y1 = y1.max(p[1]);
             }
             // The white border (1/8 of the side) plus the coarse corners' error.
-            let pad = 0.25 * (x1 - x0).max(y1 - y0) + 4.0;
+            let side = (x1 - x0).max(y1 - y0);
+            let pad = 0.25 * side + 4.0 + 0.1 * side * f64::from(frames_old);
             let (ax, ay) = (
                 ((x0 - pad).floor() as i32).clamp(0, width),
                 ((y0 - pad).floor() as i32).clamp(0, height),
@@ -293,6 +297,16 @@ mod tests {
             p.observe(&[det(1, 108.0, 100.0), det(2, 400.0, 300.0)]);
         }
         assert_eq!(p.plan(640, 480, false), Plan::Full, "periodic sweep");
+    }
+
+    #[test]
+    fn an_older_sweep_gets_wider_windows() {
+        let d = [det(1, 100.0, 100.0)];
+        let fresh = windows_around(&d, 640, 480, 0);
+        let old = windows_around(&d, 640, 480, 3);
+        // A 20 px tag: pad 9 px fresh, 6 px more three frames later.
+        assert_eq!(fresh, [Rect::new(81, 81, 38, 38)]);
+        assert_eq!(old, [Rect::new(75, 75, 50, 50)]);
     }
 
     #[test]

@@ -7,10 +7,15 @@
 //! sweeps on its own thread: a frame due for a sweep is handed over (a copy
 //! of its grayscale image) and is itself detected in its windows only; the
 //! sweep's detections are collected at the next frame, where windows around
-//! them join the planned ones. Collection waits for the sweep if it is not
-//! done yet, so which frame uses a sweep never depends on timing and replays
-//! stay deterministic; in real time the sweep finishes within a frame
-//! period and the wait is zero.
+//! them join the planned ones. Replays as fast as they go collect with
+//! [`Collect::Wait`]: the next frame waits for the sweep if it is not done,
+//! so which frame uses a sweep never depends on timing and the replay is
+//! deterministic. Real time collects with [`Collect::IfDone`]: a sweep that
+//! is not done joins a later frame, so a sweep never delays a frame. (The
+//! sweep thread runs at a lower priority; where the cores are busy a
+//! waiting frame would wait for a thread that yields to everything else:
+//! under load this made waits of 30–95 ms at 720p, measured with
+//! `RUST_LOG=swarmrig::vision=trace`.)
 //!
 //! The copy goes into a buffer that travels to the thread and back with the
 //! result, so no frame-sized allocation is made per sweep: a fresh one cost
@@ -25,12 +30,34 @@ use opencv::prelude::*;
 use super::detect::{DetectError, Detection, TagDetector};
 use super::settings::DetectorSettings;
 
+/// Whether collecting a sweep that is not done waits for it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Collect {
+    /// Wait for it (deterministic replays).
+    Wait,
+    /// Leave it for a later frame (real time).
+    IfDone,
+}
+
+/// A finished sweep's detections.
+#[derive(Debug, Clone)]
+pub struct Swept {
+    /// The tags it found, in the coordinates of the frame it swept.
+    pub detections: Vec<Detection>,
+    /// Frames since the swept one: 1 when collected at the next frame.
+    pub frames_old: u32,
+}
+
 /// A sweep thread with its own detector.
 pub struct Sweeper {
     jobs: Option<mpsc::SyncSender<Mat>>,
     /// A sweep's detections, and the buffer its frame was copied into.
     results: mpsc::Receiver<(Result<Vec<Detection>, DetectError>, Mat)>,
     pending: bool,
+    /// A frame copied for a sweep and not yet handed to the thread.
+    queued: Option<Mat>,
+    /// Collections since the pending sweep was handed over.
+    polls: u32,
     /// The buffer for the next sweep's copy, once one came back.
     spare: Option<Mat>,
     thread: Option<std::thread::JoinHandle<()>>,
@@ -54,7 +81,13 @@ impl Sweeper {
                 }
             };
             for gray in job_rx {
+                let started = std::time::Instant::now();
                 let found = detector.detect(&gray);
+                tracing::trace!(
+                    sweep_us = started.elapsed().as_micros() as u64,
+                    found = found.as_ref().map_or(0, Vec::len),
+                    "frame swept"
+                );
                 if res_tx.send((found, gray)).is_err() {
                     return;
                 }
@@ -64,44 +97,74 @@ impl Sweeper {
             jobs: Some(job_tx),
             results: res_rx,
             pending: false,
+            queued: None,
+            polls: 0,
             spare: None,
             thread: Some(thread),
         })
     }
 
-    /// Whether a sweep is under way.
+    /// Whether a sweep is under way (or submitted and not yet handed over).
     pub fn pending(&self) -> bool {
-        self.pending
+        self.pending || self.queued.is_some()
     }
 
-    /// Hand a frame over for a sweep (ignored while one is under way).
+    /// Take a copy of a frame to sweep (ignored while a sweep is under way);
+    /// the thread gets it at [`Sweeper::hand_over`], or at the next
+    /// collection at the latest.
     pub fn submit(&mut self, gray: &Mat) -> Result<(), DetectError> {
-        if self.pending {
+        if self.pending || self.queued.is_some() {
             return Ok(());
         }
         let mut copy = self.spare.take().unwrap_or_default();
         gray.copy_to(&mut copy)?;
-        if let Some(jobs) = &self.jobs {
-            if jobs.send(copy).is_ok() {
-                self.pending = true;
-            }
-        }
+        self.queued = Some(copy);
+        self.polls = 0;
         Ok(())
     }
 
-    /// The detections of the sweep under way (waiting for it), if any.
-    pub fn collect(&mut self) -> Result<Option<Vec<Detection>>, DetectError> {
+    /// Hand the submitted frame to the sweep thread. Waking a thread can
+    /// cost milliseconds (on this project's 2-core VM, 1–4 ms when the
+    /// other core was idle, against 15 µs when it was busy), so real time
+    /// calls this once the frame's own result is out.
+    pub fn hand_over(&mut self) {
+        let (Some(copy), Some(jobs)) = (self.queued.take(), &self.jobs) else {
+            return;
+        };
+        if jobs.send(copy).is_ok() {
+            self.pending = true;
+        }
+    }
+
+    /// The detections of the sweep under way, if there is one and it is
+    /// done (or, with [`Collect::Wait`], once it is done). Called once per frame.
+    pub fn collect(&mut self, how: Collect) -> Result<Option<Swept>, DetectError> {
+        self.hand_over();
         if !self.pending {
             return Ok(None);
         }
+        self.polls += 1;
+        let result = match how {
+            Collect::Wait => self.results.recv().ok(),
+            Collect::IfDone => match self.results.try_recv() {
+                Ok(r) => Some(r),
+                Err(mpsc::TryRecvError::Empty) => return Ok(None),
+                Err(mpsc::TryRecvError::Disconnected) => None,
+            },
+        };
         self.pending = false;
-        match self.results.recv() {
-            Ok((r, buffer)) => {
+        match result {
+            Some((r, buffer)) => {
                 self.spare = Some(buffer);
-                r.map(Some)
+                r.map(|detections| {
+                    Some(Swept {
+                        detections,
+                        frames_old: self.polls,
+                    })
+                })
             }
             // The thread is gone (it could not make its detector and said so earlier).
-            Err(_) => Ok(None),
+            None => Ok(None),
         }
     }
 }
@@ -128,5 +191,62 @@ impl Drop for Sweeper {
         if let Some(thread) = self.thread.take() {
             let _ = thread.join();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vision::detect::tag_bitmap;
+
+    /// A 640 × 480 white frame with tag 9 of tag36h11, 10 px per cell.
+    fn frame_with_tag() -> Mat {
+        let bits = tag_bitmap("tag36h11", 9).unwrap();
+        let mut page = Mat::new_rows_cols_with_default(480, 640, opencv::core::CV_8UC1, 255.into()).unwrap();
+        for (r, row) in bits.iter().enumerate() {
+            for (c, &white) in row.iter().enumerate() {
+                for y in 0..10 {
+                    for x in 0..10 {
+                        *page
+                            .at_2d_mut::<u8>(200 + r as i32 * 10 + y, 300 + c as i32 * 10 + x)
+                            .unwrap() = if white { 255 } else { 0 };
+                    }
+                }
+            }
+        }
+        page
+    }
+
+    #[test]
+    fn a_sweep_is_collected_once_and_says_how_old_it_is() {
+        let mut sweeper = Sweeper::start(&DetectorSettings::default()).unwrap();
+        let frame = frame_with_tag();
+        assert!(
+            sweeper.collect(Collect::IfDone).unwrap().is_none(),
+            "nothing handed over"
+        );
+        // Waiting: the next frame has it, one frame old (handed over by the
+        // collection itself when nobody did earlier).
+        sweeper.submit(&frame).unwrap();
+        assert!(sweeper.pending());
+        let swept = sweeper.collect(Collect::Wait).unwrap().expect("a sweep");
+        assert_eq!(swept.frames_old, 1);
+        assert_eq!(swept.detections.iter().map(|d| d.id).collect::<Vec<_>>(), [9]);
+        assert!(!sweeper.pending() && sweeper.collect(Collect::Wait).unwrap().is_none());
+        // Not waiting: frames go on until it is done, and it says how many did.
+        sweeper.submit(&frame).unwrap();
+        sweeper.hand_over();
+        let mut polls = 0;
+        let swept = loop {
+            polls += 1;
+            if let Some(s) = sweeper.collect(Collect::IfDone).unwrap() {
+                break s;
+            }
+            assert!(sweeper.pending());
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        };
+        assert_eq!(swept.frames_old, polls);
+        assert_eq!(swept.detections.len(), 1);
+        assert!(!sweeper.pending());
     }
 }
