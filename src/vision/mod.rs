@@ -72,6 +72,10 @@ pub struct Vision {
     /// one thread), while `detector` does the coarse sweeps. Two detectors,
     /// so that neither changes its settings between calls.
     window_detector: Option<TagDetector>,
+    /// With background sweeps: a window detector on all the configured
+    /// threads, for frames whose windows cover more than
+    /// [`WIDE_WINDOW_PX`] (a crowd in a 4K view).
+    wide_window_detector: Option<TagDetector>,
     /// With ROI tracking and background sweeps: the sweep thread.
     sweeper: Option<sweep::Sweeper>,
     /// Whether a frame waits for a background sweep that is not done.
@@ -100,6 +104,23 @@ fn window_detector(d: &DetectorSettings) -> Result<Option<TagDetector>, detect::
         s.threads = 1;
     }
     TagDetector::new(&s).map(Some)
+}
+
+/// Window pixels above which a frame's windows are detected on all the
+/// configured threads rather than one. Waking the library's worker threads
+/// costs up to 4 ms on this project's 2-core VM (where the other core was
+/// idle), which made the p99 of 12 windows at 720p (29 000 px, 2.8 ms on
+/// one thread) worse on two threads (6.7 against 5 ms); from about
+/// 90 000 px (8 ms on one thread, at 90 ns/px) the halved time outweighs it.
+/// 150 000 px keeps a margin: every frame of 12 robots at 1080p (60 000 px)
+/// stays on one thread, 100 robots at 4K go wide.
+pub const WIDE_WINDOW_PX: i64 = 150_000;
+
+fn wide_window_detector(d: &DetectorSettings) -> Result<Option<TagDetector>, detect::DetectError> {
+    if !(d.roi_tracking && d.sweep_in_background && d.threads > 1) {
+        return Ok(None);
+    }
+    TagDetector::new(d).map(Some)
 }
 
 /// The localiser, warning once when it has only a homography.
@@ -151,8 +172,14 @@ impl Vision {
                 let swept = sweeper.collect(self.collect)?;
                 waited = collect.elapsed();
                 if let Some(mut swept) = swept {
-                    // Reference markers lie still on the floor: no windows for them.
-                    swept.detections.retain(|d| !self.references.contains(&d.id));
+                    // Reference markers lie still on the floor: no windows for
+                    // them; tags seen in the last frame have theirs already
+                    // (another around an older sighting would only merge
+                    // with it, and in a crowd chain neighbours' windows into
+                    // one: 2 megapixels at 4K).
+                    swept
+                        .detections
+                        .retain(|d| !self.references.contains(&d.id) && !planner.tracking(d.id));
                     windows.extend(roi::windows_around(
                         &swept.detections,
                         size.width,
@@ -187,15 +214,17 @@ impl Vision {
             },
         };
         let planned = started.elapsed();
+        let window_px: i64 = windows.iter().map(|r| i64::from(r.width) * i64::from(r.height)).sum();
+        let windowed = match self.wide_window_detector.as_mut() {
+            Some(wide) if window_px > WIDE_WINDOW_PX => wide,
+            _ => windowed,
+        };
         // Windows are disjoint after merging, so a tag is found at most once;
         // the same id twice is two physical markers (flagged by the tracker).
         let found = windowed.detect_windows(gray, &windows)?;
         tracing::trace!(
             windows = windows.len(),
-            window_px = windows
-                .iter()
-                .map(|r| i64::from(r.width) * i64::from(r.height))
-                .sum::<i64>(),
+            window_px,
             sweep_wait_us = waited.as_micros() as u64,
             in_line_sweep = in_line,
             sweep_due,
@@ -234,6 +263,7 @@ impl Vision {
             planner: planner(&settings.detector),
             missing: true,
             window_detector: window_detector(&settings.detector)?,
+            wide_window_detector: wide_window_detector(&settings.detector)?,
             sweeper: sweeper(&settings.detector)?,
             collect: sweep::Collect::Wait,
         })
@@ -260,6 +290,7 @@ impl Vision {
             planner: planner(detector),
             missing: true,
             window_detector: window_detector(detector)?,
+            wide_window_detector: wide_window_detector(detector)?,
             sweeper: sweeper(detector)?,
             collect: sweep::Collect::Wait,
         })

@@ -156,6 +156,12 @@ impl RoiPlanner {
         merge(windows)
     }
 
+    /// Whether tag `id` was seen in the previous frame: its window is
+    /// planned around where it is now, so a sweep that found it adds nothing.
+    pub fn tracking(&self, id: u32) -> bool {
+        self.tracks.get(&id).is_some_and(|t| t.frame + 1 == self.frame)
+    }
+
     /// Record this frame's detections (of the tags to track) and advance to
     /// the next frame.
     pub fn observe(&mut self, detections: &[Detection]) {
@@ -297,6 +303,18 @@ mod tests {
             p.observe(&[det(1, 108.0, 100.0), det(2, 400.0, 300.0)]);
         }
         assert_eq!(p.plan(640, 480, false), Plan::Full, "periodic sweep");
+    }
+
+    #[test]
+    fn a_tag_is_tracking_while_seen_in_the_previous_frame() {
+        let mut p = RoiPlanner::new(10);
+        let _ = p.plan(640, 480, false);
+        assert!(!p.tracking(1));
+        p.observe(&[det(1, 100.0, 100.0), det(2, 400.0, 300.0)]);
+        assert!(p.tracking(1) && p.tracking(2) && !p.tracking(3));
+        let _ = p.plan(640, 480, false);
+        p.observe(&[det(1, 104.0, 100.0)]);
+        assert!(p.tracking(1) && !p.tracking(2), "2 was not seen in the last frame");
     }
 
     #[test]
