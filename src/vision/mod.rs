@@ -166,7 +166,7 @@ impl Vision {
         let mut sweep_due = false;
         let windows = match self.sweeper.as_mut() {
             Some(sweeper) => {
-                // The previous frame's sweep joins this frame's windows.
+                // A finished sweep joins this frame's windows.
                 let (mut windows, due) = planner.plan_background(size.width, size.height, self.missing);
                 let collect = std::time::Instant::now();
                 let swept = sweeper.collect(self.collect)?;

@@ -118,7 +118,8 @@ pub struct DetectorSettings {
     /// also 1, 3, 7, … frames after the loss (doubling gaps up to this one).
     pub full_sweep_every: u32,
     /// Run the sweeps on their own thread, off the frames' critical path
-    /// (a sweep's tags join the next frame's windows).
+    /// (a sweep's tags join the next frame's windows, or at real time the
+    /// first frame after the sweep is done: see [`super::sweep`]).
     pub sweep_in_background: bool,
 }
 

@@ -18,9 +18,11 @@
 //! `RUST_LOG=swarmrig::vision=trace`.)
 //!
 //! The copy goes into a buffer that travels to the thread and back with the
-//! result, so no frame-sized allocation is made per sweep: a fresh one cost
-//! 1–3.5 ms of page faults on this project's 2-core machine (720p), on the
-//! frame's critical path.
+//! result, so no frame-sized allocation is made per sweep: copying into a
+//! fresh one took 0.4–0.6 ms at 720p on this project's 2-core machine,
+//! against 0.09 ms into the reused one. (An earlier reading put the whole
+//! 1–3.5 ms of a hand-over on the allocation; timed apart, most of it was
+//! waking the thread, now done after the frame: [`Sweeper::hand_over`].)
 
 use std::sync::mpsc;
 
@@ -50,7 +52,8 @@ pub struct Swept {
 
 /// A sweep thread with its own detector.
 pub struct Sweeper {
-    jobs: Option<mpsc::SyncSender<Mat>>,
+    /// Frames to sweep, with when they were handed over.
+    jobs: Option<mpsc::SyncSender<(Mat, std::time::Instant)>>,
     /// A sweep's detections, and the buffer its frame was copied into.
     results: mpsc::Receiver<(Result<Vec<Detection>, DetectError>, Mat)>,
     pending: bool,
@@ -67,7 +70,7 @@ impl Sweeper {
     /// Start a sweep thread detecting with `settings` (the detector is made
     /// on that thread, as AprilTag's is not `Send`).
     pub fn start(settings: &DetectorSettings) -> std::io::Result<Self> {
-        let (job_tx, job_rx) = mpsc::sync_channel::<Mat>(1);
+        let (job_tx, job_rx) = mpsc::sync_channel::<(Mat, std::time::Instant)>(1);
         let (res_tx, res_rx) = mpsc::sync_channel(1);
         let settings = settings.clone();
         let thread = std::thread::Builder::new().name("sweep".into()).spawn(move || {
@@ -80,10 +83,11 @@ impl Sweeper {
                     return;
                 }
             };
-            for gray in job_rx {
+            for (gray, handed) in job_rx {
                 let started = std::time::Instant::now();
                 let found = detector.detect(&gray);
                 tracing::trace!(
+                    queued_us = started.duration_since(handed).as_micros() as u64,
                     sweep_us = started.elapsed().as_micros() as u64,
                     found = found.as_ref().map_or(0, Vec::len),
                     "frame swept"
@@ -131,7 +135,7 @@ impl Sweeper {
         let (Some(copy), Some(jobs)) = (self.queued.take(), &self.jobs) else {
             return;
         };
-        if jobs.send(copy).is_ok() {
+        if jobs.send((copy, std::time::Instant::now())).is_ok() {
             self.pending = true;
         }
     }
