@@ -118,6 +118,18 @@ fn a_live_stream_is_read_newest_first_stalls_stop_the_robots_and_its_end_ends_th
         listener.local_addr().unwrap().port()
     );
     let config = stream_config(dir.path(), &url, "");
+    // Localisation made slower than the capture thread's decoding on
+    // purpose, whatever the machine's speed: a full sweep in line on every
+    // frame (about 10 ms at 720p, against 3 ms for the windows). With
+    // background sweeps, which at real time no frame waits for, localisation
+    // keeps up with decoding and the burst below would leave no frame stale.
+    let toml = std::fs::read_to_string(&config).unwrap();
+    assert!(toml.contains("[detector]\n"));
+    let toml = toml.replace(
+        "[detector]\n",
+        "[detector]\nsweep_in_background = false\nfull_sweep_every = 1\n",
+    );
+    std::fs::write(&config, toml).unwrap();
 
     let frames = footage();
     let phases = vec![
