@@ -215,6 +215,10 @@ pub struct SafetySettings {
     pub camera_stall: Duration,
     /// Two robots closer than this (centre to centre, metres) are stopped.
     pub min_separation: f64,
+    /// How long a stop decided at a tick takes to reach the wheels (the
+    /// link's latency and the wait for the next tick): with the newest
+    /// frame's age, how far ahead the separation stop looks.
+    pub stop_latency: Duration,
 }
 
 impl Settings {

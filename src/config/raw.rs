@@ -169,6 +169,8 @@ pub struct RawSafety {
     pub camera_stall_ms: u64,
     #[serde(default = "default_min_sep")]
     pub min_separation: f64,
+    #[serde(default = "default_stop_latency_ms")]
+    pub stop_latency_ms: u64,
 }
 
 impl Default for RawSafety {
@@ -177,6 +179,7 @@ impl Default for RawSafety {
             loss_timeout_ms: default_loss_ms(),
             camera_stall_ms: default_stall_ms(),
             min_separation: default_min_sep(),
+            stop_latency_ms: default_stop_latency_ms(),
         }
     }
 }
@@ -189,6 +192,9 @@ fn default_stall_ms() -> u64 {
 }
 fn default_min_sep() -> f64 {
     0.075
+}
+fn default_stop_latency_ms() -> u64 {
+    100
 }
 
 /// `[view]`: the live view served during `run` and `replay`.

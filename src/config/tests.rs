@@ -105,4 +105,12 @@ fn the_rate_and_durations_are_bounded() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("safety.camera_stall_ms"), "{e}");
+    let late = "camera_stall_ms = 500\nstop_latency_ms = 5000";
+    let e = parse_text(&DEMO.replacen("camera_stall_ms = 500", late, 1))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("safety.stop_latency_ms") && e.contains("[0, 2000] ms"),
+        "{e}"
+    );
 }

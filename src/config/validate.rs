@@ -187,6 +187,7 @@ fn compose(mut raw: RawConfig, overrides: &Overrides, base: &Path, path: &Path, 
         loss_timeout: p.ms_in("safety.loss_timeout_ms", s.loss_timeout_ms, 1, 10_000),
         camera_stall: p.ms_in("safety.camera_stall_ms", s.camera_stall_ms, 1, 10_000),
         min_separation: s.min_separation,
+        stop_latency: p.ms_in("safety.stop_latency_ms", s.stop_latency_ms, 0, 2_000),
     };
 
     let sim = p.scoped("sim", |p| raw.sim.validate(p));

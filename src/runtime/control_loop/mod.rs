@@ -50,6 +50,8 @@ pub struct ControlLoop {
     teams: Vec<usize>,
     arena: crate::config::Arena,
     min_separation: f64,
+    /// See [`crate::config::SafetySettings::stop_latency`].
+    stop_latency: Duration,
     camera_stall: Duration,
     dt: f64,
     /// Time of the previous tick.
@@ -58,6 +60,8 @@ pub struct ControlLoop {
     /// Each robot's place in its team's formation at the goal.
     formations: control::formation::Formations,
     radii: Vec<f64>,
+    /// Per robot, the velocity its last command asked for (zero after a stop).
+    sent: Vec<Vec2>,
     /// With an external controller: its gate, and what its world message names.
     external: Option<(Gate, Names)>,
 }
@@ -119,6 +123,7 @@ impl ControlLoop {
             teams: s.robots.iter().map(|r| r.team).collect(),
             arena: s.arena,
             min_separation: s.safety.min_separation,
+            stop_latency: s.safety.stop_latency,
             camera_stall: s.safety.camera_stall,
             dt: 1.0 / s.controller.rate_hz,
             last_tick: None,
@@ -127,6 +132,7 @@ impl ControlLoop {
                 &s.robots.iter().map(|r| r.team).collect::<Vec<_>>(),
                 s.teams.len(),
             ),
+            sent: vec![Vec2::zeros(); s.robots.len()],
             radii,
         }
     }
@@ -262,15 +268,27 @@ impl ControlLoop {
                 None
             };
         }
-        // Separation: pairs closer than the minimum (lost robots count where
-        // last seen). Such a robot is stopped unless the controller moves it
-        // away from every robot it is too close to, so pairs can part.
+        // Separation: pairs closer than the minimum, or that come closer
+        // before a stop decided now can take effect, moving as last seen or
+        // as last told, whichever closes in more (lost robots count where last
+        // seen, at rest). Such a robot is stopped unless the controller moves
+        // it away from every robot it is too close to, so pairs can part.
+        let horizon = (last_frame.map_or(Duration::ZERO, |f| t.saturating_sub(f)) + self.stop_latency).as_secs_f64();
+        let seen_moving = |k: usize| {
+            if tracks[k].lost {
+                Vec2::zeros()
+            } else {
+                tracks[k].velocity
+            }
+        };
         let mut close: Vec<Vec<Vec2>> = vec![Vec::new(); n];
         for i in 0..n {
             for j in i + 1..n {
                 if let (Some(a), Some(b)) = (tracks[i].pose, tracks[j].pose) {
                     let d = a.position() - b.position();
-                    if d.norm() < self.min_separation {
+                    let seen = closest_approach(d, seen_moving(i) - seen_moving(j), horizon);
+                    let told = closest_approach(d, self.sent[i] - self.sent[j], horizon);
+                    if seen.min(told) < self.min_separation {
                         close[i].push(d);
                         close[j].push(-d);
                     }
@@ -365,6 +383,7 @@ impl ControlLoop {
                 let at_goal = control::arrived(s, &self.goals[s.team]) && velocities[i].norm() < 1e-9;
                 if let Some(reason) = stop[i].or(at_goal.then_some(StopReason::AtGoal)) {
                     self.drive.reset(i);
+                    self.sent[i] = Vec2::zeros();
                     if let Some(g) = external {
                         g.settle(i, Vec2::zeros());
                     }
@@ -377,6 +396,7 @@ impl ControlLoop {
                     }
                     None => self.controller.acceleration(i),
                 };
+                self.sent[i] = velocities[i];
                 Command::Drive(self.drive.step(
                     i,
                     DriveInput {
@@ -390,6 +410,18 @@ impl ControlLoop {
             .collect();
         (TickOutput { t, commands }, refused)
     }
+}
+
+/// The least distance over the next `horizon` seconds between two robots
+/// `d` apart whose relative velocity is `w`, both moving straight on.
+fn closest_approach(d: Vec2, w: Vec2, horizon: f64) -> f64 {
+    let speed2 = w.norm_squared();
+    let s = if speed2 > 0.0 {
+        (-d.dot(&w) / speed2).clamp(0.0, horizon)
+    } else {
+        0.0
+    };
+    (d + w * s).norm()
 }
 
 /// Whether a track's pose and velocity are finite numbers.

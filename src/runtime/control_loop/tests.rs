@@ -63,6 +63,49 @@ fn a_close_pair_is_stopped_unless_a_robot_moves_away() {
 }
 
 #[test]
+fn a_pair_closing_faster_than_a_stop_can_take_effect_is_stopped_in_time() {
+    // `b` comes at `a` at 0.3 m/s from 12 cm: in the default 100 ms a stop
+    // takes it closes 3 cm (9 cm left, above the 7.5 cm minimum); on a frame
+    // 100 ms old, 6 cm. `a` heads right for the goal, towards `b`.
+    let mut tr = tracks(&[(1.0, 0.5), (1.12, 0.5)]);
+    tr[1].velocity = Vec2::new(-0.3, 0.0);
+    let run = |tr: &[Track], frame_age: u64| {
+        let mut c = ControlLoop::new(&settings([1.8, 0.5]));
+        let mut last = Vec::new();
+        for k in 0..3 {
+            let t = Duration::from_millis(50 * k + 100);
+            last = c.tick(t, tr, Some(t - Duration::from_millis(frame_age))).commands;
+        }
+        last
+    };
+    let fresh = run(&tr, 0);
+    assert!(fresh.iter().all(|c| matches!(c, Command::Drive(_))), "{fresh:?}");
+    let old = run(&tr, 100);
+    assert_eq!(old[0], Command::Stop(StopReason::Separation));
+    // `b`'s command (towards the goal) takes it away from `a`: it may go.
+    assert!(matches!(old[1], Command::Drive(_)), "{:?}", old[1]);
+    // At rest the same pair is far enough apart, however old the frame.
+    tr[1].velocity = Vec2::zeros();
+    let rest = run(&tr, 100);
+    assert!(rest.iter().all(|c| matches!(c, Command::Drive(_))), "{rest:?}");
+}
+
+#[test]
+fn closest_approach_looks_ahead_only_as_far_as_the_horizon() {
+    let d = Vec2::new(-0.2, 0.0);
+    // Receding: the distance now.
+    assert!((closest_approach(d, Vec2::new(-1.0, 0.0), 1.0) - 0.2).abs() < 1e-12);
+    // Closing at 1 m/s: 0.1 m after 0.1 s, contact at 0.2 s.
+    assert!((closest_approach(d, Vec2::new(1.0, 0.0), 0.1) - 0.1).abs() < 1e-12);
+    assert!(closest_approach(d, Vec2::new(1.0, 0.0), 1.0) < 1e-12);
+    // Passing 5 cm to the side: the least distance is 5 cm.
+    let side = Vec2::new(-0.2, 0.05);
+    assert!((closest_approach(side, Vec2::new(1.0, 0.0), 1.0) - 0.05).abs() < 1e-12);
+    // At rest relative to each other.
+    assert!((closest_approach(d, Vec2::zeros(), 1.0) - 0.2).abs() < 1e-12);
+}
+
+#[test]
 fn lost_robots_and_a_stalled_camera_are_stopped() {
     let mut c = ControlLoop::new(&settings([1.8, 0.5]));
     let mut tr = tracks(&[(0.5, 0.3), (0.5, 0.7)]);
