@@ -111,6 +111,8 @@ pub enum ControllerArg {
     VgvoSocial,
     /// `vgvo-social` with weaker cohesion (β 0.1) and ω 5, for completion time.
     VgvoFast,
+    /// `vgvo-social` steering round the other teams, β 0.05, ω 3, for completion time.
+    VgvoSteer,
     /// Reciprocal Velocity Obstacle.
     Rvo,
     /// Attractive/repulsive potential field.
@@ -126,6 +128,7 @@ impl ControllerArg {
             ControllerArg::Vgvo => ControllerKind::Vgvo,
             ControllerArg::VgvoSocial => ControllerKind::VgvoSocial,
             ControllerArg::VgvoFast => ControllerKind::VgvoFast,
+            ControllerArg::VgvoSteer => ControllerKind::VgvoSteer,
             ControllerArg::Rvo => ControllerKind::Rvo,
             ControllerArg::Apf => ControllerKind::Apf,
             ControllerArg::Hierarchical => ControllerKind::Hierarchical,
@@ -407,7 +410,7 @@ pub fn run(cmd: Command) -> Result<()> {
         Command::Circle(a) => {
             if a.controller == ControllerArg::Hierarchical {
                 return Err(BadInput(
-                    "circle has one team: it runs vgvo, vgvo-social, vgvo-fast, rvo or apf, not hierarchical".into(),
+                    "circle has one team: it runs vgvo, vgvo-social, vgvo-fast, vgvo-steer, rvo or apf, not hierarchical".into(),
                 )
                 .into());
             }
@@ -490,7 +493,11 @@ fn run_nav(
         Ok(p)
     };
     let mut controller: Box<dyn SwarmController> = match c {
-        ControllerArg::Vgvo | ControllerArg::VgvoSocial | ControllerArg::VgvoFast | ControllerArg::Rvo => {
+        ControllerArg::Vgvo
+        | ControllerArg::VgvoSocial
+        | ControllerArg::VgvoFast
+        | ControllerArg::VgvoSteer
+        | ControllerArg::Rvo => {
             let kind = c.kind();
             Box::new(Sampled {
                 name: kind.as_str(),

@@ -102,18 +102,20 @@ pub fn build(settings: &ControllerSettings, radii: &[f64], seed: u64) -> Box<dyn
         (K::GoToGoal, _) => return Box::new(GoToGoal::new(settings, radii.len())),
         // Its velocities come from outside, through the runtime (`external::Gate`).
         (K::External, _) => return Box::new(Held("external")),
-        (K::Vgvo | K::VgvoSocial | K::VgvoFast | K::Rvo, Some(SwarmParams::Vo(params))) => Box::new(swarm::Sampled {
-            name: settings.kind.as_str(),
-            params,
-            seed,
-        }),
+        (K::Vgvo | K::VgvoSocial | K::VgvoFast | K::VgvoSteer | K::Rvo, Some(SwarmParams::Vo(params))) => {
+            Box::new(swarm::Sampled {
+                name: settings.kind.as_str(),
+                params,
+                seed,
+            })
+        }
         (K::Apf, Some(SwarmParams::Apf(params))) => Box::new(apf::Apf { params }),
         (K::Hierarchical, Some(SwarmParams::Hierarchical(params))) => {
             Box::new(hierarchical::Hierarchical::new(params, seed))
         }
         // Validation gives every swarm controller its own parameters; anything
         // else is a bug, and the robots are held rather than driven by another controller.
-        (K::Vgvo | K::VgvoSocial | K::VgvoFast | K::Rvo | K::Apf | K::Hierarchical, _) => {
+        (K::Vgvo | K::VgvoSocial | K::VgvoFast | K::VgvoSteer | K::Rvo | K::Apf | K::Hierarchical, _) => {
             tracing::error!(
                 controller = settings.kind.as_str(),
                 "controller without its parameters: robots held"

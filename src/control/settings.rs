@@ -24,6 +24,8 @@ pub enum ControllerKind {
     VgvoSocial,
     /// `vgvo-social` tuned for completion time (weaker cohesion, bolder avoidance).
     VgvoFast,
+    /// `vgvo-social` steering round the other teams (tangent steering, β 0.05, ω 3).
+    VgvoSteer,
     /// Reciprocal Velocity Obstacle.
     Rvo,
     /// Attractive/repulsive potential field.
@@ -41,6 +43,7 @@ impl ControllerKind {
         ("vgvo", ControllerKind::Vgvo),
         ("vgvo-social", ControllerKind::VgvoSocial),
         ("vgvo-fast", ControllerKind::VgvoFast),
+        ("vgvo-steer", ControllerKind::VgvoSteer),
         ("rvo", ControllerKind::Rvo),
         ("apf", ControllerKind::Apf),
         ("hierarchical", ControllerKind::Hierarchical),
@@ -54,6 +57,7 @@ impl ControllerKind {
             ControllerKind::Vgvo => Some(VoParams::vgvo()),
             ControllerKind::VgvoSocial => Some(VoParams::vgvo_social()),
             ControllerKind::VgvoFast => Some(VoParams::vgvo_fast()),
+            ControllerKind::VgvoSteer => Some(VoParams::vgvo_steer()),
             ControllerKind::Rvo => Some(VoParams::rvo()),
             ControllerKind::GoToGoal
             | ControllerKind::Apf
@@ -296,7 +300,11 @@ impl ControllerSection {
                 }
                 return None;
             }
-            ControllerKind::Vgvo | ControllerKind::VgvoSocial | ControllerKind::VgvoFast | ControllerKind::Rvo => {
+            ControllerKind::Vgvo
+            | ControllerKind::VgvoSocial
+            | ControllerKind::VgvoFast
+            | ControllerKind::VgvoSteer
+            | ControllerKind::Rvo => {
                 let base = kind.vo_defaults().expect("a sampled-VO controller");
                 apply_params(vo(base), &self.params).map(SwarmParams::Vo)
             }

@@ -120,7 +120,7 @@ fn held(runs: &[bool]) -> usize {
 /// do not aim at segregation, break eq. 4.16 on most seeds.
 #[test]
 fn small_crossroad_segregates_with_group_obstacles_only() {
-    for variant in ["vgvo", "vgvo-social", "vgvo-fast"] {
+    for variant in ["vgvo", "vgvo-social", "vgvo-fast", "vgvo-steer"] {
         let runs = small_crossroad(variant, &[]);
         assert!(held(&runs) >= 7, "{variant}: {runs:?}");
     }

@@ -132,6 +132,13 @@ pub struct VoParams {
     pub side_bias: f64,
     /// Where the social rule measures the side from.
     pub side_reference: SideReference,
+    /// Steer round other teams (not in the dissertation; `vgvo-steer`): when
+    /// the flocking velocity's motion relative to another team's group heads
+    /// into the disc enclosing its sensed members (grown by the radii), it is
+    /// turned to that disc's tangent on the side the social rule keeps free,
+    /// at the same relative speed, before candidates are scored.
+    #[serde(default)]
+    pub steer: bool,
 }
 
 impl VoParams {
@@ -159,6 +166,7 @@ impl VoParams {
             sampling: Sampling::Admissible,
             side_bias: 0.0,
             side_reference: SideReference::Robot,
+            steer: false,
         }
     }
 
@@ -178,6 +186,18 @@ impl VoParams {
         Self {
             beta: 0.1,
             omega: 5.0,
+            ..Self::vgvo_social()
+        }
+    }
+
+    /// `vgvo-steer`: `vgvo-social` steering round the other teams
+    /// ([`VoParams::steer`]) with cohesion β 0.05 and ω 3, chosen on tuning
+    /// seeds 1–60 for completion time (docs/results.md).
+    pub fn vgvo_steer() -> Self {
+        Self {
+            steer: true,
+            beta: 0.05,
+            omega: 3.0,
             ..Self::vgvo_social()
         }
     }
@@ -396,6 +416,8 @@ fn robot_update(
     }
     // Group obstacles of the other teams in η_i.
     let mut groups: Vec<Group> = Vec::new();
+    // Per group, the disc enclosing it and its velocity (for `steer`).
+    let mut bounds: Vec<(Vec2, f64, Vec2)> = Vec::new();
     if p.group_obstacles && overlapping.is_empty() {
         let mut teams: Vec<usize> = near.iter().map(|x| state.team[x.1]).filter(|&t| t != ti).collect();
         teams.sort_unstable();
@@ -406,6 +428,10 @@ fn robot_update(
             let rmax = members.iter().map(|&j| state.radius[j]).fold(0.0, f64::max);
             let grow = (rmax + ri) * p.margin;
             let velocity = members.iter().map(|&j| state.v[j]).sum::<Vec2>() / members.len() as f64;
+            if p.steer {
+                let d = smallest_enclosing_disc(&pts).expect("non-empty team");
+                bounds.push((d.centre, d.radius + grow, velocity));
+            }
             groups.push(match p.shape {
                 Shape::Disc => {
                     let d = smallest_enclosing_disc(&pts).expect("non-empty team");
@@ -429,6 +455,7 @@ fn robot_update(
         }
     }
     let inside: Vec<bool> = groups.iter().map(|g| g.contains(qi)).collect();
+    let flock = bounds.iter().fold(flock, |v, &(c, r, u)| steer_past(qi, v, c, r, u));
     // The point the social rule measures sides from.
     let side_from = match p.side_reference {
         SideReference::Robot => qi,
@@ -540,6 +567,24 @@ fn robot_update(
         Sampling::Admissible => best.1,
         Sampling::SpeedDisc => admissible(best.1, vi, p.max_speed, max_dv),
     }
+}
+
+/// `v` for a robot at `q`, turned if its motion relative to a disc of
+/// radius `r` at `c` moving at `u` would enter it: the relative motion goes
+/// along the disc's tangent that keeps the disc on its left (the side the
+/// social rule leaves free), at the same relative speed. From inside the
+/// disc, or passing it already, `v` is returned as it is.
+pub fn steer_past(q: Vec2, v: Vec2, c: Vec2, r: f64, u: Vec2) -> Vec2 {
+    let rel = v - u;
+    let d = c - q;
+    let dist = d.norm();
+    if dist <= r || geom::ray_circle(q, rel, c, r).is_none() {
+        return v;
+    }
+    // Turn d clockwise by the tangent's half-angle: the disc ends up on the left.
+    let (s, k) = ((r / dist).asin().sin(), (r / dist).asin().cos());
+    let dir = Vec2::new(k * d.x + s * d.y, -s * d.x + k * d.y) / dist;
+    u + dir * rel.norm()
 }
 
 #[cfg(test)]

@@ -260,3 +260,53 @@ fn same_seed_same_velocities() {
     assert_eq!(step(&s, &p, 0.1, 5, 3), step(&s, &p, 0.1, 5, 3));
     assert!(VoParams { samples: 0, ..p }.check().is_err());
 }
+
+/// Tangent steering, on cases worked by hand: a disc of radius 5 at 10 m
+/// ahead is passed along the tangent 30° to the right (asin ½), keeping the
+/// disc on the left; a course that misses the disc, a robot inside it, and
+/// a disc behind are left alone; a group coming at the robot is steered by
+/// the relative motion.
+#[test]
+fn steering_turns_to_the_tangent_that_keeps_the_group_on_the_left() {
+    let (q, c) = (Vec2::zeros(), Vec2::new(10.0, 0.0));
+    let still = Vec2::zeros();
+    let v = steer_past(q, Vec2::new(1.0, 0.0), c, 5.0, still);
+    let (s, k) = (0.5, 0.75f64.sqrt());
+    assert!((v - Vec2::new(k, -s)).norm() < 1e-12, "{v:?}");
+    // Already heading past it, inside it, away from it: unchanged.
+    for (q, v) in [
+        (Vec2::zeros(), Vec2::new(0.0, 1.0)),
+        (Vec2::new(8.0, 0.0), Vec2::new(1.0, 0.0)),
+        (Vec2::zeros(), Vec2::new(-1.0, 0.0)),
+    ] {
+        assert_eq!(steer_past(q, v, c, 5.0, still), v);
+    }
+    // Coming at 1 m/s: relative motion 2 m/s along +x, turned, then the group's velocity added back.
+    let u = Vec2::new(-1.0, 0.0);
+    let v = steer_past(q, Vec2::new(1.0, 0.0), c, 5.0, u);
+    assert!((v - (u + Vec2::new(k, -s) * 2.0)).norm() < 1e-12, "{v:?}");
+    // A group moving out of the way faster than the robot closes in: not hit, unchanged.
+    let v = steer_past(q, Vec2::new(1.0, 0.0), c, 5.0, Vec2::new(2.0, 0.0));
+    assert_eq!(v, Vec2::new(1.0, 0.0));
+}
+
+/// `vgvo-steer` turns before any penalty acts: with ω, the side rule and
+/// flocking all off, the plain update holds its course into a team ahead
+/// and the steering one veers right (−y going +x) on every seed.
+#[test]
+fn steering_acts_on_the_preferred_velocity() {
+    assert!(VoParams::vgvo_steer().steer && !VoParams::vgvo_fast().steer && !VoParams::vgvo().steer);
+    let bare = VoParams {
+        omega: 0.0,
+        side_bias: 0.0,
+        alpha: 0.0,
+        beta: 0.0,
+        ..VoParams::vgvo()
+    };
+    let steering = VoParams { steer: true, ..bare };
+    let east = team_ahead((1.0, 0.0), 1.0, 0.5);
+    for seed in 1..=8 {
+        assert!(step(&east, &bare, 0.1, seed, 0)[0].y.abs() < 1e-9, "seed {seed}");
+        assert!(step(&east, &steering, 0.1, seed, 0)[0].y < -0.02, "seed {seed}");
+    }
+}
