@@ -581,7 +581,9 @@ pub fn steer_past(q: Vec2, v: Vec2, c: Vec2, r: f64, u: Vec2) -> Vec2 {
     if dist <= r || geom::ray_circle(q, rel, c, r).is_none() {
         return v;
     }
-    // Turn d clockwise by the tangent's half-angle: the disc ends up on the left.
+    // Turn d clockwise by the tangent's angle φ = asin(r / |d|): the disc ends up on
+    // the left. (sin(asin x) rounds differently from x: the results.md rows came
+    // from this form, and the crossroad amplifies the last bit.)
     let (s, k) = ((r / dist).asin().sin(), (r / dist).asin().cos());
     let dir = Vec2::new(k * d.x + s * d.y, -s * d.x + k * d.y) / dist;
     u + dir * rel.norm()
