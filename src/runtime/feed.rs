@@ -307,8 +307,26 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
                 }
                 Err(mpsc::error::TrySendError::Closed(_)) => return,
             }
-        } else if tx.blocking_send(msg).is_err() || failed {
+        } else if failed {
+            let _ = tx.blocking_send(msg);
             return;
+        } else {
+            // At real time the channel stays full until control takes a
+            // frame at its due time, and this thread then starts on the next
+            // frame at once: a sweep handed over when the send returns ran
+            // beside that frame's decoding and localisation (at 720p
+            // decoding took 6 ms instead of 2 on the frames it overlapped).
+            // Handed over before waiting, it runs while this thread waits.
+            match tx.try_send(msg) {
+                Ok(()) => {}
+                Err(mpsc::error::TrySendError::Full(msg)) => {
+                    vision.after_frame();
+                    if tx.blocking_send(msg).is_err() {
+                        return;
+                    }
+                }
+                Err(mpsc::error::TrySendError::Closed(_)) => return,
+            }
         }
         vision.after_frame();
     }

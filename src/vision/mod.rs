@@ -302,6 +302,9 @@ impl Vision {
     /// it goes is deterministic (see [`sweep`]).
     pub fn in_real_time(&mut self) {
         self.collect = sweep::Collect::IfDone;
+        if let Some(sweeper) = &self.sweeper {
+            sweeper.in_real_time();
+        }
     }
 
     /// Start the background sweep this frame submitted, if any: in real

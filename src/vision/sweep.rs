@@ -17,6 +17,18 @@
 //! under load this made waits of 30–95 ms at 720p, measured with
 //! `RUST_LOG=swarmrig::vision=trace`.)
 //!
+//! At real time the sweep thread runs in Linux's idle scheduling class
+//! ([`Sweeper::in_real_time`]) rather than at nice +10: a core running only
+//! an idle-class thread counts as idle when a thread wakes, so the frame's
+//! threads (vision, control) take it at once. At nice +10 a 1080p sweep
+//! (about 45 ms, longer than a frame period) kept its core while the vision
+//! thread and the control tick woke together on the other, and the tick's
+//! share of the latency grew: p99 9.2–15.4 ms (median 12.9, ten lab-exit
+//! 1080p replays at `--speed 1`) against 9.6–13.1 ms (median 10.4, six) in
+//! the idle class. The price: while
+//! other processes keep every core busy, a sweep waits for a free core (the
+//! tracked windows are unaffected; [`Swept::frames_old`] says how late it is).
+//!
 //! The copy goes into a buffer that travels to the thread and back with the
 //! result, so no frame-sized allocation is made per sweep: copying into a
 //! fresh one took 0.4–0.6 ms at 720p on this project's 2-core machine,
@@ -24,13 +36,17 @@
 //! 1–3.5 ms of a hand-over on the allocation; timed apart, most of it was
 //! waking the thread, now done after the frame: [`Sweeper::hand_over`].)
 
-use std::sync::mpsc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
 
 use opencv::core::Mat;
 use opencv::prelude::*;
 
 use super::detect::{DetectError, Detection, TagDetector};
 use super::settings::DetectorSettings;
+
+/// Frames after its hand-over past which a sweep is late (a second at 30 fps).
+pub const LATE_SWEEP_FRAMES: u32 = 30;
 
 /// Whether collecting a sweep that is not done waits for it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -63,6 +79,12 @@ pub struct Sweeper {
     polls: u32,
     /// The buffer for the next sweep's copy, once one came back.
     spare: Option<Mat>,
+    /// Set for real time: the thread moves to the idle scheduling class.
+    idle_class: Arc<AtomicBool>,
+    /// Set by the thread once it runs in the idle class.
+    in_idle_class: Arc<AtomicBool>,
+    /// Whether a sweep came back later than [`LATE_SWEEP_FRAMES`] (said once).
+    warned_late: bool,
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
@@ -73,8 +95,13 @@ impl Sweeper {
         let (job_tx, job_rx) = mpsc::sync_channel::<(Mat, std::time::Instant)>(1);
         let (res_tx, res_rx) = mpsc::sync_channel(1);
         let settings = settings.clone();
+        let idle_class = Arc::new(AtomicBool::new(false));
+        let want_idle = Arc::clone(&idle_class);
+        let in_idle_class = Arc::new(AtomicBool::new(false));
+        let now_idle = Arc::clone(&in_idle_class);
         let thread = std::thread::Builder::new().name("sweep".into()).spawn(move || {
             lower_priority();
+            let mut asked_idle = false;
             let mut detector = match TagDetector::new(&settings) {
                 Ok(d) => d,
                 Err(e) => {
@@ -84,6 +111,10 @@ impl Sweeper {
                 }
             };
             for (gray, handed) in job_rx {
+                if !asked_idle && want_idle.load(Ordering::Relaxed) {
+                    asked_idle = true;
+                    now_idle.store(idle_scheduling_class(), Ordering::Relaxed);
+                }
                 let started = std::time::Instant::now();
                 let found = detector.detect(&gray);
                 tracing::trace!(
@@ -104,8 +135,25 @@ impl Sweeper {
             queued: None,
             polls: 0,
             spare: None,
+            idle_class,
+            in_idle_class,
+            warned_late: false,
             thread: Some(thread),
         })
+    }
+
+    /// For real time: from its next sweep on, the thread runs in the idle
+    /// scheduling class, so that it never holds a core a frame's thread
+    /// wants (see the module docs). Replays as fast as they go keep nice
+    /// +10: there a frame waits for the sweep, which must not starve.
+    pub fn in_real_time(&self) {
+        self.idle_class.store(true, Ordering::Relaxed);
+    }
+
+    /// Whether the thread has moved to the idle scheduling class (at its
+    /// first sweep after [`Sweeper::in_real_time`], where Linux allows it).
+    pub fn in_idle_class(&self) -> bool {
+        self.in_idle_class.load(Ordering::Relaxed)
     }
 
     /// Whether a sweep is under way (or submitted and not yet handed over).
@@ -160,6 +208,14 @@ impl Sweeper {
         match result {
             Some((r, buffer)) => {
                 self.spare = Some(buffer);
+                if self.polls > LATE_SWEEP_FRAMES && !self.warned_late {
+                    self.warned_late = true;
+                    tracing::warn!(
+                        frames = self.polls,
+                        "a full-frame sweep came back late: the cores are busy; robots are tracked in their \
+                         windows, but one that appears elsewhere is found late (said once)"
+                    );
+                }
                 r.map(|detections| {
                     Some(Swept {
                         detections,
@@ -184,6 +240,20 @@ fn lower_priority() {
     if !ok {
         tracing::debug!("could not lower the sweep thread's priority");
     }
+}
+
+/// Move the calling thread to Linux's idle scheduling class (`SCHED_IDLE`):
+/// it runs only on a core nothing else wants. Best effort: where it is
+/// refused the thread stays at nice +10. Whether it moved.
+fn idle_scheduling_class() -> bool {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: a plain system call on the calling thread (pid 0), with a
+    // parameter that outlives it; no memory is shared.
+    let ok = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) == 0 };
+    if !ok {
+        tracing::debug!("could not move the sweep thread to the idle scheduling class");
+    }
+    ok
 }
 
 impl Drop for Sweeper {
@@ -252,5 +322,21 @@ mod tests {
         assert_eq!(swept.frames_old, polls);
         assert_eq!(swept.detections.len(), 1);
         assert!(!sweeper.pending());
+    }
+
+    #[test]
+    fn at_real_time_the_thread_sweeps_in_the_idle_scheduling_class() {
+        let mut sweeper = Sweeper::start(&DetectorSettings::default()).unwrap();
+        let frame = frame_with_tag();
+        sweeper.submit(&frame).unwrap();
+        assert_eq!(sweeper.collect(Collect::Wait).unwrap().unwrap().detections.len(), 1);
+        assert!(
+            !sweeper.in_idle_class(),
+            "a replay as fast as it goes stays at nice +10"
+        );
+        sweeper.in_real_time();
+        sweeper.submit(&frame).unwrap();
+        assert_eq!(sweeper.collect(Collect::Wait).unwrap().unwrap().detections.len(), 1);
+        assert!(sweeper.in_idle_class());
     }
 }
