@@ -308,9 +308,11 @@ impl Vision {
     }
 
     /// Start the background sweep this frame submitted, if any: in real
-    /// time call it once the frame's output has been passed on, since waking
-    /// the sweep thread can cost milliseconds ([`sweep::Sweeper::hand_over`]);
-    /// otherwise the next frame starts it.
+    /// time call it once the frame's output is done and before waiting for
+    /// the next frame or for room in the channel, since waking the sweep
+    /// thread can cost milliseconds ([`sweep::Sweeper::hand_over`]) and the
+    /// sweep should run while this thread waits; otherwise the next frame
+    /// starts it.
     pub fn after_frame(&mut self) {
         if let Some(sweeper) = self.sweeper.as_mut() {
             sweeper.hand_over();

@@ -36,7 +36,7 @@
 //! 1–3.5 ms of a hand-over on the allocation; timed apart, most of it was
 //! waking the thread, now done after the frame: [`Sweeper::hand_over`].)
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 use std::sync::{mpsc, Arc};
 
 use opencv::core::Mat;
@@ -45,7 +45,8 @@ use opencv::prelude::*;
 use super::detect::{DetectError, Detection, TagDetector};
 use super::settings::DetectorSettings;
 
-/// Frames after its hand-over past which a sweep is late (a second at 30 fps).
+/// Collections (frames) after its hand-over past which a sweep is late: a
+/// second at 30 fps.
 pub const LATE_SWEEP_FRAMES: u32 = 30;
 
 /// Whether collecting a sweep that is not done waits for it.
@@ -81,9 +82,13 @@ pub struct Sweeper {
     spare: Option<Mat>,
     /// Set for real time: the thread moves to the idle scheduling class.
     idle_class: Arc<AtomicBool>,
-    /// Set by the thread once it runs in the idle class.
+    /// Set by the thread once it runs in the idle class (read back from
+    /// the kernel).
     in_idle_class: Arc<AtomicBool>,
-    /// Whether a sweep came back later than [`LATE_SWEEP_FRAMES`] (said once).
+    /// The thread's kernel id (0 until it has started), to take it out of
+    /// the idle class at the end.
+    tid: Arc<AtomicI32>,
+    /// Whether a sweep was later than [`LATE_SWEEP_FRAMES`] (said once).
     warned_late: bool,
     thread: Option<std::thread::JoinHandle<()>>,
 }
@@ -99,7 +104,10 @@ impl Sweeper {
         let want_idle = Arc::clone(&idle_class);
         let in_idle_class = Arc::new(AtomicBool::new(false));
         let now_idle = Arc::clone(&in_idle_class);
+        let tid = Arc::new(AtomicI32::new(0));
+        let my_tid = Arc::clone(&tid);
         let thread = std::thread::Builder::new().name("sweep".into()).spawn(move || {
+            my_tid.store(gettid(), Ordering::Relaxed);
             lower_priority();
             let mut asked_idle = false;
             let mut detector = match TagDetector::new(&settings) {
@@ -137,6 +145,7 @@ impl Sweeper {
             spare: None,
             idle_class,
             in_idle_class,
+            tid,
             warned_late: false,
             thread: Some(thread),
         })
@@ -178,7 +187,8 @@ impl Sweeper {
     /// Hand the submitted frame to the sweep thread. Waking a thread can
     /// cost milliseconds (on this project's 2-core VM, 1–4 ms when the
     /// other core was idle, against 15 µs when it was busy), so real time
-    /// calls this once the frame's own result is out.
+    /// calls this once the frame's own result is done (on its way to
+    /// control), before it waits for anything.
     pub fn hand_over(&mut self) {
         let (Some(copy), Some(jobs)) = (self.queued.take(), &self.jobs) else {
             return;
@@ -196,6 +206,14 @@ impl Sweeper {
             return Ok(None);
         }
         self.polls += 1;
+        if self.polls > LATE_SWEEP_FRAMES && !self.warned_late {
+            self.warned_late = true;
+            tracing::warn!(
+                frames = self.polls,
+                "a full-frame sweep is late: the cores are busy; robots are tracked in their windows, but one that \
+                 appears elsewhere is found late (said once)"
+            );
+        }
         let result = match how {
             Collect::Wait => self.results.recv().ok(),
             Collect::IfDone => match self.results.try_recv() {
@@ -208,14 +226,6 @@ impl Sweeper {
         match result {
             Some((r, buffer)) => {
                 self.spare = Some(buffer);
-                if self.polls > LATE_SWEEP_FRAMES && !self.warned_late {
-                    self.warned_late = true;
-                    tracing::warn!(
-                        frames = self.polls,
-                        "a full-frame sweep came back late: the cores are busy; robots are tracked in their \
-                         windows, but one that appears elsewhere is found late (said once)"
-                    );
-                }
                 r.map(|detections| {
                     Some(Swept {
                         detections,
@@ -253,7 +263,14 @@ fn idle_scheduling_class() -> bool {
     if !ok {
         tracing::debug!("could not move the sweep thread to the idle scheduling class");
     }
-    ok
+    // SAFETY: as above, reading the calling thread's policy.
+    ok && unsafe { libc::sched_getscheduler(0) } == libc::SCHED_IDLE
+}
+
+/// The calling thread's kernel id.
+fn gettid() -> i32 {
+    // SAFETY: a system call without arguments or shared memory.
+    unsafe { libc::syscall(libc::SYS_gettid) as i32 }
 }
 
 impl Drop for Sweeper {
@@ -262,6 +279,15 @@ impl Drop for Sweeper {
         // waiting for it means no detector outlives the vision stage (the
         // process must not exit while a thread is inside native code).
         self.jobs.take();
+        // Out of the idle class, so that a sweep on busy cores still ends
+        // promptly (back to nice +10 in the normal class).
+        let tid = self.tid.load(Ordering::Relaxed);
+        if self.in_idle_class() && tid > 0 {
+            let param = libc::sched_param { sched_priority: 0 };
+            // SAFETY: a plain system call naming our own sweep thread, which
+            // is alive until the join below; no memory is shared.
+            let _ = unsafe { libc::sched_setscheduler(tid, libc::SCHED_OTHER, &param) };
+        }
         if let Some(thread) = self.thread.take() {
             let _ = thread.join();
         }
@@ -330,13 +356,18 @@ mod tests {
         let frame = frame_with_tag();
         sweeper.submit(&frame).unwrap();
         assert_eq!(sweeper.collect(Collect::Wait).unwrap().unwrap().detections.len(), 1);
+        // The thread's policy as the kernel has it (needs Linux's SCHED_IDLE).
+        // SAFETY: a system call naming the live sweep thread.
+        let policy = |s: &Sweeper| unsafe { libc::sched_getscheduler(s.tid.load(Ordering::Relaxed)) };
         assert!(
             !sweeper.in_idle_class(),
             "a replay as fast as it goes stays at nice +10"
         );
+        assert_eq!(policy(&sweeper), libc::SCHED_OTHER);
         sweeper.in_real_time();
         sweeper.submit(&frame).unwrap();
         assert_eq!(sweeper.collect(Collect::Wait).unwrap().unwrap().detections.len(), 1);
         assert!(sweeper.in_idle_class());
+        assert_eq!(policy(&sweeper), libc::SCHED_IDLE);
     }
 }
