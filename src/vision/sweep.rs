@@ -25,9 +25,9 @@
 //! thread and the control tick woke together on the other, and the tick's
 //! share of the latency grew: p99 9.2–15.4 ms (median 12.9, ten lab-exit
 //! 1080p replays at `--speed 1`) against 9.6–13.1 ms (median 10.4, six) in
-//! the idle class. The price: while
-//! other processes keep every core busy, a sweep waits for a free core (the
-//! tracked windows are unaffected; [`Swept::frames_old`] says how late it is).
+//! the idle class. The price: while other processes keep every core busy, a
+//! sweep waits for a free core (the tracked windows are unaffected;
+//! [`Swept::frames_old`] says how late it is).
 //!
 //! The copy goes into a buffer that travels to the thread and back with the
 //! result, so no frame-sized allocation is made per sweep: copying into a
@@ -48,6 +48,19 @@ use super::settings::DetectorSettings;
 /// Collections (frames) after its hand-over past which a sweep is late: a
 /// second at 30 fps.
 pub const LATE_SWEEP_FRAMES: u32 = 30;
+
+/// The sweep thread's scheduling class, shared between it and the [`Sweeper`].
+#[derive(Debug, Default)]
+struct Scheduling {
+    /// Set for real time: the thread moves to the idle scheduling class.
+    want_idle: AtomicBool,
+    /// Set by the thread once it runs in the idle class (read back from
+    /// the kernel).
+    idle: AtomicBool,
+    /// The thread's kernel id (0 until it has started), to take it out of
+    /// the idle class at the end.
+    tid: AtomicI32,
+}
 
 /// Whether collecting a sweep that is not done waits for it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -80,14 +93,8 @@ pub struct Sweeper {
     polls: u32,
     /// The buffer for the next sweep's copy, once one came back.
     spare: Option<Mat>,
-    /// Set for real time: the thread moves to the idle scheduling class.
-    idle_class: Arc<AtomicBool>,
-    /// Set by the thread once it runs in the idle class (read back from
-    /// the kernel).
-    in_idle_class: Arc<AtomicBool>,
-    /// The thread's kernel id (0 until it has started), to take it out of
-    /// the idle class at the end.
-    tid: Arc<AtomicI32>,
+    /// The thread's scheduling, shared with it.
+    scheduling: Arc<Scheduling>,
     /// Whether a sweep was later than [`LATE_SWEEP_FRAMES`] (said once).
     warned_late: bool,
     thread: Option<std::thread::JoinHandle<()>>,
@@ -100,15 +107,12 @@ impl Sweeper {
         let (job_tx, job_rx) = mpsc::sync_channel::<(Mat, std::time::Instant)>(1);
         let (res_tx, res_rx) = mpsc::sync_channel(1);
         let settings = settings.clone();
-        let idle_class = Arc::new(AtomicBool::new(false));
-        let want_idle = Arc::clone(&idle_class);
-        let in_idle_class = Arc::new(AtomicBool::new(false));
-        let now_idle = Arc::clone(&in_idle_class);
-        let tid = Arc::new(AtomicI32::new(0));
-        let my_tid = Arc::clone(&tid);
+        let scheduling = Arc::new(Scheduling::default());
+        let shared = Arc::clone(&scheduling);
         let thread = std::thread::Builder::new().name("sweep".into()).spawn(move || {
-            my_tid.store(gettid(), Ordering::Relaxed);
-            lower_priority();
+            let tid = gettid();
+            shared.tid.store(tid, Ordering::Relaxed);
+            lower_priority(tid);
             let mut asked_idle = false;
             let mut detector = match TagDetector::new(&settings) {
                 Ok(d) => d,
@@ -119,9 +123,13 @@ impl Sweeper {
                 }
             };
             for (gray, handed) in job_rx {
-                if !asked_idle && want_idle.load(Ordering::Relaxed) {
+                if !asked_idle && shared.want_idle.load(Ordering::Relaxed) {
                     asked_idle = true;
-                    now_idle.store(idle_scheduling_class(), Ordering::Relaxed);
+                    let idle = set_scheduling_class(0, libc::SCHED_IDLE);
+                    if !idle {
+                        tracing::debug!("could not move the sweep thread to the idle scheduling class");
+                    }
+                    shared.idle.store(idle, Ordering::Relaxed);
                 }
                 let started = std::time::Instant::now();
                 let found = detector.detect(&gray);
@@ -143,9 +151,7 @@ impl Sweeper {
             queued: None,
             polls: 0,
             spare: None,
-            idle_class,
-            in_idle_class,
-            tid,
+            scheduling,
             warned_late: false,
             thread: Some(thread),
         })
@@ -156,13 +162,13 @@ impl Sweeper {
     /// wants (see the module docs). Replays as fast as they go keep nice
     /// +10: there a frame waits for the sweep, which must not starve.
     pub fn in_real_time(&self) {
-        self.idle_class.store(true, Ordering::Relaxed);
+        self.scheduling.want_idle.store(true, Ordering::Relaxed);
     }
 
     /// Whether the thread has moved to the idle scheduling class (at its
     /// first sweep after [`Sweeper::in_real_time`], where Linux allows it).
     pub fn in_idle_class(&self) -> bool {
-        self.in_idle_class.load(Ordering::Relaxed)
+        self.scheduling.idle.load(Ordering::Relaxed)
     }
 
     /// Whether a sweep is under way (or submitted and not yet handed over).
@@ -239,32 +245,26 @@ impl Sweeper {
     }
 }
 
-/// Give the calling thread a lower scheduling priority (nice +10), so that
+/// Give thread `tid` a lower scheduling priority (nice +10), so that
 /// where cores are few the frames' critical path runs first. Best effort.
-fn lower_priority() {
-    // SAFETY: plain system calls on the calling thread; no memory is shared.
-    let ok = unsafe {
-        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-        libc::setpriority(libc::PRIO_PROCESS, tid, 10) == 0
-    };
+fn lower_priority(tid: i32) {
+    // SAFETY: a plain system call on one of our threads; no memory is shared.
+    let ok = unsafe { libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, 10) == 0 };
     if !ok {
         tracing::debug!("could not lower the sweep thread's priority");
     }
 }
 
-/// Move the calling thread to Linux's idle scheduling class (`SCHED_IDLE`):
-/// it runs only on a core nothing else wants. Best effort: where it is
-/// refused the thread stays at nice +10. Whether it moved.
-fn idle_scheduling_class() -> bool {
+/// Move thread `tid` (0: the calling thread) to a scheduling class without
+/// a static priority: `SCHED_IDLE` (it runs only on a core nothing else
+/// wants) or `SCHED_OTHER` (the normal class; the nice value is kept).
+/// Whether the kernel now has it in that class: best effort, where it is
+/// refused the thread stays where it was.
+fn set_scheduling_class(tid: i32, policy: libc::c_int) -> bool {
     let param = libc::sched_param { sched_priority: 0 };
-    // SAFETY: a plain system call on the calling thread (pid 0), with a
-    // parameter that outlives it; no memory is shared.
-    let ok = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) == 0 };
-    if !ok {
-        tracing::debug!("could not move the sweep thread to the idle scheduling class");
-    }
-    // SAFETY: as above, reading the calling thread's policy.
-    ok && unsafe { libc::sched_getscheduler(0) } == libc::SCHED_IDLE
+    // SAFETY: plain system calls on one of our threads, with a parameter
+    // that outlives them; no memory is shared.
+    unsafe { libc::sched_setscheduler(tid, policy, &param) == 0 && libc::sched_getscheduler(tid) == policy }
 }
 
 /// The calling thread's kernel id.
@@ -281,12 +281,10 @@ impl Drop for Sweeper {
         self.jobs.take();
         // Out of the idle class, so that a sweep on busy cores still ends
         // promptly (back to nice +10 in the normal class).
-        let tid = self.tid.load(Ordering::Relaxed);
+        // (The thread is alive until the join below.)
+        let tid = self.scheduling.tid.load(Ordering::Relaxed);
         if self.in_idle_class() && tid > 0 {
-            let param = libc::sched_param { sched_priority: 0 };
-            // SAFETY: a plain system call naming our own sweep thread, which
-            // is alive until the join below; no memory is shared.
-            let _ = unsafe { libc::sched_setscheduler(tid, libc::SCHED_OTHER, &param) };
+            set_scheduling_class(tid, libc::SCHED_OTHER);
         }
         if let Some(thread) = self.thread.take() {
             let _ = thread.join();
@@ -358,7 +356,7 @@ mod tests {
         assert_eq!(sweeper.collect(Collect::Wait).unwrap().unwrap().detections.len(), 1);
         // The thread's policy as the kernel has it (needs Linux's SCHED_IDLE).
         // SAFETY: a system call naming the live sweep thread.
-        let policy = |s: &Sweeper| unsafe { libc::sched_getscheduler(s.tid.load(Ordering::Relaxed)) };
+        let policy = |s: &Sweeper| unsafe { libc::sched_getscheduler(s.scheduling.tid.load(Ordering::Relaxed)) };
         assert!(
             !sweeper.in_idle_class(),
             "a replay as fast as it goes stays at nice +10"
