@@ -508,6 +508,8 @@ fn run_nav(
         ControllerArg::Apf => {
             let base = if circle {
                 ApfParams {
+                    attract_distance: 1.0,
+                    repel_gain: 0.5,
                     max_speed: 2.0,
                     sensing_radius: 15.0,
                     influence: 3.0,

@@ -32,9 +32,9 @@ impl Default for ApfParams {
     fn default() -> Self {
         Self {
             attract_gain: 1.0,
-            attract_distance: 1.0,
-            repel_gain: 0.5,
-            influence: 1.0,
+            attract_distance: 3.0,
+            repel_gain: 1.0,
+            influence: 1.5,
             sensing_radius: 6.0,
             max_speed: 1.0,
             max_accel: 2.0,

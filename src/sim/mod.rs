@@ -30,7 +30,8 @@ pub struct RunResult {
     /// Smallest centre distance seen.
     pub min_separation: f64,
     /// Clustering: first step of the final M = 0 stretch; navigation: the
-    /// step at which d_avg between teams returned to 0.98 × its initial value.
+    /// step at which d_avg between teams, having dipped, came back to 0.98 ×
+    /// its value in the goal configuration.
     pub completion_step: Option<u64>,
     /// First step at which every robot was within its goal radius.
     pub all_at_goal_step: Option<u64>,

@@ -121,6 +121,18 @@ fn arrived(setup: &NavSetup, s: &SwarmState, i: usize) -> bool {
     }
 }
 
+/// The mean of d_avg over the pairs of distinct teams.
+fn mean_between(d: &[Vec<f64>]) -> f64 {
+    let (mut sum, mut n) = (0.0, 0.0);
+    for (a, da) in d.iter().enumerate() {
+        for &dab in &da[a + 1..] {
+            sum += dab;
+            n += 1.0;
+        }
+    }
+    sum / n
+}
+
 /// Run a navigation experiment to completion or the step limit.
 pub fn run(
     setup: &NavSetup,
@@ -154,7 +166,14 @@ pub fn run(
     let mut collisions = 0u64;
     let mut min_sep = f64::INFINITY;
     let mut min_margin = f64::INFINITY;
-    let mut initial_between = None;
+    // Completion is d_avg between teams back at 0.98 of what it is in the
+    // goal configuration (the teams' average positions swapped, §4.4.1). The
+    // goal formation is the start formation translated, so with the start's
+    // d_avg as the reference the criterion would move with the draw (its
+    // goal value differs from its start value by about ±2 %).
+    let goal_between = setup
+        .team_metrics
+        .then(|| mean_between(&average_distances(&s.goal, &s.team, k)));
     let mut dipped = false;
     let mut completion = None;
     let mut at_goal = None;
@@ -171,20 +190,11 @@ pub fn run(
         if setup.team_metrics {
             let d = average_distances(&s.q, &s.team, k);
             min_margin = min_margin.min(kumar_margin(&d));
-            let mut between = 0.0;
-            let mut n = 0.0;
             for (a, da) in d.iter().enumerate() {
-                for (b, &dab) in da.iter().enumerate().skip(a) {
-                    row.push(dab);
-                    if a != b {
-                        between += dab;
-                        n += 1.0;
-                    }
-                }
+                row.extend(da.iter().skip(a));
             }
-            let between = between / n;
-            let init = *initial_between.get_or_insert(between);
-            if between < 0.98 * init {
+            let reference = goal_between.expect("team metrics");
+            if mean_between(&d) < 0.98 * reference {
                 dipped = true;
             } else if dipped && completion.is_none() {
                 completion = Some(step);
@@ -232,4 +242,60 @@ pub fn run(
         invalid: None,
     };
     (result, series)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every robot straight to its goal at 1 m/s, through the others.
+    struct Straight;
+
+    impl SwarmController for Straight {
+        fn name(&self) -> &'static str {
+            "straight"
+        }
+
+        fn velocities(&mut self, s: &SwarmState, dt: f64, _step: u64) -> Vec<Vec2> {
+            s.q.iter()
+                .zip(&s.goal)
+                .map(|(q, g)| {
+                    let v = (g - q) / dt;
+                    v * (1.0 / v.norm().max(1.0))
+                })
+                .collect()
+        }
+    }
+
+    /// Two teams of two swap sides, but each team's goal is 0.5 m short of
+    /// the other's start, so d_avg between them ends at 19.05 m against 20.05
+    /// at the start. Completion is measured against the goal configuration:
+    /// d_avg is back at 0.98 × 19.05 once the teams are 18.62 m apart
+    /// along x (the y offsets add 0.05 m to the mean), 2 m/s apart after they
+    /// cross, at t = 19.31 s: step 194. Against the start's 20.05 the run
+    /// would never complete.
+    #[test]
+    fn completion_is_measured_against_the_goal_configuration() {
+        let mut state = SwarmState::default();
+        for (team, x, gx) in [(0, -10.0, 9.5), (1, 10.0, -9.5)] {
+            for y in [-1.0, 1.0] {
+                state.q.push(Vec2::new(x, y));
+                state.v.push(Vec2::zeros());
+                state.team.push(team);
+                state.goal.push(Vec2::new(gx, y));
+                state.radius.push(0.1);
+            }
+        }
+        let setup = NavSetup {
+            state,
+            dt: 0.1,
+            max_steps: 400,
+            goal_radius: 0.05,
+            team_goals: Vec::new(),
+            team_metrics: true,
+        };
+        let (r, _) = run(&setup, &mut Straight, 1, &|_| {});
+        assert_eq!(r.completion_step, Some(194), "{r:?}");
+        assert_eq!(r.all_at_goal_step, Some(195), "{r:?}");
+    }
 }
