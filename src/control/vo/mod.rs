@@ -278,6 +278,33 @@ pub fn inside_penalty(omega: f64, dt: f64, t_exit: f64, horizon: f64, inside_sca
     omega / dt + omega / inside_scale * t_exit.min(horizon) / horizon
 }
 
+/// Charged to a candidate on top of its closing speed when its relative
+/// motion closes on a robot whose avoidance disc it overlaps: more than any
+/// candidate that moves apart can cost.
+const CLOSING: f64 = 1e9;
+
+/// The escape term for a robot at `q` whose avoidance disc (radius
+/// `radius` around `other`) it overlaps, for a candidate whose reciprocal
+/// relative motion is `rel`: the time to leave the disc while moving apart,
+/// and for a candidate that closes on the other robot [`CLOSING`] plus its
+/// closing speed, so that every candidate that moves apart is preferred and
+/// among the others the one that closes slowest.
+///
+/// The time along the ray alone (the RVO Library's rule) leaves a disc by
+/// its far side too, which rewards passing through the other robot, and the
+/// faster the sooner: under a_max a robot that cannot turn back in one step
+/// then drives on into the robot it overlaps (with convex-hull shapes, four
+/// teams, tuning seeds 21–40, 49 contact events came from it; 5 with this rule).
+pub fn escape_penalty(q: Vec2, rel: Vec2, other: Vec2, radius: f64) -> f64 {
+    let w = q - other;
+    let apart = w.dot(&rel);
+    if apart > 0.0 {
+        ray_circle_exit(q, rel, other, radius).unwrap_or(f64::INFINITY)
+    } else {
+        CLOSING - apart / w.norm().max(1e-12)
+    }
+}
+
 /// Deterministic per-robot, per-step random stream.
 fn rng_for(seed: u64, step: u64, i: usize) -> rand_chacha::ChaCha8Rng {
     let mix = seed
@@ -493,12 +520,12 @@ fn robot_update(
         .chain((0..p.samples).map(|_| sample_admissible(&mut rng, centre, p.max_speed, reach.min(2.0 * p.max_speed))));
     for v in candidates {
         let penalty = if !overlapping.is_empty() {
-            // Escape: the time to leave every overlap, slowest first.
+            // Escape from every overlap ([`escape_penalty`]), the worst one counting.
             overlapping
                 .iter()
                 .map(|&j| {
                     let rel = v * 2.0 - vi - state.v[j];
-                    ray_circle_exit(qi, rel, state.q[j], (ri + state.radius[j]) * p.margin).unwrap_or(f64::INFINITY)
+                    escape_penalty(qi, rel, state.q[j], (ri + state.radius[j]) * p.margin)
                 })
                 .fold(0.0, f64::max)
         } else {

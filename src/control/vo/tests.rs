@@ -53,6 +53,41 @@ fn overlapping_robots_move_apart() {
     assert!(v[0].x < 0.0 && v[1].x > 0.0, "escape: {v:?}");
 }
 
+/// Known answers: robot j 1.0 m ahead inside the 1.07 m avoidance disc.
+#[test]
+fn escaping_an_overlap_moves_apart_and_never_through() {
+    let (q, other, r) = (Vec2::zeros(), Vec2::new(1.0, 0.0), 1.07);
+    // Backing off at 0.1 m/s leaves the disc in 0.7 s.
+    let apart = escape_penalty(q, Vec2::new(-0.1, 0.0), other, r);
+    assert!((apart - 0.7).abs() < 1e-9, "{apart}");
+    // Straight through at 4 m/s leaves it by the far side sooner (0.52 s),
+    // which the time along the ray alone would prefer; here it is dearer
+    // than any way apart, and dearer than closing more slowly.
+    let through = Vec2::new(4.0, 0.0);
+    assert!(ray_circle_exit(q, through, other, r).unwrap() < apart);
+    let fast = escape_penalty(q, through, other, r);
+    let slow = escape_penalty(q, Vec2::new(0.6, 0.0), other, r);
+    assert!(fast > slow && slow > 1e6 * apart, "{fast} {slow}");
+    assert!((fast - slow - 3.4).abs() < 1e-6, "closing speeds 4 and 0.6");
+}
+
+/// Two robots closing head-on at 0.8 m/s each, already inside each other's
+/// avoidance disc: each brakes as hard as a_max allows (0.2 m/s in a step)
+/// instead of driving on through the other.
+#[test]
+fn overlapping_robots_closing_head_on_brake() {
+    let s = state(
+        &[(0.0, 0.0), (1.03, 0.0)],
+        &[(0.8, 0.0), (-0.8, 0.0)],
+        &[0, 1],
+        &[(10.0, 0.0), (-10.0, 0.0)],
+    );
+    for seed in 1..=5 {
+        let v = step(&s, &VoParams::vgvo(), 0.1, seed, 0);
+        assert!(v[0].x < 0.65 && v[1].x > -0.65, "seed {seed}: {v:?}");
+    }
+}
+
 #[test]
 fn group_obstacle_blocks_the_way_into_another_team() {
     // Robot 0 (team 0) heads for a gap in a sparse line of team 1: the RVOs
