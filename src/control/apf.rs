@@ -33,7 +33,7 @@ impl Default for ApfParams {
         Self {
             attract_gain: 1.0,
             attract_distance: 3.0,
-            repel_gain: 1.0,
+            repel_gain: 2.0,
             influence: 1.5,
             sensing_radius: 6.0,
             max_speed: 1.0,
