@@ -19,7 +19,7 @@
 //! at most ω/dt; a neighbour's RVO is not clamped); robots avoid
 //! each other at the avoidance radius (physical radius × `margin`); a robot
 //! overlapping neighbours at that radius considers only them, ignores its
-//! preferred velocity and takes the candidate that leaves the overlap fastest.
+//! preferred velocity and escapes by moving apart ([`escape_penalty`]).
 //!
 //! A robot already inside another team's grown shape is in collision with that
 //! group obstacle now (T = 0), where eq. 4.14 is infinite for every candidate
@@ -39,11 +39,14 @@ use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
 use super::alpha::AlphaShape;
-use super::geom::{self, convex_hull, ray_circle_exit, smallest_enclosing_disc};
+use super::geom::{self, convex_hull, smallest_enclosing_disc};
 use super::grid::Grid;
 use super::group::Group;
 use super::swarm::SwarmState;
 use crate::geometry::Vec2;
+
+mod penalty;
+pub use penalty::{collision_penalty, escape_penalty, inside_penalty};
 
 /// The shape operator of eq. 4.11.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -257,52 +260,6 @@ pub fn admissible(v: Vec2, current: Vec2, max_speed: f64, max_dv: f64) -> Vec2 {
         out *= max_speed / s;
     }
     out
-}
-
-/// The collision term of eq. 4.14 for a time to collision `t` (∞: none ahead, 0).
-pub fn collision_penalty(omega: f64, t: f64) -> f64 {
-    if t.is_infinite() {
-        0.0
-    } else {
-        omega / t.max(1e-9)
-    }
-}
-
-/// The group term for a robot already inside another team's grown shape,
-/// for a candidate that leaves it after `t_exit` seconds (∞ or beyond the
-/// horizon: not within the horizon). It is at least ω/dt, the most a
-/// candidate that would enter the shape is charged, and grows by
-/// ω/`inside_scale` more for a candidate that stays in for the whole horizon
-/// (a collision `inside_scale` seconds ahead).
-pub fn inside_penalty(omega: f64, dt: f64, t_exit: f64, horizon: f64, inside_scale: f64) -> f64 {
-    omega / dt + omega / inside_scale * t_exit.min(horizon) / horizon
-}
-
-/// Charged to a candidate on top of its closing speed when its relative
-/// motion closes on a robot whose avoidance disc it overlaps: more than any
-/// candidate that moves apart can cost.
-const CLOSING: f64 = 1e9;
-
-/// The escape term for a robot at `q` whose avoidance disc (radius
-/// `radius` around `other`) it overlaps, for a candidate whose reciprocal
-/// relative motion is `rel`: the time to leave the disc while moving apart,
-/// and for a candidate that closes on the other robot [`CLOSING`] plus its
-/// closing speed, so that every candidate that moves apart is preferred and
-/// among the others the one that closes slowest.
-///
-/// The time along the ray alone (the RVO Library's rule) leaves a disc by
-/// its far side too, which rewards passing through the other robot, and the
-/// faster the sooner: under a_max a robot that cannot turn back in one step
-/// then drives on into the robot it overlaps (with convex-hull shapes, four
-/// teams, tuning seeds 21–40, 49 contact events came from it; 5 with this rule).
-pub fn escape_penalty(q: Vec2, rel: Vec2, other: Vec2, radius: f64) -> f64 {
-    let w = q - other;
-    let apart = w.dot(&rel);
-    if apart > 0.0 {
-        ray_circle_exit(q, rel, other, radius).unwrap_or(f64::INFINITY)
-    } else {
-        CLOSING - apart / w.norm().max(1e-12)
-    }
 }
 
 /// Deterministic per-robot, per-step random stream.

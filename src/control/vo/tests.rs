@@ -1,4 +1,5 @@
 use super::*;
+use crate::control::geom::ray_circle_exit;
 
 fn state(q: &[(f64, f64)], v: &[(f64, f64)], team: &[usize], goal: &[(f64, f64)]) -> SwarmState {
     SwarmState {
