@@ -187,13 +187,12 @@ pub fn run(
         collisions += now.difference(&in_contact).count() as u64;
         in_contact = now;
         let mut row = Vec::new();
-        if setup.team_metrics {
+        if let Some(reference) = goal_between {
             let d = average_distances(&s.q, &s.team, k);
             min_margin = min_margin.min(kumar_margin(&d));
             for (a, da) in d.iter().enumerate() {
                 row.extend(da.iter().skip(a));
             }
-            let reference = goal_between.expect("team metrics");
             if mean_between(&d) < 0.98 * reference {
                 dipped = true;
             } else if dipped && completion.is_none() {

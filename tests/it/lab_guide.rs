@@ -60,8 +60,16 @@ fn prepare_lab(root: &Path, url: &str, dev: &Path) {
     std::fs::copy(path("fixtures/default/reference.toml"), lab.join("reference.toml")).unwrap();
 }
 
+/// How many times the stream plays its frames over before it ends. A busy
+/// machine can miss a held chessboard view on the first pass (a camera
+/// reader keeps the newest frame); the next pass shows it again, while a
+/// view already kept is not kept twice. Every command hangs up when done,
+/// which ends the stream sooner.
+const PASSES: u32 = 3;
+
 /// Run one guide command in the rehearsal, the stream playing `frames`
-/// meanwhile; interrupted (Ctrl-C) after `interrupt_after` when given.
+/// meanwhile (up to [`PASSES`] times over, until the command hangs up);
+/// interrupted (Ctrl-C) after `interrupt_after` when given.
 fn run(
     root: &Path,
     listener: &TcpListener,
@@ -71,7 +79,7 @@ fn run(
 ) -> Output {
     let server = frames.map(|f| {
         let l = listener.try_clone().unwrap();
-        let play = Duration::from_secs_f64(f.len().max(300) as f64 / FPS);
+        let play = Duration::from_secs_f64(f.len().max(300) as f64 / FPS) * PASSES;
         std::thread::spawn(move || serve(l, f, vec![Phase::Play(play)]))
     });
     let child = Command::new(env!("CARGO_BIN_EXE_swarmrig"))
@@ -207,7 +215,10 @@ fn every_command_of_the_lab_guide_runs_on_a_rehearsal_of_the_lab() {
             ["capture", "chessboard", ..] => {
                 // 18 views for the guide's 15: a pose the renderer draws close
                 // to an earlier one is not kept, as a person's repeated pose is not.
-                let frames = held_views(&root.join("rendered"), 18, Duration::from_millis(500));
+                // Each is held a second: a view is kept from two still frames,
+                // and on a busy machine (the tests on both cores) finding the
+                // corners can take longer than a quarter of a second.
+                let frames = held_views(&root.join("rendered"), 18, Duration::from_secs(1));
                 let o = run(root, &listener, Some(frames), args, None);
                 ok(&o);
                 assert!(file("lab/intrinsics.toml").is_file());
