@@ -60,27 +60,43 @@ fn prepare_lab(root: &Path, url: &str, dev: &Path) {
     std::fs::copy(path("fixtures/default/reference.toml"), lab.join("reference.toml")).unwrap();
 }
 
-/// How many times the stream plays its frames over before it ends. A busy
-/// machine can miss a held chessboard view on the first pass (a camera
-/// reader keeps the newest frame); the next pass shows it again, while a
-/// view already kept is not kept twice. Every command hangs up when done,
-/// which ends the stream sooner.
-const PASSES: u32 = 3;
+/// What the rehearsal's camera stream plays while a command runs: its
+/// frames at 30 fps, over again from the first when they run out, for
+/// `play` (or until the command hangs up).
+struct Stream {
+    frames: Vec<Vec<u8>>,
+    play: Duration,
+}
 
-/// Run one guide command in the rehearsal, the stream playing `frames`
-/// meanwhile (up to [`PASSES`] times over, until the command hangs up);
-/// interrupted (Ctrl-C) after `interrupt_after` when given.
+impl Stream {
+    /// The frames once, and at least 10 s.
+    fn once(frames: Vec<Vec<u8>>) -> Self {
+        let play = Duration::from_secs_f64(frames.len().max(300) as f64 / FPS);
+        Self { frames, play }
+    }
+
+    /// The frames `passes` times over. A busy machine can miss a held
+    /// chessboard view on one pass (a camera reader keeps the newest frame);
+    /// the next pass shows it again, while a view already kept is not kept
+    /// twice.
+    fn passes(frames: Vec<Vec<u8>>, passes: u32) -> Self {
+        let play = Duration::from_secs_f64(frames.len() as f64 / FPS) * passes;
+        Self { frames, play }
+    }
+}
+
+/// Run one guide command in the rehearsal, the camera playing `stream`
+/// meanwhile; interrupted (Ctrl-C) after `interrupt_after` when given.
 fn run(
     root: &Path,
     listener: &TcpListener,
-    frames: Option<Vec<Vec<u8>>>,
+    stream: Option<Stream>,
     args: &[String],
     interrupt_after: Option<Duration>,
 ) -> Output {
-    let server = frames.map(|f| {
+    let server = stream.map(|Stream { frames, play }| {
         let l = listener.try_clone().unwrap();
-        let play = Duration::from_secs_f64(f.len().max(300) as f64 / FPS) * PASSES;
-        std::thread::spawn(move || serve(l, f, vec![Phase::Play(play)]))
+        std::thread::spawn(move || serve(l, frames, vec![Phase::Play(play)]))
     });
     let child = Command::new(env!("CARGO_BIN_EXE_swarmrig"))
         .args(args)
@@ -137,7 +153,13 @@ fn camera_node(root: &Path, listener: &TcpListener, args: &[String]) {
         .spawn()
         .unwrap();
     std::thread::sleep(Duration::from_millis(500));
-    let node = run(root, listener, Some(footage()), args, Some(Duration::from_secs(5)));
+    let node = run(
+        root,
+        listener,
+        Some(Stream::once(footage())),
+        args,
+        Some(Duration::from_secs(5)),
+    );
     crate::camera_nodes::interrupt(&server);
     let server = server.wait_with_output().unwrap();
     assert!(node.status.success(), "camera-node: {}", stderr(&node));
@@ -219,12 +241,12 @@ fn every_command_of_the_lab_guide_runs_on_a_rehearsal_of_the_lab() {
                 // and on a busy machine (the tests on both cores) finding the
                 // corners can take longer than a quarter of a second.
                 let frames = held_views(&root.join("rendered"), 18, Duration::from_secs(1));
-                let o = run(root, &listener, Some(frames), args, None);
+                let o = run(root, &listener, Some(Stream::passes(frames, 3)), args, None);
                 ok(&o);
                 assert!(file("lab/intrinsics.toml").is_file());
             }
             ["capture", "floor", ..] => {
-                let o = run(root, &listener, Some(footage()), args, None);
+                let o = run(root, &listener, Some(Stream::once(footage())), args, None);
                 ok(&o);
                 assert!(file("lab/floor.png").is_file() && file("lab/floor.markers.png").is_file());
             }
@@ -233,7 +255,13 @@ fn every_command_of_the_lab_guide_runs_on_a_rehearsal_of_the_lab() {
                 assert!(file("lab/calibration.toml").is_file());
             }
             ["run", .., "--dry-run"] => {
-                let o = run(root, &listener, Some(footage()), args, Some(Duration::from_secs(5)));
+                let o = run(
+                    root,
+                    &listener,
+                    Some(Stream::once(footage())),
+                    args,
+                    Some(Duration::from_secs(5)),
+                );
                 ok(&o);
                 assert!(
                     stdout(&o).contains("robot=epuck-12"),
@@ -244,7 +272,13 @@ fn every_command_of_the_lab_guide_runs_on_a_rehearsal_of_the_lab() {
                 }
             }
             ["run", .., "--record", recording] => {
-                let o = run(root, &listener, Some(footage()), args, Some(Duration::from_secs(6)));
+                let o = run(
+                    root,
+                    &listener,
+                    Some(Stream::once(footage())),
+                    args,
+                    Some(Duration::from_secs(6)),
+                );
                 ok(&o);
                 assert!(stderr(&o).contains("start-up checks passed"), "{what}: {}", stderr(&o));
                 assert!(file(recording).is_file());
