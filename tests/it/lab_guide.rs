@@ -69,8 +69,9 @@ struct Stream {
 }
 
 impl Stream {
-    /// The frames once, and at least 10 s.
-    fn once(frames: Vec<Vec<u8>>) -> Self {
+    /// The bundled footage ([`footage`]) once, and at least 10 s.
+    fn footage() -> Self {
+        let frames = footage();
         let play = Duration::from_secs_f64(frames.len().max(300) as f64 / FPS);
         Self { frames, play }
     }
@@ -156,7 +157,7 @@ fn camera_node(root: &Path, listener: &TcpListener, args: &[String]) {
     let node = run(
         root,
         listener,
-        Some(Stream::once(footage())),
+        Some(Stream::footage()),
         args,
         Some(Duration::from_secs(5)),
     );
@@ -246,7 +247,7 @@ fn every_command_of_the_lab_guide_runs_on_a_rehearsal_of_the_lab() {
                 assert!(file("lab/intrinsics.toml").is_file());
             }
             ["capture", "floor", ..] => {
-                let o = run(root, &listener, Some(Stream::once(footage())), args, None);
+                let o = run(root, &listener, Some(Stream::footage()), args, None);
                 ok(&o);
                 assert!(file("lab/floor.png").is_file() && file("lab/floor.markers.png").is_file());
             }
@@ -258,7 +259,7 @@ fn every_command_of_the_lab_guide_runs_on_a_rehearsal_of_the_lab() {
                 let o = run(
                     root,
                     &listener,
-                    Some(Stream::once(footage())),
+                    Some(Stream::footage()),
                     args,
                     Some(Duration::from_secs(5)),
                 );
@@ -275,7 +276,7 @@ fn every_command_of_the_lab_guide_runs_on_a_rehearsal_of_the_lab() {
                 let o = run(
                     root,
                     &listener,
-                    Some(Stream::once(footage())),
+                    Some(Stream::footage()),
                     args,
                     Some(Duration::from_secs(6)),
                 );
