@@ -4,7 +4,8 @@
 //! packet is one JPEG image. A frame wanted in grayscale only is then
 //! decoded from its luma plane alone: no chroma, no colour conversion and
 //! no BGR→gray pass, which is what the vision stage needs and most of what
-//! decoding a frame for it used to cost beyond the entropy decoding.
+//! decoding a frame for it used to cost beyond the entropy decoding. A frame
+//! whose detection reads only some rows decodes only those ([`super::jpeg`]).
 
 use opencv::core::Mat;
 use opencv::imgcodecs;
@@ -45,4 +46,21 @@ pub(super) fn decode(packet: &Mat, colour: bool) -> Result<Option<(Mat, Mat)>, o
     } else {
         (Mat::default(), image)
     }))
+}
+
+/// Decode the luma of one packet in the rows of `spans` only (the others
+/// flat, [`super::jpeg::UNDECODED`]); `None` when the packet is not a JPEG
+/// libjpeg can read (a damaged frame).
+pub(super) fn decode_rows(packet: &Mat, spans: &[std::ops::Range<i32>]) -> Result<Option<Mat>, opencv::Error> {
+    if packet.empty() {
+        return Ok(None);
+    }
+    match super::jpeg::decode_gray_rows(packet.data_bytes()?, spans) {
+        Ok(gray) => Ok(Some(gray)),
+        Err(super::jpeg::JpegError::OpenCv(e)) => Err(e),
+        Err(e) => {
+            tracing::debug!(error = %e, "packet not decoded");
+            Ok(None)
+        }
+    }
 }

@@ -11,6 +11,7 @@
 //! and counted, never fatal on their own. Rendered footage leaves the same
 //! way it comes in, as MJPG AVI ([`avi`]).
 
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -23,6 +24,7 @@ use opencv::videoio::{self, VideoCapture};
 mod average;
 pub mod avi;
 pub mod device;
+pub mod jpeg;
 mod latest;
 mod live;
 mod mjpg;
@@ -48,6 +50,10 @@ pub struct Frame {
     pub image: Mat,
     /// 8-bit grayscale copy for detection.
     pub gray: Mat,
+    /// The JPEG image `gray` was decoded from, when it was decoded only in
+    /// some rows ([`FrameSource::next_frame_rows`]; `image` is then empty):
+    /// what needs the whole frame decodes it from this ([`jpeg`]).
+    pub jpeg: Option<Mat>,
 }
 
 /// What a bounded wait for a frame gave ([`FrameSource::poll_frame`]).
@@ -455,11 +461,28 @@ impl FrameSource {
             t: kept.at.saturating_duration_since(self.started),
             image: kept.image,
             gray: kept.gray,
+            jpeg: None,
         })
     }
 
     /// The next frame, `Ok(None)` at the end of recorded input.
     pub fn next_frame(&mut self) -> Result<Option<Frame>, FrameError> {
+        self.read_next(None)
+    }
+
+    /// The next frame as [`FrameSource::next_frame`] gives it, but where it
+    /// saves work only its rows in `spans` (ascending, disjoint, half-open)
+    /// are decoded: an MJPG video read in line with gray only (see
+    /// [`FrameSource::set_gray_only`]). Its other rows are then flat
+    /// mid-gray, its colour image empty, and [`Frame::jpeg`] holds the
+    /// image for whatever needs it whole. Other sources decode the whole
+    /// frame. For a stage that reads only parts of the frame, such as
+    /// detection in windows.
+    pub fn next_frame_rows(&mut self, spans: &[Range<i32>]) -> Result<Option<Frame>, FrameError> {
+        self.read_next(Some(spans))
+    }
+
+    fn read_next(&mut self, spans: Option<&[Range<i32>]>) -> Result<Option<Frame>, FrameError> {
         let mut failures = 0;
         loop {
             let index = self.index;
@@ -479,7 +502,13 @@ impl FrameSource {
                     };
                     self.index = index + 1;
                     let gray = to_gray(&image)?;
-                    return Ok(Some(Frame { index, t, image, gray }));
+                    return Ok(Some(Frame {
+                        index,
+                        t,
+                        image,
+                        gray,
+                        jpeg: None,
+                    }));
                 }
                 Backend::Images { files, next } => {
                     let Some(path) = files.get(*next).cloned() else {
@@ -500,7 +529,10 @@ impl FrameSource {
                         video::Read::Frame { image, gray }
                     }
                 }
-                Backend::Capture(video) => video.read(self.gray_only)?,
+                Backend::Capture(video) => match spans {
+                    Some(spans) if self.gray_only => video.read_rows(spans)?,
+                    _ => video.read(self.gray_only)?,
+                },
                 Backend::Ahead(ahead) => {
                     let (read, took) = ahead.next()?;
                     self.last_decode = Some(took);
@@ -510,11 +542,15 @@ impl FrameSource {
             if !matches!(self.backend, Backend::Ahead(_)) {
                 self.last_decode = Some(reading.elapsed());
             }
-            if let video::Read::End = read {
-                return Ok(None);
-            }
+            let (image, gray, jpeg) = match read {
+                video::Read::End => return Ok(None),
+                video::Read::Frame { image, gray } => (image, gray, None),
+                video::Read::Rows { gray, jpeg } => (Mat::default(), gray, Some(jpeg)),
+                video::Read::Unreadable => (Mat::default(), Mat::default(), None),
+            };
             self.index += 1;
-            if let video::Read::Frame { image, gray } = read {
+            if !gray.empty() {
+                // Decoded (a decoded frame is never empty).
                 if self.size.is_none() {
                     let s = gray.size()?;
                     self.size = Some((s.width as u32, s.height as u32));
@@ -524,6 +560,7 @@ impl FrameSource {
                     t: self.time_of(index),
                     image,
                     gray,
+                    jpeg,
                 }));
             }
             self.skip(index);

@@ -21,6 +21,8 @@ use super::mjpg;
 pub(super) enum Read {
     /// A frame as decoded (empty when only gray was asked and saved work) and its gray copy.
     Frame { image: Mat, gray: Mat },
+    /// A frame's gray image decoded only in some rows, and the JPEG packet it came from.
+    Rows { gray: Mat, jpeg: Mat },
     /// A frame the decoder could not read.
     Unreadable,
     /// The end of the file.
@@ -87,20 +89,45 @@ impl Video {
                 let gray = super::to_gray(&image)?;
                 Ok(Read::Frame { image, gray })
             }
-            Ok(_) => {
-                // End of file, or a frame the decoder could not read.
-                let pos = self.cap.get(videoio::CAP_PROP_POS_FRAMES).unwrap_or(0.0);
-                let count = self.cap.get(videoio::CAP_PROP_FRAME_COUNT).unwrap_or(0.0);
-                Ok(if pos + 1.0 >= count {
-                    Read::End
-                } else {
-                    Read::Unreadable
-                })
-            }
+            Ok(_) => Ok(self.ended_or_unreadable()),
             Err(_) => Ok(Read::Unreadable),
         };
         self.decoded_any |= matches!(read, Ok(Read::Frame { .. }));
         read
+    }
+}
+
+impl Video {
+    /// Read the next frame and decode its luma only in the rows of `spans`
+    /// (the others flat, [`super::jpeg::UNDECODED`]), kept with its packet.
+    /// A video that is not read as MJPG packets, and
+    /// the first frame (which finds out whether libjpeg reads them), are
+    /// decoded whole, as [`Video::read`] with gray only.
+    pub(super) fn read_rows(&mut self, spans: &[std::ops::Range<i32>]) -> Result<Read, opencv::Error> {
+        if !(self.packets && self.decoded_any) {
+            return self.read(true);
+        }
+        let mut packet = Mat::default();
+        Ok(match self.cap.read(&mut packet) {
+            Ok(true) => match mjpg::decode_rows(&packet, spans)? {
+                Some(gray) => Read::Rows { gray, jpeg: packet },
+                None => Read::Unreadable,
+            },
+            Ok(false) => self.ended_or_unreadable(),
+            Err(_) => Read::Unreadable,
+        })
+    }
+
+    /// After a read that gave no frame: the end of the file, or a frame the
+    /// decoder could not read.
+    fn ended_or_unreadable(&self) -> Read {
+        let pos = self.cap.get(videoio::CAP_PROP_POS_FRAMES).unwrap_or(0.0);
+        let count = self.cap.get(videoio::CAP_PROP_FRAME_COUNT).unwrap_or(0.0);
+        if pos + 1.0 >= count {
+            Read::End
+        } else {
+            Read::Unreadable
+        }
     }
 }
 

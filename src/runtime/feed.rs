@@ -243,7 +243,24 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
         vision.in_real_time();
     }
     loop {
-        let frame = match source.next_frame() {
+        // Unless the frames are recorded, detection reads only its windows'
+        // rows, and a source that can (recorded MJPG read in line) decodes
+        // only those.
+        let rows = match source.size() {
+            Some((w, h)) if frames.is_none() => match vision.plan_rows(w as i32, h as i32) {
+                Ok(rows) => rows,
+                Err(e) => {
+                    let _ = tx.blocking_send(VisionMsg::Failed(e.into()));
+                    return;
+                }
+            },
+            _ => None,
+        };
+        let read = match &rows {
+            Some(spans) => source.next_frame_rows(spans),
+            None => source.next_frame(),
+        };
+        let frame = match read {
             Ok(Some(f)) => f,
             Ok(None) => break,
             Err(e) => {
@@ -280,7 +297,11 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
             let _ = tx.blocking_send(VisionMsg::Failed(e.into()));
             return;
         }
-        let msg = match vision.step(&frame.gray, frame.t) {
+        let stepped = match &frame.jpeg {
+            Some(jpeg) => vision.step_rows(&frame.gray, jpeg, frame.t),
+            None => vision.step(&frame.gray, frame.t),
+        };
+        let msg = match stepped {
             Ok(out) => {
                 let timing = FrameTiming {
                     decode,

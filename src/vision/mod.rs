@@ -15,6 +15,7 @@ pub mod sweep;
 pub mod track;
 
 use std::collections::HashMap;
+use std::ops::Range;
 use std::time::Duration;
 
 use opencv::core::Mat;
@@ -80,6 +81,10 @@ pub struct Vision {
     sweeper: Option<sweep::Sweeper>,
     /// Whether a frame waits for a background sweep that is not done.
     collect: sweep::Collect,
+    /// The next frame's detection, planned before it was read.
+    planned: Option<Planned>,
+    /// Lost robots are searched for on the sweep thread.
+    lost_apart: bool,
 }
 
 /// The full-frame detector: as configured, or coarse (decimate ≥ 2) when it
@@ -145,29 +150,60 @@ fn sweeper(d: &DetectorSettings) -> Result<Option<sweep::Sweeper>, VisionError> 
     s.quad_decimate = d.quad_decimate.max(2.0);
     // One thread: the other cores stay with the frames' critical path.
     s.threads = 1;
-    sweep::Sweeper::start(&s).map(Some).map_err(VisionError::Thread)
+    // Searches for lost robots measure as the windows do.
+    let mut w = d.clone();
+    w.threads = 1;
+    sweep::Sweeper::start(&s, &w).map(Some).map_err(VisionError::Thread)
 }
 
 fn planner(d: &DetectorSettings) -> Option<roi::RoiPlanner> {
     d.roi_tracking.then(|| roi::RoiPlanner::new(d.full_sweep_every as u64))
 }
 
+/// A frame's detection, planned before the frame is read ([`Vision::plan_rows`]).
+#[derive(Debug)]
+struct Planned {
+    /// Windows around the predicted tags and a finished sweep's finds.
+    windows: Vec<opencv::core::Rect>,
+    /// At real time: windows where lost robots were, for the sweep thread
+    /// to search (when no sweep is due).
+    search: Vec<opencv::core::Rect>,
+    /// Nothing to track (first frame, or every robot gone): sweep in line.
+    in_line: bool,
+    /// A background sweep is due: it gets this frame.
+    sweep_due: bool,
+    /// How long collecting a finished sweep waited.
+    waited: Duration,
+    /// How long planning took.
+    took: Duration,
+}
+
+impl Planned {
+    /// The rows detection reads, or `None` for all of them. (A background
+    /// sweep reads all of them too, but from the frame's JPEG image when
+    /// there is one: [`Vision::step_rows`].)
+    fn rows(&self) -> Option<Vec<Range<i32>>> {
+        (!self.in_line).then(|| roi::row_spans(&self.windows))
+    }
+}
+
 impl Vision {
-    /// Detect in the whole frame or in the planned windows.
-    fn detect(&mut self, gray: &Mat) -> Result<Vec<Detection>, VisionError> {
-        use opencv::prelude::MatTraitConst;
-        let (Some(planner), Some(windowed)) = (self.planner.as_mut(), self.window_detector.as_mut()) else {
-            return Ok(self.detector.detect(gray)?);
+    /// Plan the next frame of a `width × height` source, `None` without ROI tracking.
+    fn plan(&mut self, width: i32, height: i32) -> Result<Option<Planned>, VisionError> {
+        let Some(planner) = self.planner.as_mut() else {
+            return Ok(None);
         };
-        let size = gray.size().map_err(detect::DetectError::from)?;
         let started = std::time::Instant::now();
         let mut waited = Duration::ZERO;
-        let mut in_line = false;
-        let mut sweep_due = false;
-        let windows = match self.sweeper.as_mut() {
+        let (windows, search, in_line, sweep_due) = match self.sweeper.as_mut() {
             Some(sweeper) => {
-                // A finished sweep joins this frame's windows.
-                let (mut windows, due) = planner.plan_background(size.width, size.height, self.missing);
+                let planned = planner.plan_background(width, height, self.missing, self.lost_apart);
+                let (mut windows, mut search) = (planned.tracked, planned.lost);
+                if windows.is_empty() {
+                    // Every robot lost: look where they were in line.
+                    windows = std::mem::take(&mut search);
+                }
+                // A finished sweep (or search) joins this frame's windows.
                 let collect = std::time::Instant::now();
                 let swept = sweeper.collect(self.collect)?;
                 waited = collect.elapsed();
@@ -180,40 +216,88 @@ impl Vision {
                     swept
                         .detections
                         .retain(|d| !self.references.contains(&d.id) && !planner.tracking(d.id));
-                    windows.extend(roi::windows_around(
-                        &swept.detections,
-                        size.width,
-                        size.height,
-                        swept.frames_old,
-                    ));
+                    windows.extend(roi::windows_around(&swept.detections, width, height, swept.frames_old));
                     windows = roi::merge(windows);
                 }
-                if windows.is_empty() {
-                    // Nothing to track (first frame, or every robot gone): sweep in line.
-                    in_line = true;
-                    roi::windows_around(&self.detector.detect(gray)?, size.width, size.height, 0)
-                } else {
-                    sweep_due = due;
-                    if due {
-                        sweeper.submit(gray)?;
-                        if self.collect == sweep::Collect::Wait {
-                            sweeper.hand_over();
-                        }
-                    }
-                    windows
+                let in_line = windows.is_empty();
+                let sweep_due = planned.sweep_due && !in_line;
+                if sweep_due {
+                    // The sweep covers the whole frame.
+                    search.clear();
                 }
+                (windows, search, in_line, sweep_due)
             }
-            None => match planner.plan(size.width, size.height, self.missing) {
-                // A sweep finds the tags coarsely (the sweep detector: decimate 2,
-                // all threads) and measures them in windows like tracked frames.
-                roi::Plan::Full => {
-                    in_line = true;
-                    roi::windows_around(&self.detector.detect(gray)?, size.width, size.height, 0)
-                }
-                roi::Plan::Windows(w) => w,
+            // A sweep finds the tags coarsely (the sweep detector: decimate 2,
+            // all threads) and measures them in windows like tracked frames.
+            None => match planner.plan(width, height, self.missing) {
+                roi::Plan::Full => (Vec::new(), Vec::new(), true, false),
+                roi::Plan::Windows(w) => (w, Vec::new(), false, false),
             },
         };
-        let planned = started.elapsed();
+        Ok(Some(Planned {
+            windows,
+            search,
+            in_line,
+            sweep_due,
+            waited,
+            took: started.elapsed(),
+        }))
+    }
+
+    /// Plan the next frame's detection before the frame is read, so that a
+    /// source that can decode part of a frame decodes only what detection
+    /// reads: the rows of the frame's windows (ascending, disjoint,
+    /// half-open), or `None` when detection reads the whole frame (nothing
+    /// is tracked yet, or there is no ROI tracking). A frame decoded only
+    /// in these rows goes to [`Vision::step_rows`] with its JPEG image (a
+    /// background sweep due at this frame decodes that whole); a frame
+    /// decoded whole goes to [`Vision::step`]. Either detects as planned. A
+    /// plan not used yet (its frame was dropped) stands for the frame after.
+    pub fn plan_rows(&mut self, width: i32, height: i32) -> Result<Option<Vec<Range<i32>>>, VisionError> {
+        if self.planned.is_none() {
+            self.planned = self.plan(width, height)?;
+        }
+        Ok(self.planned.as_ref().and_then(Planned::rows))
+    }
+
+    /// Detect in the whole frame or in the planned windows; `jpeg`, the
+    /// frame's JPEG image when `gray` was decoded only in the planned rows.
+    fn detect(&mut self, gray: &Mat, jpeg: Option<&[u8]>) -> Result<Vec<Detection>, VisionError> {
+        use opencv::prelude::MatTraitConst;
+        let size = gray.size().map_err(detect::DetectError::from)?;
+        let planned = match self.planned.take() {
+            Some(p) => Some(p),
+            None => self.plan(size.width, size.height)?,
+        };
+        let (Some(planned), Some(planner), Some(windowed)) =
+            (planned, self.planner.as_mut(), self.window_detector.as_mut())
+        else {
+            return Ok(self.detector.detect(gray)?);
+        };
+        let started = std::time::Instant::now();
+        let searched = planned.search.len();
+        let windows = if planned.in_line {
+            roi::windows_around(&self.detector.detect(gray)?, size.width, size.height, 0)
+        } else {
+            let task = match (planned.sweep_due, planned.search.is_empty()) {
+                (true, _) => Some(sweep::Task::Sweep),
+                (false, false) => Some(sweep::Task::Search(planned.search)),
+                (false, true) => None,
+            };
+            if let (Some(task), Some(sweeper)) = (task, self.sweeper.as_mut()) {
+                let handed = match jpeg {
+                    Some(data) => sweep::Handed::Jpeg(data),
+                    None => sweep::Handed::Gray(gray),
+                };
+                sweeper.submit(handed, task)?;
+                if self.collect == sweep::Collect::Wait {
+                    sweeper.hand_over();
+                }
+            }
+            planned.windows
+        };
+        let planned_us = (planned.took + started.elapsed()).as_micros() as u64;
+        let started = std::time::Instant::now();
         let window_px: i64 = windows.iter().map(|r| i64::from(r.width) * i64::from(r.height)).sum();
         let windowed = match self.wide_window_detector.as_mut() {
             Some(wide) if window_px > WIDE_WINDOW_PX => wide,
@@ -225,11 +309,12 @@ impl Vision {
         tracing::trace!(
             windows = windows.len(),
             window_px,
-            sweep_wait_us = waited.as_micros() as u64,
-            in_line_sweep = in_line,
-            sweep_due,
-            plan_us = planned.as_micros() as u64,
-            windows_us = (started.elapsed() - planned).as_micros() as u64,
+            sweep_wait_us = planned.waited.as_micros() as u64,
+            in_line_sweep = planned.in_line,
+            sweep_due = planned.sweep_due,
+            searched,
+            plan_us = planned_us,
+            windows_us = started.elapsed().as_micros() as u64,
             found = found.len(),
             "frame detected"
         );
@@ -266,6 +351,8 @@ impl Vision {
             wide_window_detector: wide_window_detector(&settings.detector)?,
             sweeper: sweeper(&settings.detector)?,
             collect: sweep::Collect::Wait,
+            planned: None,
+            lost_apart: false,
         })
     }
 
@@ -293,18 +380,33 @@ impl Vision {
             wide_window_detector: wide_window_detector(detector)?,
             sweeper: sweeper(detector)?,
             collect: sweep::Collect::Wait,
+            planned: None,
+            lost_apart: false,
         })
     }
 
     /// For real time: a frame goes on without a background sweep that is
     /// not done (the sweep joins a later frame), so sweeps never delay a
     /// frame. By default a frame waits for it, so that a replay as fast as
-    /// it goes is deterministic (see [`sweep`]).
+    /// it goes is deterministic (see [`sweep`]). Lost robots are searched
+    /// for on the sweep thread too ([`Vision::search_lost_apart`]).
     pub fn in_real_time(&mut self) {
         self.collect = sweep::Collect::IfDone;
+        self.search_lost_apart();
         if let Some(sweeper) = &self.sweeper {
             sweeper.in_real_time();
         }
+    }
+
+    /// Search for lost robots (where they were last seen, the window
+    /// growing while they stay lost) on the sweep thread rather than in the
+    /// frame's own windows, off the frame's critical path: a robot found
+    /// there joins the windows of the frame after, one frame later than in
+    /// line. [`Vision::in_real_time`] does this; without background sweeps
+    /// it changes nothing. At 1080p a robot that has left the view adds a
+    /// sixth to a dozen robots' window pixels for as long as it is gone.
+    pub fn search_lost_apart(&mut self) {
+        self.lost_apart = true;
     }
 
     /// Start the background sweep this frame submitted, if any: in real
@@ -326,7 +428,20 @@ impl Vision {
 
     /// Process one grayscale frame captured at `t`.
     pub fn step(&mut self, gray: &Mat, t: Duration) -> Result<VisionOutput, VisionError> {
-        let detections = self.detect(gray)?;
+        self.step_with(gray, None, t)
+    }
+
+    /// Process one frame captured at `t` that was decoded only in the rows
+    /// [`Vision::plan_rows`] gave, with `jpeg`, the JPEG image it came from
+    /// (its bytes in one row or column).
+    pub fn step_rows(&mut self, gray: &Mat, jpeg: &Mat, t: Duration) -> Result<VisionOutput, VisionError> {
+        use opencv::prelude::MatTraitConstManual;
+        let data = jpeg.data_bytes().map_err(detect::DetectError::from)?;
+        self.step_with(gray, Some(data), t)
+    }
+
+    fn step_with(&mut self, gray: &Mat, jpeg: Option<&[u8]>, t: Duration) -> Result<VisionOutput, VisionError> {
+        let detections = self.detect(gray, jpeg)?;
         let mut markers = Vec::with_capacity(detections.len());
         for d in &detections {
             let height = self

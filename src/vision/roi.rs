@@ -11,9 +11,13 @@
 //! frames after it was last seen, until the periodic cadence takes over, so
 //! a robot that left the view does not make every frame a sweep. Its window
 //! stays open where it was last seen, grown, so a robot freed from under a
-//! hand is found in the first frame it shows again.
+//! hand is found in the first frame it shows again. At real time these
+//! windows of lost robots are planned apart from the tracked ones
+//! ([`Background::lost`]) and searched off the frame's critical path; the
+//! robot is then found for the frame after the one it shows again in.
 
 use std::collections::HashMap;
+use std::ops::Range;
 
 use opencv::core::Rect;
 
@@ -104,7 +108,11 @@ impl RoiPlanner {
     /// says that an expected robot was not seen in the previous frame.
     pub fn plan(&mut self, width: i32, height: i32, missing: bool) -> Plan {
         let full = self.sweeps(missing);
-        let windows = if full { Vec::new() } else { self.windows(width, height) };
+        let windows = if full {
+            Vec::new()
+        } else {
+            self.all_windows(width, height)
+        };
         if full || windows.is_empty() {
             self.last_full = Some(self.frame);
             return Plan::Full;
@@ -114,20 +122,45 @@ impl RoiPlanner {
 
     /// Like [`RoiPlanner::plan`] for a sweep that runs in the background:
     /// the windows around the predicted tags (merged), and whether this frame
-    /// is due for a sweep. With no windows at all the caller sweeps in line.
-    pub fn plan_background(&mut self, width: i32, height: i32, missing: bool) -> (Vec<Rect>, bool) {
-        let full = self.sweeps(missing);
-        if full {
+    /// is due for a sweep. With `lost_apart` the windows of tags not seen in
+    /// the last frame are apart, in [`Background::lost`]. With no windows at
+    /// all the caller sweeps in line.
+    pub fn plan_background(&mut self, width: i32, height: i32, missing: bool, lost_apart: bool) -> Background {
+        let sweep_due = self.sweeps(missing);
+        if sweep_due {
             self.last_full = Some(self.frame);
         }
-        (self.windows(width, height), full)
+        let (tracked, lost) = if lost_apart {
+            (self.windows(width, height, true), self.windows(width, height, false))
+        } else {
+            (
+                self.windows(width, height, true)
+                    .into_iter()
+                    .chain(self.windows(width, height, false))
+                    .collect(),
+                Vec::new(),
+            )
+        };
+        Background {
+            tracked: merge(tracked),
+            lost: merge(lost),
+            sweep_due,
+        }
     }
 
     /// Windows around every tracked tag's predicted corners, merged.
-    fn windows(&self, width: i32, height: i32) -> Vec<Rect> {
+    fn all_windows(&self, width: i32, height: i32) -> Vec<Rect> {
+        let mut windows = self.windows(width, height, true);
+        windows.extend(self.windows(width, height, false));
+        merge(windows)
+    }
+
+    /// Windows (not merged) around the predicted corners of the tags seen in
+    /// the last frame (`seen`), or of the others.
+    fn windows(&self, width: i32, height: i32, seen: bool) -> Vec<Rect> {
         let frame = self.frame;
         let mut windows: Vec<Rect> = Vec::new();
-        for t in self.tracks.values() {
+        for t in self.tracks.values().filter(|t| (t.frame + 1 == frame) == seen) {
             // Tags unseen for a while keep a window where they were last
             // seen (a hand lifted off a robot frees it there), grown to
             // at most twice the tag's size.
@@ -153,7 +186,7 @@ impl RoiPlanner {
                 windows.push(Rect::new(x0, y0, x1 - x0, y1 - y0));
             }
         }
-        merge(windows)
+        windows
     }
 
     /// Whether tag `id` was seen in the previous frame: its window is
@@ -184,6 +217,33 @@ impl RoiPlanner {
         }
         self.frame += 1;
     }
+}
+
+/// What to detect in a frame whose sweeps run in the background
+/// ([`RoiPlanner::plan_background`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Background {
+    /// Windows around the tags seen in the last frame (and, unless apart,
+    /// the lost ones), merged.
+    pub tracked: Vec<Rect>,
+    /// Apart: windows around the tags not seen in the last frame, merged.
+    pub lost: Vec<Rect>,
+    /// A full-frame sweep is due.
+    pub sweep_due: bool,
+}
+
+/// The rows `windows` cover: ascending, disjoint, half-open spans.
+pub fn row_spans(windows: &[Rect]) -> Vec<Range<i32>> {
+    let mut spans: Vec<Range<i32>> = windows.iter().map(|r| r.y..r.y + r.height).collect();
+    spans.sort_by_key(|s| s.start);
+    let mut merged: Vec<Range<i32>> = Vec::with_capacity(spans.len());
+    for s in spans {
+        match merged.last_mut() {
+            Some(last) if s.start <= last.end => last.end = last.end.max(s.end),
+            _ => merged.push(s),
+        }
+    }
+    merged
 }
 
 /// Windows around detections (for example a coarse full-frame sweep's),
@@ -325,6 +385,36 @@ mod tests {
         // A 20 px tag: pad 9 px fresh, 6 px more three frames later.
         assert_eq!(fresh, [Rect::new(81, 81, 38, 38)]);
         assert_eq!(old, [Rect::new(75, 75, 50, 50)]);
+    }
+
+    #[test]
+    fn lost_tags_windows_can_be_planned_apart() {
+        let mut p = RoiPlanner::new(100);
+        let _ = p.plan_background(640, 480, false, true);
+        p.observe(&[det(1, 100.0, 100.0), det(2, 400.0, 300.0)]);
+        let b = p.plan_background(640, 480, false, true);
+        assert_eq!((b.tracked.len(), b.lost.len(), b.sweep_due), (2, 0, false));
+        p.observe(&[det(1, 104.0, 100.0)]);
+        let apart = p.clone().plan_background(640, 480, true, true);
+        let together = p.plan_background(640, 480, true, false);
+        assert_eq!(apart.tracked.len(), 1);
+        assert!(apart.tracked[0].contains(opencv::core::Point::new(106, 100)));
+        assert_eq!(apart.lost.len(), 1);
+        assert!(apart.lost[0].contains(opencv::core::Point::new(400, 300)));
+        assert_eq!(together.tracked, merge([apart.tracked, apart.lost].concat()));
+        assert!(together.lost.is_empty());
+    }
+
+    #[test]
+    fn row_spans_are_the_rows_windows_cover_merged() {
+        let w = [
+            Rect::new(0, 50, 10, 10),
+            Rect::new(100, 0, 10, 20),
+            Rect::new(30, 55, 10, 20),
+            Rect::new(0, 20, 5, 5),
+        ];
+        assert_eq!(row_spans(&w), [0..25, 50..75]);
+        assert!(row_spans(&[]).is_empty());
     }
 
     #[test]

@@ -29,6 +29,10 @@
 //! sweep waits for a free core (the tracked windows are unaffected;
 //! [`Swept::frames_old`] says how late it is).
 //!
+//! A frame decoded only in its windows' rows (recorded MJPG at real time,
+//! [`crate::frames::FrameSource::next_frame_rows`]) is handed over as its
+//! JPEG image, and the sweep thread decodes it whole.
+//!
 //! The copy goes into a buffer that travels to the thread and back with the
 //! result, so no frame-sized allocation is made per sweep: copying into a
 //! fresh one took 0.4–0.6 ms at 720p on this project's 2-core machine,
@@ -39,7 +43,7 @@
 use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 use std::sync::{mpsc, Arc};
 
-use opencv::core::Mat;
+use opencv::core::{Mat, Rect};
 use opencv::prelude::*;
 
 use super::detect::{DetectError, Detection, TagDetector};
@@ -80,19 +84,50 @@ pub struct Swept {
     pub frames_old: u32,
 }
 
+/// A frame handed to the sweep thread.
+#[derive(Debug, Clone, Copy)]
+pub enum Handed<'a> {
+    /// Its grayscale image, whole.
+    Gray(&'a Mat),
+    /// The JPEG image of a frame decoded only in its windows' rows: the
+    /// thread decodes what it needs (off the frame's critical path: at 720p
+    /// the rest of the rows and the frame's copy are 0.6 ms and more).
+    Jpeg(&'a [u8]),
+}
+
+/// What the sweep thread does with a frame.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Task {
+    /// Sweep the whole frame (coarsely: the sweep detector).
+    Sweep,
+    /// Search these windows (lost robots' last places, grown) with the
+    /// window detector's settings.
+    Search(Vec<Rect>),
+}
+
+/// A copy of a handed frame, in a buffer that comes back with the result.
+#[derive(Debug)]
+enum Image {
+    Gray(Mat),
+    Jpeg(Vec<u8>),
+}
+
+type Job = (Image, Task);
+
 /// A sweep thread with its own detector.
 pub struct Sweeper {
     /// Frames to sweep, with when they were handed over.
-    jobs: Option<mpsc::SyncSender<(Mat, std::time::Instant)>>,
-    /// A sweep's detections, and the buffer its frame was copied into.
-    results: mpsc::Receiver<(Result<Vec<Detection>, DetectError>, Mat)>,
+    jobs: Option<mpsc::SyncSender<(Job, std::time::Instant)>>,
+    /// A sweep's detections, and the job (its buffer) back.
+    results: mpsc::Receiver<(Result<Vec<Detection>, DetectError>, Job)>,
     pending: bool,
     /// A frame copied for a sweep and not yet handed to the thread.
-    queued: Option<Mat>,
+    queued: Option<Job>,
     /// Collections since the pending sweep was handed over.
     polls: u32,
-    /// The buffer for the next sweep's copy, once one came back.
-    spare: Option<Mat>,
+    /// The buffers for the next sweep's copy, once one came back.
+    spare_gray: Option<Mat>,
+    spare_jpeg: Option<Vec<u8>>,
     /// The thread's scheduling, shared with it.
     scheduling: Arc<Scheduling>,
     /// Whether a sweep was later than [`LATE_SWEEP_FRAMES`] (said once).
@@ -101,12 +136,15 @@ pub struct Sweeper {
 }
 
 impl Sweeper {
-    /// Start a sweep thread detecting with `settings` (the detector is made
-    /// on that thread, as AprilTag's is not `Send`).
-    pub fn start(settings: &DetectorSettings) -> std::io::Result<Self> {
-        let (job_tx, job_rx) = mpsc::sync_channel::<(Mat, std::time::Instant)>(1);
+    /// Start a sweep thread sweeping with `settings` and searching windows
+    /// with `windows` (the detectors are made on that thread, as AprilTag's
+    /// are not `Send`: there before its first job, not during a session's
+    /// first frames).
+    pub fn start(settings: &DetectorSettings, windows: &DetectorSettings) -> std::io::Result<Self> {
+        let (job_tx, job_rx) = mpsc::sync_channel::<(Job, std::time::Instant)>(1);
         let (res_tx, res_rx) = mpsc::sync_channel(1);
         let settings = settings.clone();
+        let window_settings = windows.clone();
         let scheduling = Arc::new(Scheduling::default());
         let shared = Arc::clone(&scheduling);
         let thread = std::thread::Builder::new().name("sweep".into()).spawn(move || {
@@ -114,15 +152,16 @@ impl Sweeper {
             shared.tid.store(tid, Ordering::Relaxed);
             lower_priority(tid);
             let mut asked_idle = false;
-            let mut detector = match TagDetector::new(&settings) {
+            let detectors = TagDetector::new(&settings).and_then(|d| Ok((d, TagDetector::new(&window_settings)?)));
+            let (mut detector, mut window_detector) = match detectors {
                 Ok(d) => d,
                 Err(e) => {
                     // Reported at the first collection.
-                    let _ = res_tx.send((Err(e), Mat::default()));
+                    let _ = res_tx.send((Err(e), (Image::Gray(Mat::default()), Task::Sweep)));
                     return;
                 }
             };
-            for (gray, handed) in job_rx {
+            for (job, handed) in job_rx {
                 if !asked_idle && shared.want_idle.load(Ordering::Relaxed) {
                     asked_idle = true;
                     let idle = set_scheduling_class(0, libc::SCHED_IDLE);
@@ -132,14 +171,18 @@ impl Sweeper {
                     shared.idle.store(idle, Ordering::Relaxed);
                 }
                 let started = std::time::Instant::now();
-                let found = detector.detect(&gray);
+                let found = run(&job, &mut detector, &mut window_detector);
                 tracing::trace!(
                     queued_us = started.duration_since(handed).as_micros() as u64,
                     sweep_us = started.elapsed().as_micros() as u64,
+                    searched = match &job.1 {
+                        Task::Sweep => 0,
+                        Task::Search(w) => w.len(),
+                    },
                     found = found.as_ref().map_or(0, Vec::len),
                     "frame swept"
                 );
-                if res_tx.send((found, gray)).is_err() {
+                if res_tx.send((found, job)).is_err() {
                     return;
                 }
             }
@@ -150,7 +193,8 @@ impl Sweeper {
             pending: false,
             queued: None,
             polls: 0,
-            spare: None,
+            spare_gray: None,
+            spare_jpeg: None,
             scheduling,
             warned_late: false,
             thread: Some(thread),
@@ -176,16 +220,27 @@ impl Sweeper {
         self.pending || self.queued.is_some()
     }
 
-    /// Take a copy of a frame to sweep (ignored while a sweep is under way);
-    /// the thread gets it at [`Sweeper::hand_over`], or at the next
-    /// collection at the latest.
-    pub fn submit(&mut self, gray: &Mat) -> Result<(), DetectError> {
+    /// Take a copy of a frame to sweep or search (ignored while a sweep is
+    /// under way); the thread gets it at [`Sweeper::hand_over`], or at the
+    /// next collection at the latest.
+    pub fn submit(&mut self, frame: Handed<'_>, task: Task) -> Result<(), DetectError> {
         if self.pending || self.queued.is_some() {
             return Ok(());
         }
-        let mut copy = self.spare.take().unwrap_or_default();
-        gray.copy_to(&mut copy)?;
-        self.queued = Some(copy);
+        let image = match frame {
+            Handed::Gray(gray) => {
+                let mut copy = self.spare_gray.take().unwrap_or_default();
+                gray.copy_to(&mut copy)?;
+                Image::Gray(copy)
+            }
+            Handed::Jpeg(data) => {
+                let mut copy = self.spare_jpeg.take().unwrap_or_default();
+                copy.clear();
+                copy.extend_from_slice(data);
+                Image::Jpeg(copy)
+            }
+        };
+        self.queued = Some((image, task));
         self.polls = 0;
         Ok(())
     }
@@ -230,8 +285,11 @@ impl Sweeper {
         };
         self.pending = false;
         match result {
-            Some((r, buffer)) => {
-                self.spare = Some(buffer);
+            Some((r, (image, _))) => {
+                match image {
+                    Image::Gray(buffer) => self.spare_gray = Some(buffer),
+                    Image::Jpeg(buffer) => self.spare_jpeg = Some(buffer),
+                }
                 r.map(|detections| {
                     Some(Swept {
                         detections,
@@ -242,6 +300,40 @@ impl Sweeper {
             // The thread is gone (it could not make its detector and said so earlier).
             None => Ok(None),
         }
+    }
+}
+
+/// Do a job on the sweep thread: a sweep with `detector`, a search with
+/// `window_detector`.
+fn run(
+    (image, task): &Job,
+    detector: &mut TagDetector,
+    window_detector: &mut TagDetector,
+) -> Result<Vec<Detection>, DetectError> {
+    let decoded;
+    let gray = match image {
+        Image::Gray(gray) => gray,
+        Image::Jpeg(data) => {
+            let decoding = match task {
+                Task::Sweep => crate::frames::jpeg::decode_gray_whole(data),
+                Task::Search(windows) => crate::frames::jpeg::decode_gray_rows(data, &super::roi::row_spans(windows)),
+            };
+            match decoding {
+                Ok(gray) => {
+                    decoded = gray;
+                    &decoded
+                }
+                Err(e) => {
+                    // Its windows' rows decoded for the frame, the rest did not.
+                    tracing::warn!(error = %e, "a frame to sweep could not be decoded");
+                    return Ok(Vec::new());
+                }
+            }
+        }
+    };
+    match task {
+        Task::Sweep => detector.detect(gray),
+        Task::Search(windows) => window_detector.detect_windows(gray, windows),
     }
 }
 
@@ -317,7 +409,7 @@ mod tests {
 
     #[test]
     fn a_sweep_is_collected_once_and_says_how_old_it_is() {
-        let mut sweeper = Sweeper::start(&DetectorSettings::default()).unwrap();
+        let mut sweeper = Sweeper::start(&DetectorSettings::default(), &DetectorSettings::default()).unwrap();
         let frame = frame_with_tag();
         assert!(
             sweeper.collect(Collect::IfDone).unwrap().is_none(),
@@ -325,14 +417,14 @@ mod tests {
         );
         // Waiting: the next frame has it, one frame old (handed over by the
         // collection itself when nobody did earlier).
-        sweeper.submit(&frame).unwrap();
+        sweeper.submit(Handed::Gray(&frame), Task::Sweep).unwrap();
         assert!(sweeper.pending());
         let swept = sweeper.collect(Collect::Wait).unwrap().expect("a sweep");
         assert_eq!(swept.frames_old, 1);
         assert_eq!(swept.detections.iter().map(|d| d.id).collect::<Vec<_>>(), [9]);
         assert!(!sweeper.pending() && sweeper.collect(Collect::Wait).unwrap().is_none());
         // Not waiting: frames go on until it is done, and it says how many did.
-        sweeper.submit(&frame).unwrap();
+        sweeper.submit(Handed::Gray(&frame), Task::Sweep).unwrap();
         sweeper.hand_over();
         let mut polls = 0;
         let swept = loop {
@@ -349,10 +441,71 @@ mod tests {
     }
 
     #[test]
-    fn at_real_time_the_thread_sweeps_in_the_idle_scheduling_class() {
-        let mut sweeper = Sweeper::start(&DetectorSettings::default()).unwrap();
+    fn a_frame_handed_over_as_jpeg_is_swept_as_its_whole_decoded_image() {
+        let mut sweeper = Sweeper::start(&DetectorSettings::default(), &DetectorSettings::default()).unwrap();
+        let mut jpeg = opencv::core::Vector::<u8>::new();
+        opencv::imgcodecs::imencode(".jpg", &frame_with_tag(), &mut jpeg, &opencv::core::Vector::new()).unwrap();
+        let whole = crate::frames::jpeg::decode_gray_whole(jpeg.as_slice()).unwrap();
+        sweeper.submit(Handed::Gray(&whole), Task::Sweep).unwrap();
+        let from_gray = sweeper.collect(Collect::Wait).unwrap().expect("a sweep");
+        sweeper.submit(Handed::Jpeg(jpeg.as_slice()), Task::Sweep).unwrap();
+        let from_jpeg = sweeper.collect(Collect::Wait).unwrap().expect("a sweep");
+        assert_eq!(from_jpeg.detections.iter().map(|d| d.id).collect::<Vec<_>>(), [9]);
+        assert_eq!(from_jpeg.detections, from_gray.detections);
+        // A JPEG it cannot decode is a sweep that finds nothing.
+        sweeper.submit(Handed::Jpeg(b"not a jpeg"), Task::Sweep).unwrap();
+        assert!(sweeper
+            .collect(Collect::Wait)
+            .unwrap()
+            .expect("a sweep")
+            .detections
+            .is_empty());
+        // And the buffers are reused: a gray frame again.
+        sweeper.submit(Handed::Gray(&whole), Task::Sweep).unwrap();
+        assert_eq!(
+            sweeper.collect(Collect::Wait).unwrap().unwrap().detections,
+            from_gray.detections
+        );
+    }
+
+    #[test]
+    fn a_search_finds_a_tag_in_its_windows_only() {
+        let coarse = DetectorSettings {
+            quad_decimate: 2.0,
+            ..Default::default()
+        };
+        let mut sweeper = Sweeper::start(&coarse, &DetectorSettings::default()).unwrap();
         let frame = frame_with_tag();
-        sweeper.submit(&frame).unwrap();
+        let mut jpeg = opencv::core::Vector::<u8>::new();
+        opencv::imgcodecs::imencode(".jpg", &frame, &mut jpeg, &opencv::core::Vector::new()).unwrap();
+        // The tag's black square spans 310..370 × 210..270.
+        let around = vec![Rect::new(290, 190, 100, 100)];
+        let elsewhere = vec![Rect::new(20, 20, 100, 100), Rect::new(400, 300, 120, 120)];
+        for handed in [Handed::Gray(&frame), Handed::Jpeg(jpeg.as_slice())] {
+            sweeper.submit(handed, Task::Search(around.clone())).unwrap();
+            let found = sweeper.collect(Collect::Wait).unwrap().expect("a search").detections;
+            assert_eq!(found.iter().map(|d| d.id).collect::<Vec<_>>(), [9], "{handed:?}");
+            // Measured as windows are: at full resolution, not coarsely.
+            let mut fine = TagDetector::new(&DetectorSettings::default()).unwrap();
+            let direct = fine.detect_windows(&frame, &around).unwrap();
+            for (a, b) in found[0].corners.iter().zip(direct[0].corners) {
+                assert!((a[0] - b[0]).hypot(a[1] - b[1]) < 0.5, "{a:?} {b:?}");
+            }
+            sweeper.submit(handed, Task::Search(elsewhere.clone())).unwrap();
+            assert!(sweeper
+                .collect(Collect::Wait)
+                .unwrap()
+                .expect("a search")
+                .detections
+                .is_empty());
+        }
+    }
+
+    #[test]
+    fn at_real_time_the_thread_sweeps_in_the_idle_scheduling_class() {
+        let mut sweeper = Sweeper::start(&DetectorSettings::default(), &DetectorSettings::default()).unwrap();
+        let frame = frame_with_tag();
+        sweeper.submit(Handed::Gray(&frame), Task::Sweep).unwrap();
         assert_eq!(sweeper.collect(Collect::Wait).unwrap().unwrap().detections.len(), 1);
         // The thread's policy as the kernel has it (needs Linux's SCHED_IDLE).
         // SAFETY: a system call naming the live sweep thread.
@@ -363,7 +516,7 @@ mod tests {
         );
         assert_eq!(policy(&sweeper), libc::SCHED_OTHER);
         sweeper.in_real_time();
-        sweeper.submit(&frame).unwrap();
+        sweeper.submit(Handed::Gray(&frame), Task::Sweep).unwrap();
         assert_eq!(sweeper.collect(Collect::Wait).unwrap().unwrap().detections.len(), 1);
         assert!(sweeper.in_idle_class());
         assert_eq!(policy(&sweeper), libc::SCHED_IDLE);

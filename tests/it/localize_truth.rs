@@ -8,6 +8,7 @@
 
 use crate::common;
 
+use opencv::prelude::*;
 use swarmrig::camera::Calibration;
 use swarmrig::config::{self, Overrides};
 use swarmrig::fixture::read_truth;
@@ -211,4 +212,119 @@ fn roi_tracking_sees_what_full_frame_detection_sees() {
     );
     assert_eq!(roi.seen, full.seen, "the same robot-frames localised");
     assert!((roi.median_mm - full.median_mm).abs() < 0.2, "{roi:?} vs {full:?}");
+}
+
+/// The rows a frame's windows need, decoded alone (recorded MJPG read in
+/// line, as a session at real time reads it; the sweeps from the frames'
+/// JPEG images), give the vision stage exactly what whole frames give it,
+/// and leave most rows undecoded.
+#[test]
+fn decoding_only_the_windows_rows_localises_as_whole_frames_do() {
+    let dir = common::path("fixtures/default");
+    let settings = config::load(&common::path("configs/demo.toml"), &Overrides::default()).unwrap();
+    let calib = Calibration::load(&dir.join("camera.toml")).unwrap();
+    let cal_path = dir.join("camera.toml");
+    let mut whole = Vision::new(&settings.vision(), calib.clone(), &cal_path).unwrap();
+    let mut parts = Vision::new(&settings.vision(), calib, &cal_path).unwrap();
+    let open = || {
+        let mut s = FrameSource::open_video(&dir.join("video.avi")).unwrap();
+        s.set_gray_only(true);
+        s
+    };
+    let (mut a, mut b) = (open(), open());
+    let (mut frames, mut partial, mut rows_decoded, mut rows_total) = (0, 0, 0, 0);
+    while let Some(fa) = a.next_frame().unwrap() {
+        let spans = match b.size() {
+            Some((w, h)) => parts.plan_rows(w as i32, h as i32).unwrap(),
+            None => None,
+        };
+        let fb = match &spans {
+            Some(spans) => b.next_frame_rows(spans).unwrap().unwrap(),
+            None => b.next_frame().unwrap().unwrap(),
+        };
+        assert_eq!((fa.index, fa.t), (fb.index, fb.t));
+        frames += 1;
+        if let Some(spans) = &spans {
+            partial += 1;
+            for y in 0..fb.gray.rows() {
+                let (ours, theirs) = (fb.gray.at_row::<u8>(y).unwrap(), fa.gray.at_row::<u8>(y).unwrap());
+                if spans.iter().any(|s| s.contains(&y)) {
+                    assert_eq!(ours, theirs, "frame {} row {y}", fa.index);
+                    rows_decoded += 1;
+                } else {
+                    assert!(ours.iter().all(|&v| v == 128), "frame {} row {y} is flat", fa.index);
+                }
+                rows_total += 1;
+            }
+        }
+        let oa = whole.step(&fa.gray, fa.t).unwrap();
+        // A sweep due at a frame decoded in part decodes its JPEG image whole.
+        let ob = match &fb.jpeg {
+            Some(jpeg) => parts.step_rows(&fb.gray, jpeg, fb.t).unwrap(),
+            None => parts.step(&fb.gray, fb.t).unwrap(),
+        };
+        assert_eq!(fb.jpeg.is_some(), spans.is_some());
+        assert_eq!(oa.detections, ob.detections, "frame {}", fa.index);
+        assert_eq!(oa.tracks, ob.tracks, "frame {}", fa.index);
+    }
+    // Only the first frame, swept in line with nothing to track yet, is
+    // decoded whole; the background sweeps (periodic, and while the hand
+    // hides a robot) decode their frames' JPEG images.
+    assert_eq!(partial, frames - 1, "{partial} of {frames} frames decoded in part");
+    let fraction = f64::from(rows_decoded) / f64::from(rows_total);
+    assert!(fraction < 0.8, "{:.0} % of their rows decoded", fraction * 100.0);
+    eprintln!(
+        "{partial} of {frames} frames decoded in part, {:.0} % of their rows",
+        fraction * 100.0
+    );
+}
+
+/// Lost robots searched for on the sweep thread (as at real time) are found
+/// again: every robot-frame that detection in line sees is seen, except the
+/// first frame a robot shows again, which the search finds for the frame
+/// after it.
+#[test]
+fn lost_robots_searched_apart_are_found_a_frame_later_at_most() {
+    let dir = common::path("fixtures/default");
+    let settings = config::load(&common::path("configs/demo.toml"), &Overrides::default()).unwrap();
+    let calib = Calibration::load(&dir.join("camera.toml")).unwrap();
+    let cal_path = dir.join("camera.toml");
+    let seen_by = |apart: bool| {
+        let mut vision = Vision::new(&settings.vision(), calib.clone(), &cal_path).unwrap();
+        if apart {
+            vision.search_lost_apart();
+        }
+        let mut src = FrameSource::open_video(&dir.join("video.avi")).unwrap();
+        let mut seen = std::collections::BTreeSet::new();
+        while let Some(f) = src.next_frame().unwrap() {
+            let out = vision.step(&f.gray, f.t).unwrap();
+            for (robot, t) in settings.robots.iter().zip(&out.tracks) {
+                if t.seen {
+                    seen.insert((f.index, robot.name.clone()));
+                }
+            }
+        }
+        seen
+    };
+    let (in_line, apart) = (seen_by(false), seen_by(true));
+    let late: Vec<_> = in_line.difference(&apart).collect();
+    for (frame, robot) in &late {
+        assert!(
+            *frame > 0 && !in_line.contains(&(frame - 1, robot.clone())),
+            "{robot} missed in frame {frame}, not the first frame it showed again"
+        );
+        assert!(
+            apart.contains(&(frame + 1, robot.clone())),
+            "{robot} found in frame {}",
+            frame + 1
+        );
+    }
+    assert!(late.len() <= 1, "{late:?}");
+    eprintln!(
+        "searched apart: {} robot-frames seen, {} in line; late: {late:?}",
+        apart.len(),
+        in_line.len()
+    );
+    let hidden_back = apart.iter().filter(|(f, r)| r == "epuck-07" && *f > 20).count();
+    assert!(hidden_back > 0, "epuck-07 found after the hand");
 }
