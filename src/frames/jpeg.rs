@@ -1,7 +1,7 @@
 //! A JPEG frame's luma decoded only in the rows that will be read.
 //!
-//! A frame tracked in windows is read only in the windows' rows: at 720p a
-//! dozen robots' windows span about half of them. libjpeg still has to
+//! A frame tracked in windows is read only in the windows' rows (in the
+//! bundled 720p fixture, a quarter of them). libjpeg-turbo still has to
 //! entropy-decode every row above the last one wanted (a JPEG without
 //! restart markers cannot be entered in the middle), but it skips the
 //! inverse DCT of the rows between spans (`jpeg_skip_scanlines`) and stops
@@ -188,7 +188,21 @@ mod tests {
     }
 
     #[test]
-    fn bad_spans_and_bad_data_are_errors() {
+    fn decoding_stops_after_the_last_span() {
+        // Rows below the last span are never decoded: the data after them
+        // may be missing altogether.
+        let data = jpeg(96, 200);
+        let whole = full_gray(&data);
+        let cut = &data.as_slice()[..data.len() / 3];
+        let out = decode_gray_rows(cut, &[8..24]).unwrap();
+        for y in 8..24 {
+            assert_eq!(out.at_row::<u8>(y).unwrap(), whole.at_row::<u8>(y).unwrap(), "row {y}");
+        }
+        assert!(out.at_row::<u8>(24).unwrap().iter().all(|&v| v == UNDECODED));
+    }
+
+    #[test]
+    fn bad_spans_and_unreadable_data_are_errors_and_truncated_data_decodes() {
         let data = jpeg(64, 48);
         for spans in [
             vec![10..20, 15..30],

@@ -55,9 +55,10 @@ pub(super) fn decode_rows(packet: &Mat, spans: &[std::ops::Range<i32>]) -> Resul
     if packet.empty() {
         return Ok(None);
     }
+    // Any failure is this packet's (a damaged header can ask for an image
+    // too large to make): the frame is skipped, as a damaged frame is.
     match super::jpeg::decode_gray_rows(packet.data_bytes()?, spans) {
         Ok(gray) => Ok(Some(gray)),
-        Err(super::jpeg::JpegError::OpenCv(e)) => Err(e),
         Err(e) => {
             tracing::debug!(error = %e, "packet not decoded");
             Ok(None)

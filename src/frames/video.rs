@@ -63,6 +63,11 @@ impl Video {
         Ok(())
     }
 
+    /// Whether it is read as MJPG packets, decoded here.
+    pub(super) fn reads_packets(&self) -> bool {
+        self.packets
+    }
+
     pub(super) fn capture(&self) -> &VideoCapture {
         &self.cap
     }
@@ -111,7 +116,11 @@ impl Video {
         Ok(match self.cap.read(&mut packet) {
             Ok(true) => match mjpg::decode_rows(&packet, spans)? {
                 Some(gray) => Read::Rows { gray, jpeg: packet },
-                None => Read::Unreadable,
+                // Not for the row decoder: whole, as `read` decodes it.
+                None => match mjpg::decode(&packet, false)? {
+                    Some((image, gray)) => Read::Frame { image, gray },
+                    None => Read::Unreadable,
+                },
             },
             Ok(false) => self.ended_or_unreadable(),
             Err(_) => Read::Unreadable,

@@ -243,11 +243,13 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
         vision.in_real_time();
     }
     loop {
-        // Unless the frames are recorded, detection reads only its windows'
-        // rows, and a source that can (recorded MJPG read in line) decodes
-        // only those.
+        // Detection reads only its windows' rows, and a source that can
+        // (recorded MJPG read in line, gray only: nothing records the
+        // frames) decodes only those. Others are planned at the frame, after
+        // the wait for it, so that a sweep handed over before the wait is
+        // collected at this frame when it is done by then.
         let rows = match source.size() {
-            Some((w, h)) if frames.is_none() => match vision.plan_rows(w as i32, h as i32) {
+            Some((w, h)) if source.decodes_rows() => match vision.plan_rows(w as i32, h as i32) {
                 Ok(rows) => rows,
                 Err(e) => {
                     let _ = tx.blocking_send(VisionMsg::Failed(e.into()));

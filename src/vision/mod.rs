@@ -197,16 +197,17 @@ impl Vision {
         let mut waited = Duration::ZERO;
         let (windows, search, in_line, sweep_due) = match self.sweeper.as_mut() {
             Some(sweeper) => {
-                let planned = planner.plan_background(width, height, self.missing, self.lost_apart);
+                // A finished sweep (or search) joins this frame's windows;
+                // while one is under way no other is due.
+                let collect = std::time::Instant::now();
+                let swept = sweeper.collect(self.collect)?;
+                waited = collect.elapsed();
+                let planned = planner.plan_background(width, height, self.missing, self.lost_apart, !sweeper.pending());
                 let (mut windows, mut search) = (planned.tracked, planned.lost);
                 if windows.is_empty() {
                     // Every robot lost: look where they were in line.
                     windows = std::mem::take(&mut search);
                 }
-                // A finished sweep (or search) joins this frame's windows.
-                let collect = std::time::Instant::now();
-                let swept = sweeper.collect(self.collect)?;
-                waited = collect.elapsed();
                 if let Some(mut swept) = swept {
                     // Reference markers lie still on the floor: no windows for
                     // them; tags seen in the last frame have theirs already
@@ -399,12 +400,16 @@ impl Vision {
     }
 
     /// Search for lost robots (where they were last seen, the window
-    /// growing while they stay lost) on the sweep thread rather than in the
-    /// frame's own windows, off the frame's critical path: a robot found
-    /// there joins the windows of the frame after, one frame later than in
-    /// line. [`Vision::in_real_time`] does this; without background sweeps
-    /// it changes nothing. At 1080p a robot that has left the view adds a
-    /// sixth to a dozen robots' window pixels for as long as it is gone.
+    /// growing while they stay lost) on the sweep thread, when it is free,
+    /// rather than in the frame's own windows: off the frame's critical
+    /// path but for the hand-over (the frame's JPEG image, or a copy of its
+    /// gray image). A robot found there joins the windows of a later frame:
+    /// with [`sweep::Collect::Wait`] the next one, one frame later than in
+    /// line; at real time the first one after the search is done.
+    /// [`Vision::in_real_time`] does this; without background sweeps it
+    /// changes nothing. (At 1080p a robot that had left the view added 29 %
+    /// to the other eleven's window pixels, 61 000 against 47 000 px a frame
+    /// in lab-exit's last 130 frames.)
     pub fn search_lost_apart(&mut self) {
         self.lost_apart = true;
     }

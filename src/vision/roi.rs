@@ -83,8 +83,9 @@ impl RoiPlanner {
     }
 
     /// Whether this frame sweeps: first frame, periodic, or a back-off step
-    /// of an absence.
-    fn sweeps(&mut self, missing: bool) -> bool {
+    /// of an absence. Unless `can` (a background sweep is still under way),
+    /// a sweep due now stays due for the next frame.
+    fn sweeps(&mut self, missing: bool, can: bool) -> bool {
         let frame = self.frame;
         if !missing {
             self.missing_since = None;
@@ -92,6 +93,9 @@ impl RoiPlanner {
             self.missing_since = Some((frame + 1, 1));
         }
         let Some(last) = self.last_full else { return true };
+        if !can {
+            return false;
+        }
         if frame - last >= self.sweep_every {
             return true;
         }
@@ -107,7 +111,7 @@ impl RoiPlanner {
     /// The plan for the next frame of a `width × height` image; `missing`
     /// says that an expected robot was not seen in the previous frame.
     pub fn plan(&mut self, width: i32, height: i32, missing: bool) -> Plan {
-        let full = self.sweeps(missing);
+        let full = self.sweeps(missing, true);
         let windows = if full {
             Vec::new()
         } else {
@@ -123,10 +127,19 @@ impl RoiPlanner {
     /// Like [`RoiPlanner::plan`] for a sweep that runs in the background:
     /// the windows around the predicted tags (merged), and whether this frame
     /// is due for a sweep. With `lost_apart` the windows of tags not seen in
-    /// the last frame are apart, in [`Background::lost`]. With no windows at
-    /// all the caller sweeps in line.
-    pub fn plan_background(&mut self, width: i32, height: i32, missing: bool, lost_apart: bool) -> Background {
-        let sweep_due = self.sweeps(missing);
+    /// the last frame are apart, in [`Background::lost`]. Unless
+    /// `can_sweep` (the sweep thread is busy), no sweep is due, and one due
+    /// now is due at the next frame. With no windows at all the caller
+    /// sweeps in line.
+    pub fn plan_background(
+        &mut self,
+        width: i32,
+        height: i32,
+        missing: bool,
+        lost_apart: bool,
+        can_sweep: bool,
+    ) -> Background {
+        let sweep_due = self.sweeps(missing, can_sweep);
         if sweep_due {
             self.last_full = Some(self.frame);
         }
@@ -390,19 +403,38 @@ mod tests {
     #[test]
     fn lost_tags_windows_can_be_planned_apart() {
         let mut p = RoiPlanner::new(100);
-        let _ = p.plan_background(640, 480, false, true);
+        let _ = p.plan_background(640, 480, false, true, true);
         p.observe(&[det(1, 100.0, 100.0), det(2, 400.0, 300.0)]);
-        let b = p.plan_background(640, 480, false, true);
+        let b = p.plan_background(640, 480, false, true, true);
         assert_eq!((b.tracked.len(), b.lost.len(), b.sweep_due), (2, 0, false));
         p.observe(&[det(1, 104.0, 100.0)]);
-        let apart = p.clone().plan_background(640, 480, true, true);
-        let together = p.plan_background(640, 480, true, false);
+        let apart = p.clone().plan_background(640, 480, true, true, true);
+        let together = p.plan_background(640, 480, true, false, true);
         assert_eq!(apart.tracked.len(), 1);
         assert!(apart.tracked[0].contains(opencv::core::Point::new(106, 100)));
         assert_eq!(apart.lost.len(), 1);
         assert!(apart.lost[0].contains(opencv::core::Point::new(400, 300)));
         assert_eq!(together.tracked, merge([apart.tracked, apart.lost].concat()));
         assert!(together.lost.is_empty());
+    }
+
+    #[test]
+    fn a_sweep_due_while_the_sweep_thread_is_busy_stays_due() {
+        let mut p = RoiPlanner::new(3);
+        assert!(p.plan_background(640, 480, false, false, true).sweep_due, "first frame");
+        p.observe(&[det(1, 100.0, 100.0)]);
+        let due: Vec<bool> = [true, true, false, false, true]
+            .into_iter()
+            .map(|can| {
+                let b = p.plan_background(640, 480, false, false, can);
+                p.observe(&[det(1, 100.0, 100.0)]);
+                b.sweep_due
+            })
+            .collect();
+        // Due at the third frame after the last; held back twice; then taken.
+        assert_eq!(due, [false, false, false, false, true]);
+        let b = p.plan_background(640, 480, false, false, true);
+        assert!(!b.sweep_due, "counted from the sweep taken");
     }
 
     #[test]

@@ -1,4 +1,5 @@
-//! Full-frame sweeps off the frame's critical path.
+//! Full-frame sweeps, and searches for lost robots, off the frame's
+//! critical path.
 //!
 //! With ROI tracking most frames are detected in small windows, but every
 //! so often (and while a robot is missing) the whole frame is swept for
@@ -29,9 +30,14 @@
 //! sweep waits for a free core (the tracked windows are unaffected;
 //! [`Swept::frames_old`] says how late it is).
 //!
-//! A frame decoded only in its windows' rows (recorded MJPG at real time,
+//! At real time the thread also searches the windows where lost robots
+//! were last seen ([`Task::Search`], with the window detector's settings),
+//! one job at a time with the sweeps; its finds join the next frame's
+//! windows the same way. A frame decoded only in its windows' rows
+//! (recorded MJPG at real time,
 //! [`crate::frames::FrameSource::next_frame_rows`]) is handed over as its
-//! JPEG image, and the sweep thread decodes it whole.
+//! JPEG image, and the sweep thread decodes what the job needs: all of it
+//! for a sweep, the searched windows' rows for a search.
 //!
 //! The copy goes into a buffer that travels to the thread and back with the
 //! result, so no frame-sized allocation is made per sweep: copying into a
@@ -90,8 +96,9 @@ pub enum Handed<'a> {
     /// Its grayscale image, whole.
     Gray(&'a Mat),
     /// The JPEG image of a frame decoded only in its windows' rows: the
-    /// thread decodes what it needs (off the frame's critical path: at 720p
-    /// the rest of the rows and the frame's copy are 0.6 ms and more).
+    /// thread decodes what it needs, off the frame's critical path (at 720p,
+    /// lab-exit at `--speed 1`, decoding a sweep frame's other rows took
+    /// 0.5 ms more at the median, and its copy 0.1–0.8 ms).
     Jpeg(&'a [u8]),
 }
 
@@ -271,7 +278,7 @@ impl Sweeper {
             self.warned_late = true;
             tracing::warn!(
                 frames = self.polls,
-                "a full-frame sweep is late: the cores are busy; robots are tracked in their windows, but one that \
+                "a full-frame sweep or search is late: the cores are busy; robots are tracked in their windows, but one that \
                  appears elsewhere is found late (said once)"
             );
         }
@@ -481,16 +488,17 @@ mod tests {
         // The tag's black square spans 310..370 × 210..270.
         let around = vec![Rect::new(290, 190, 100, 100)];
         let elsewhere = vec![Rect::new(20, 20, 100, 100), Rect::new(400, 300, 120, 120)];
-        for handed in [Handed::Gray(&frame), Handed::Jpeg(jpeg.as_slice())] {
+        let decoded = crate::frames::jpeg::decode_gray_whole(jpeg.as_slice()).unwrap();
+        let mut fine = TagDetector::new(&DetectorSettings::default()).unwrap();
+        for (handed, image) in [
+            (Handed::Gray(&frame), &frame),
+            (Handed::Jpeg(jpeg.as_slice()), &decoded),
+        ] {
             sweeper.submit(handed, Task::Search(around.clone())).unwrap();
             let found = sweeper.collect(Collect::Wait).unwrap().expect("a search").detections;
             assert_eq!(found.iter().map(|d| d.id).collect::<Vec<_>>(), [9], "{handed:?}");
-            // Measured as windows are: at full resolution, not coarsely.
-            let mut fine = TagDetector::new(&DetectorSettings::default()).unwrap();
-            let direct = fine.detect_windows(&frame, &around).unwrap();
-            for (a, b) in found[0].corners.iter().zip(direct[0].corners) {
-                assert!((a[0] - b[0]).hypot(a[1] - b[1]) < 0.5, "{a:?} {b:?}");
-            }
+            // Measured as windows are (full resolution), not as sweeps (coarse).
+            assert_eq!(found, fine.detect_windows(image, &around).unwrap());
             sweeper.submit(handed, Task::Search(elsewhere.clone())).unwrap();
             assert!(sweeper
                 .collect(Collect::Wait)

@@ -268,8 +268,9 @@ fn decoding_only_the_windows_rows_localises_as_whole_frames_do() {
         assert_eq!(oa.tracks, ob.tracks, "frame {}", fa.index);
     }
     // Only the first frame, swept in line with nothing to track yet, is
-    // decoded whole; the background sweeps (periodic, and while the hand
-    // hides a robot) decode their frames' JPEG images.
+    // decoded whole; the frames handed to background sweeps (periodic, and
+    // while the hand hides a robot) go with their JPEG images (that a sweep
+    // decodes them whole is the sweeper's own test).
     assert_eq!(partial, frames - 1, "{partial} of {frames} frames decoded in part");
     let fraction = f64::from(rows_decoded) / f64::from(rows_total);
     assert!(fraction < 0.8, "{:.0} % of their rows decoded", fraction * 100.0);
@@ -280,9 +281,10 @@ fn decoding_only_the_windows_rows_localises_as_whole_frames_do() {
 }
 
 /// Lost robots searched for on the sweep thread (as at real time) are found
-/// again: every robot-frame that detection in line sees is seen, except the
-/// first frame a robot shows again, which the search finds for the frame
-/// after it.
+/// again a frame later: every robot-frame that detection in line sees is
+/// seen, except the first frame the hidden robot shows again, which the
+/// search finds for the frame after. (Without the search the next back-off
+/// sweep would find it, several frames later.)
 #[test]
 fn lost_robots_searched_apart_are_found_a_frame_later_at_most() {
     let dir = common::path("fixtures/default");
@@ -307,24 +309,23 @@ fn lost_robots_searched_apart_are_found_a_frame_later_at_most() {
         seen
     };
     let (in_line, apart) = (seen_by(false), seen_by(true));
-    let late: Vec<_> = in_line.difference(&apart).collect();
-    for (frame, robot) in &late {
-        assert!(
-            *frame > 0 && !in_line.contains(&(frame - 1, robot.clone())),
-            "{robot} missed in frame {frame}, not the first frame it showed again"
-        );
-        assert!(
-            apart.contains(&(frame + 1, robot.clone())),
-            "{robot} found in frame {}",
-            frame + 1
-        );
-    }
-    assert!(late.len() <= 1, "{late:?}");
+    // The first frame epuck-07 shows again after the hand, in line.
+    let back = in_line
+        .iter()
+        .filter(|(f, r)| r == "epuck-07" && *f > 0 && !in_line.contains(&(f - 1, r.clone())))
+        .map(|(f, _)| *f)
+        .min()
+        .expect("epuck-07 is hidden, then seen again");
+    let late: Vec<_> = in_line.difference(&apart).cloned().collect();
     eprintln!(
         "searched apart: {} robot-frames seen, {} in line; late: {late:?}",
         apart.len(),
         in_line.len()
     );
-    let hidden_back = apart.iter().filter(|(f, r)| r == "epuck-07" && *f > 20).count();
-    assert!(hidden_back > 0, "epuck-07 found after the hand");
+    assert_eq!(late, [(back, "epuck-07".to_string())]);
+    assert!(apart.contains(&(back + 1, "epuck-07".to_string())));
+    assert!(
+        apart.is_subset(&in_line),
+        "nothing seen that detection in line did not see"
+    );
 }
