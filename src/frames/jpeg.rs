@@ -188,9 +188,9 @@ mod tests {
     }
 
     #[test]
-    fn decoding_stops_after_the_last_span() {
-        // Rows below the last span are never decoded: the data after them
-        // may be missing altogether.
+    fn rows_after_the_last_span_stay_flat_and_need_no_data() {
+        // Rows below the last span are never written, and the data after
+        // them may be missing altogether.
         let data = jpeg(96, 200);
         let whole = full_gray(&data);
         let cut = &data.as_slice()[..data.len() / 3];

@@ -56,7 +56,7 @@ pub(super) fn decode_rows(packet: &Mat, spans: &[std::ops::Range<i32>]) -> Resul
         return Ok(None);
     }
     // Any failure is this packet's (a damaged header can ask for an image
-    // too large to make): the frame is skipped, as a damaged frame is.
+    // too large to make); the caller decodes it whole instead.
     match super::jpeg::decode_gray_rows(packet.data_bytes()?, spans) {
         Ok(gray) => Ok(Some(gray)),
         Err(e) => {

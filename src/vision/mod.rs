@@ -204,9 +204,11 @@ impl Vision {
                 waited = collect.elapsed();
                 let planned = planner.plan_background(width, height, self.missing, self.lost_apart, !sweeper.pending());
                 let (mut windows, mut search) = (planned.tracked, planned.lost);
-                if windows.is_empty() {
-                    // Every robot lost: look where they were in line.
-                    windows = std::mem::take(&mut search);
+                if windows.is_empty() || sweeper.pending() {
+                    // Every robot lost, or the sweep thread busy (it would not
+                    // take the search): look where they were in line.
+                    windows.append(&mut search);
+                    windows = roi::merge(windows);
                 }
                 if let Some(mut swept) = swept {
                     // Reference markers lie still on the floor: no windows for
@@ -403,9 +405,11 @@ impl Vision {
     /// growing while they stay lost) on the sweep thread, when it is free,
     /// rather than in the frame's own windows: off the frame's critical
     /// path but for the hand-over (the frame's JPEG image, or a copy of its
-    /// gray image). A robot found there joins the windows of a later frame:
-    /// with [`sweep::Collect::Wait`] the next one, one frame later than in
-    /// line; at real time the first one after the search is done.
+    /// gray image). While the thread is busy (a sweep under way) they are
+    /// searched in line, as without this. A robot found there joins the
+    /// windows of a later frame: with [`sweep::Collect::Wait`] the next one,
+    /// one frame later than in line; at real time the first one after the
+    /// search is done.
     /// [`Vision::in_real_time`] does this; without background sweeps it
     /// changes nothing. (At 1080p a robot that had left the view added 29 %
     /// to the other eleven's window pixels, 61 000 against 47 000 px a frame

@@ -14,7 +14,8 @@
 //! hand is found in the first frame it shows again. At real time these
 //! windows of lost robots are planned apart from the tracked ones
 //! ([`Background::lost`]) and searched off the frame's critical path; the
-//! robot is then found for the frame after the one it shows again in.
+//! robot is then found for a later frame than the one it shows again in
+//! (the next one at the earliest).
 
 use std::collections::HashMap;
 use std::ops::Range;
@@ -83,8 +84,8 @@ impl RoiPlanner {
     }
 
     /// Whether this frame sweeps: first frame, periodic, or a back-off step
-    /// of an absence. Unless `can` (a background sweep is still under way),
-    /// a sweep due now stays due for the next frame.
+    /// of an absence. When `can` is false (the sweep thread is busy), none
+    /// is, and a sweep due now stays due for the next frame.
     fn sweeps(&mut self, missing: bool, can: bool) -> bool {
         let frame = self.frame;
         if !missing {
@@ -127,10 +128,10 @@ impl RoiPlanner {
     /// Like [`RoiPlanner::plan`] for a sweep that runs in the background:
     /// the windows around the predicted tags (merged), and whether this frame
     /// is due for a sweep. With `lost_apart` the windows of tags not seen in
-    /// the last frame are apart, in [`Background::lost`]. Unless
-    /// `can_sweep` (the sweep thread is busy), no sweep is due, and one due
-    /// now is due at the next frame. With no windows at all the caller
-    /// sweeps in line.
+    /// the last frame are apart, in [`Background::lost`]. When `can_sweep`
+    /// is false (the sweep thread is busy), no sweep is due, and one due now
+    /// is due at the next frame. With no windows at all the caller sweeps in
+    /// line.
     pub fn plan_background(
         &mut self,
         width: i32,
@@ -435,6 +436,21 @@ mod tests {
         assert_eq!(due, [false, false, false, false, true]);
         let b = p.plan_background(640, 480, false, false, true);
         assert!(!b.sweep_due, "counted from the sweep taken");
+        p.observe(&[det(1, 100.0, 100.0)]);
+        // A missing robot's first back-off sweep (the frame after the loss),
+        // held back once, then taken; the next step is counted from there.
+        let mut p = RoiPlanner::new(100);
+        let _ = p.plan_background(640, 480, false, false, true);
+        p.observe(&[det(1, 100.0, 100.0)]);
+        let due: Vec<bool> = [true, false, true, true, true, true]
+            .into_iter()
+            .map(|can| {
+                let b = p.plan_background(640, 480, true, false, can);
+                p.observe(&[]);
+                b.sweep_due
+            })
+            .collect();
+        assert_eq!(due, [false, false, true, false, true, false]);
     }
 
     #[test]

@@ -329,3 +329,29 @@ fn lost_robots_searched_apart_are_found_a_frame_later_at_most() {
         "nothing seen that detection in line did not see"
     );
 }
+
+/// A packet the row decoder will not decode (here: rows asked past the
+/// frame's end) is decoded whole instead, as `next_frame` decodes it.
+#[test]
+#[allow(clippy::single_range_in_vec_init)] // lists of row spans, of one span here
+fn a_frame_the_row_decoder_refuses_is_decoded_whole() {
+    let video = common::path("fixtures/default/video.avi");
+    let open = || {
+        let mut s = FrameSource::open_video(&video).unwrap();
+        s.set_gray_only(true);
+        s
+    };
+    let (mut whole, mut rows) = (open(), open());
+    // The first frame finds out whether libjpeg reads the packets.
+    whole.next_frame().unwrap().unwrap();
+    rows.next_frame().unwrap().unwrap();
+    assert!(rows.decodes_rows());
+    let a = whole.next_frame().unwrap().unwrap();
+    let b = rows.next_frame_rows(&[0..10_000]).unwrap().unwrap();
+    assert!(b.jpeg.is_none(), "decoded whole");
+    assert_eq!(a.index, b.index);
+    assert_eq!(opencv::core::norm2_def(&a.gray, &b.gray).unwrap(), 0.0);
+    // Rows it can decode: decoded in part, with the JPEG kept.
+    let c = rows.next_frame_rows(&[100..200]).unwrap().unwrap();
+    assert!(c.jpeg.is_some());
+}
