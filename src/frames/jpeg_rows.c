@@ -34,6 +34,17 @@ static void fail(j_common_ptr cinfo) {
  * mgr.num_warnings, not printed: OpenCV's decoder also accepts such images. */
 static void quiet(j_common_ptr cinfo) { (void)cinfo; }
 
+/* Errors of `cinfo` go to `err` (the caller's setjmp), with the message in
+ * `message`; warnings are quiet. */
+static void prepare(struct jpeg_decompress_struct *cinfo, struct failing *err, char *message, size_t message_len) {
+    memset(err, 0, sizeof *err);
+    err->message = message;
+    err->message_len = message_len;
+    cinfo->err = jpeg_std_error(&err->mgr);
+    err->mgr.error_exit = fail;
+    err->mgr.output_message = quiet;
+}
+
 /*
  * Read the header of `data` (len bytes): its width and height. Returns 0, or
  * 1 when it is not a JPEG libjpeg reads (message in `message`).
@@ -42,12 +53,7 @@ int swarmrig_jpeg_size(const unsigned char *data, unsigned long len, int *width,
                        size_t message_len) {
     struct jpeg_decompress_struct cinfo;
     struct failing err;
-    memset(&err, 0, sizeof err);
-    err.message = message;
-    err.message_len = message_len;
-    cinfo.err = jpeg_std_error(&err.mgr);
-    err.mgr.error_exit = fail;
-    err.mgr.output_message = quiet;
+    prepare(&cinfo, &err, message, message_len);
     if (setjmp(err.back)) {
         jpeg_destroy_decompress(&cinfo);
         return 1;
@@ -76,12 +82,7 @@ int swarmrig_jpeg_gray_rows(const unsigned char *data, unsigned long len, unsign
     struct jpeg_decompress_struct cinfo;
     struct failing err;
     volatile int status = 0; /* volatile: it lives across setjmp */
-    memset(&err, 0, sizeof err);
-    err.message = message;
-    err.message_len = message_len;
-    cinfo.err = jpeg_std_error(&err.mgr);
-    err.mgr.error_exit = fail;
-    err.mgr.output_message = quiet;
+    prepare(&cinfo, &err, message, message_len);
     if (setjmp(err.back)) {
         jpeg_destroy_decompress(&cinfo);
         return 1;

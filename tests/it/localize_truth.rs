@@ -214,16 +214,22 @@ fn roi_tracking_sees_what_full_frame_detection_sees() {
     assert!((roi.median_mm - full.median_mm).abs() < 0.2, "{roi:?} vs {full:?}");
 }
 
+/// The default fixture's folder, the demo settings, and its calibration with its path.
+fn default_fixture() -> (std::path::PathBuf, config::Settings, Calibration, std::path::PathBuf) {
+    let dir = common::path("fixtures/default");
+    let settings = config::load(&common::path("configs/demo.toml"), &Overrides::default()).unwrap();
+    let cal_path = dir.join("camera.toml");
+    let calib = Calibration::load(&cal_path).unwrap();
+    (dir, settings, calib, cal_path)
+}
+
 /// The rows a frame's windows need, decoded alone (recorded MJPG read in
 /// line, as a session at real time reads it; the sweeps from the frames'
 /// JPEG images), give the vision stage exactly what whole frames give it,
 /// and leave most rows undecoded.
 #[test]
 fn decoding_only_the_windows_rows_localises_as_whole_frames_do() {
-    let dir = common::path("fixtures/default");
-    let settings = config::load(&common::path("configs/demo.toml"), &Overrides::default()).unwrap();
-    let calib = Calibration::load(&dir.join("camera.toml")).unwrap();
-    let cal_path = dir.join("camera.toml");
+    let (dir, settings, calib, cal_path) = default_fixture();
     let mut whole = Vision::new(&settings.vision(), calib.clone(), &cal_path).unwrap();
     let mut parts = Vision::new(&settings.vision(), calib, &cal_path).unwrap();
     let open = || {
@@ -287,10 +293,7 @@ fn decoding_only_the_windows_rows_localises_as_whole_frames_do() {
 /// sweep would find it, several frames later.)
 #[test]
 fn lost_robots_searched_apart_are_found_a_frame_later_at_most() {
-    let dir = common::path("fixtures/default");
-    let settings = config::load(&common::path("configs/demo.toml"), &Overrides::default()).unwrap();
-    let calib = Calibration::load(&dir.join("camera.toml")).unwrap();
-    let cal_path = dir.join("camera.toml");
+    let (dir, settings, calib, cal_path) = default_fixture();
     let seen_by = |apart: bool| {
         let mut vision = Vision::new(&settings.vision(), calib.clone(), &cal_path).unwrap();
         if apart {
