@@ -97,8 +97,11 @@ height = 2160
 
 [detector]
 family = "tag36h11"
-quad_decimate = 1.0
-refine_edges = false
+# Tags here are about 45 px wide: windows detected at half resolution with
+# their edges refined on the full image cost half as much as at full
+# resolution and, against the truth, are as accurate (docs/results.md).
+quad_decimate = 2.0
+refine_edges = true
 threads = 2
 
 [[teams]]

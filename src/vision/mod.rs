@@ -11,6 +11,7 @@ pub mod localize;
 pub mod mosaic;
 pub mod roi;
 pub mod settings;
+pub mod split;
 pub mod sweep;
 pub mod track;
 
@@ -73,10 +74,10 @@ pub struct Vision {
     /// one thread), while `detector` does the coarse sweeps. Two detectors,
     /// so that neither changes its settings between calls.
     window_detector: Option<TagDetector>,
-    /// With background sweeps: a window detector on all the configured
-    /// threads, for frames whose windows cover more than
+    /// With background sweeps: window detection split between the
+    /// configured threads, for frames whose windows cover more than
     /// [`WIDE_WINDOW_PX`] (a crowd in a 4K view).
-    wide_window_detector: Option<TagDetector>,
+    wide_window_detector: Option<split::SplitDetector>,
     /// With ROI tracking and background sweeps: the sweep thread.
     sweeper: Option<sweep::Sweeper>,
     /// Whether a frame waits for a background sweep that is not done.
@@ -111,21 +112,21 @@ fn window_detector(d: &DetectorSettings) -> Result<Option<TagDetector>, detect::
     TagDetector::new(&s).map(Some)
 }
 
-/// Window pixels above which a frame's windows are detected on all the
-/// configured threads rather than one. Waking the library's worker threads
-/// costs up to 4 ms on this project's 2-core VM (where the other core was
-/// idle), which made the p99 of 12 windows at 720p (29 000 px, 2.8 ms on
-/// one thread) worse on two threads (6.7 against 5 ms); from about
+/// Window pixels above which a frame's windows are split between the
+/// configured threads ([`split`]) rather than detected on one. Waking a
+/// thread costs up to 4 ms on this project's 2-core VM (where the other
+/// core was idle), which made the p99 of 12 windows at 720p (29 000 px,
+/// 2.8 ms on one thread) worse on two threads (6.7 against 5 ms); from about
 /// 90 000 px (8 ms on one thread, at 90 ns/px) the halved time outweighs it.
 /// 150 000 px keeps a margin: every frame of 12 robots at 1080p (60 000 px)
 /// stays on one thread, 100 robots at 4K go wide.
 pub const WIDE_WINDOW_PX: i64 = 150_000;
 
-fn wide_window_detector(d: &DetectorSettings) -> Result<Option<TagDetector>, detect::DetectError> {
-    if !(d.roi_tracking && d.sweep_in_background && d.threads > 1) {
+fn wide_window_detector(d: &DetectorSettings) -> Result<Option<split::SplitDetector>, detect::DetectError> {
+    if !(d.roi_tracking && d.sweep_in_background) {
         return Ok(None);
     }
-    TagDetector::new(d).map(Some)
+    split::SplitDetector::new(d)
 }
 
 /// The localiser, warning once when it has only a homography.
@@ -302,13 +303,12 @@ impl Vision {
         let planned_us = (planned.took + started.elapsed()).as_micros() as u64;
         let started = std::time::Instant::now();
         let window_px: i64 = windows.iter().map(|r| i64::from(r.width) * i64::from(r.height)).sum();
-        let windowed = match self.wide_window_detector.as_mut() {
-            Some(wide) if window_px > WIDE_WINDOW_PX => wide,
-            _ => windowed,
-        };
         // Windows are disjoint after merging, so a tag is found at most once;
         // the same id twice is two physical markers (flagged by the tracker).
-        let found = windowed.detect_windows(gray, &windows)?;
+        let found = match self.wide_window_detector.as_mut() {
+            Some(wide) if window_px > WIDE_WINDOW_PX => wide.detect_windows(gray, &windows)?,
+            _ => windowed.detect_windows(gray, &windows)?,
+        };
         tracing::trace!(
             windows = windows.len(),
             window_px,

@@ -1,0 +1,213 @@
+//! Detecting a crowd's windows on several cores at once.
+//!
+//! A frame whose windows cover many pixels (a hundred robots in a 4K view)
+//! is too slow on one thread. The AprilTag library's own worker pool scales
+//! it poorly: one call wakes the workers once per stage of the pipeline, and
+//! on a small VM each wake-up can cost milliseconds. [`SplitDetector`]
+//! instead splits the windows into parts of about equal area
+//! ([`split`]), gives each part its own single-threaded detector, and
+//! detects the parts at the same time on scoped threads: the calling thread
+//! does one part, and each other part wakes one thread once.
+//!
+//! Each window's pixels go through the same pipeline as in one mosaic, and
+//! a tag is still reported in the window holding its centre, so the split
+//! finds the same tags.
+
+use opencv::core::{Mat, Rect};
+
+use super::detect::{DetectError, Detection, TagDetector};
+use super::settings::DetectorSettings;
+
+/// One part's detector, owned by the [`SplitDetector`] and lent to one
+/// thread at a time.
+struct Part(TagDetector);
+
+// SAFETY: a `TagDetector` is the C library's detector and image buffer,
+// plain heap memory with no tie to the thread that made it: a detector made
+// with one thread runs its pipeline inline on the calling thread (no worker
+// pool threads exist). `SplitDetector` lends each part, by `&mut`, to
+// exactly one thread for the duration of one scoped call, so no two threads
+// ever touch the same detector.
+unsafe impl Send for Part {}
+
+/// Window detection split between threads.
+pub struct SplitDetector {
+    parts: Vec<Part>,
+}
+
+impl SplitDetector {
+    /// One single-threaded detector per configured thread; `None` with one
+    /// thread (nothing to split).
+    pub fn new(settings: &DetectorSettings) -> Result<Option<Self>, DetectError> {
+        if settings.threads < 2 {
+            return Ok(None);
+        }
+        let mut one = settings.clone();
+        one.threads = 1;
+        let parts = (0..settings.threads)
+            .map(|_| TagDetector::new(&one).map(Part))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Some(Self { parts }))
+    }
+
+    /// How many parts the windows are split into.
+    pub fn parts(&self) -> usize {
+        self.parts.len()
+    }
+
+    /// Detect tags in `windows` of `gray` (as [`TagDetector::detect_windows`]:
+    /// frame coordinates, windows that do not overlap), the parts at once.
+    /// Detections come part by part, in the order of the parts.
+    pub fn detect_windows(&mut self, gray: &Mat, windows: &[Rect]) -> Result<Vec<Detection>, DetectError> {
+        let groups = split(windows, self.parts.len());
+        let (first, rest) = self.parts.split_first_mut().expect("at least two parts");
+        let results: Vec<Result<Vec<Detection>, DetectError>> = std::thread::scope(|scope| {
+            let others: Vec<_> = rest
+                .iter_mut()
+                .zip(&groups[1..])
+                .map(|(part, group)| scope.spawn(move || part.0.detect_windows(gray, group)))
+                .collect();
+            let mut results = vec![first.0.detect_windows(gray, &groups[0])];
+            results.extend(
+                others
+                    .into_iter()
+                    .map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))),
+            );
+            results
+        });
+        let mut found = Vec::new();
+        for r in results {
+            found.extend(r?);
+        }
+        Ok(found)
+    }
+}
+
+/// Split `windows` into `parts` groups of about equal area: largest first,
+/// each to the group with the least area so far (ties to the lower group),
+/// so the result depends only on the windows. Empty groups are possible when
+/// there are fewer windows than parts.
+pub fn split(windows: &[Rect], parts: usize) -> Vec<Vec<Rect>> {
+    let parts = parts.max(1);
+    let area = |r: &Rect| i64::from(r.width.max(0)) * i64::from(r.height.max(0));
+    let mut order: Vec<Rect> = windows.to_vec();
+    order.sort_by_key(|r| (std::cmp::Reverse(area(r)), r.y, r.x));
+    let mut groups = vec![Vec::new(); parts];
+    let mut load = vec![0i64; parts];
+    for r in order {
+        let least = (0..parts).min_by_key(|&i| (load[i], i)).expect("at least one part");
+        load[least] += area(&r);
+        groups[least].push(r);
+    }
+    groups
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use opencv::prelude::*;
+
+    fn total(group: &[Rect]) -> i64 {
+        group.iter().map(|r| i64::from(r.width * r.height)).sum()
+    }
+
+    #[test]
+    fn split_balances_area_and_keeps_every_window_once() {
+        let windows: Vec<Rect> = (0..10).map(|i| Rect::new(i * 100, 0, 40 + 5 * i, 50)).collect();
+        let groups = split(&windows, 2);
+        assert_eq!(groups.len(), 2);
+        let mut all: Vec<Rect> = groups.concat();
+        all.sort_by_key(|r| r.x);
+        assert_eq!(all, windows);
+        let (a, b) = (total(&groups[0]), total(&groups[1]));
+        // Largest first to the lighter group: the groups never differ by
+        // more than the largest window (here 85 x 50 of 31 250 px in all).
+        assert!((a - b).abs() <= 85 * 50, "{a} against {b}");
+        assert_eq!(a + b, 31_250);
+    }
+
+    #[test]
+    fn split_with_fewer_windows_than_parts_leaves_groups_empty() {
+        let one = [Rect::new(0, 0, 10, 10)];
+        let groups = split(&one, 3);
+        assert_eq!(groups, vec![one.to_vec(), Vec::new(), Vec::new()]);
+        assert_eq!(split(&[], 2), vec![Vec::<Rect>::new(), Vec::new()]);
+    }
+
+    /// Tags 0..n drawn 6 px per cell, each in its own 100 px cell of a
+    /// white page, with the windows around them.
+    fn page_of_tags(n: i32) -> (Mat, Vec<Rect>) {
+        let (cell, side) = (6, 100);
+        let mut page =
+            Mat::new_rows_cols_with_default(side * 2, side * ((n + 1) / 2), opencv::core::CV_8UC1, 255.into())
+                .expect("page");
+        let mut windows = Vec::new();
+        for id in 0..n {
+            let bits = super::super::detect::tag_bitmap("tag36h11", id as u32).expect("bitmap");
+            // Each tag a little off its cell's centre, so no two sit alike
+            // on the library's threshold tiles.
+            let (x0, y0) = ((id / 2) * side + 17 + id % 3, (id % 2) * side + 19 + id % 5);
+            for (r, row) in bits.iter().enumerate() {
+                for (c, &white) in row.iter().enumerate() {
+                    for y in 0..cell {
+                        for x in 0..cell {
+                            *page
+                                .at_2d_mut::<u8>(y0 + r as i32 * cell + y, x0 + c as i32 * cell + x)
+                                .expect("pixel") = if white { 255 } else { 0 };
+                        }
+                    }
+                }
+            }
+            windows.push(Rect::new(x0 - 8, y0 - 8, 10 * cell + 16, 10 * cell + 16));
+        }
+        (page, windows)
+    }
+
+    #[test]
+    fn split_detection_finds_what_one_detector_finds() {
+        let (page, windows) = page_of_tags(9);
+        let settings = DetectorSettings::default();
+        assert_eq!(settings.threads, 2);
+        let mut split = SplitDetector::new(&settings)
+            .expect("detectors")
+            .expect("two threads split");
+        assert_eq!(split.parts(), 2);
+        let mut one = TagDetector::new(&DetectorSettings {
+            threads: 1,
+            ..settings.clone()
+        })
+        .expect("detector");
+        let by_id = |mut v: Vec<Detection>| {
+            v.sort_by_key(|d| d.id);
+            v
+        };
+        let whole = by_id(one.detect_windows(&page, &windows).expect("one"));
+        let parts = by_id(split.detect_windows(&page, &windows).expect("split"));
+        assert_eq!(
+            whole.iter().map(|d| d.id).collect::<Vec<_>>(),
+            (0..9).collect::<Vec<_>>()
+        );
+        assert_eq!(parts.len(), whole.len());
+        for (a, b) in whole.iter().zip(&parts) {
+            assert_eq!(a.id, b.id);
+            for (p, q) in a.corners.iter().zip(&b.corners) {
+                assert!(
+                    (p[0] - q[0]).abs() < 0.05 && (p[1] - q[1]).abs() < 0.05,
+                    "tag {}: {p:?} against {q:?}",
+                    a.id
+                );
+            }
+        }
+        assert!(SplitDetector::new(&DetectorSettings { threads: 1, ..settings })
+            .expect("one")
+            .is_none());
+    }
+
+    #[test]
+    fn split_depends_only_on_the_windows() {
+        let windows: Vec<Rect> = (0..7).map(|i| Rect::new(i * 50, i * 10, 30, 30)).collect();
+        let mut reversed = windows.clone();
+        reversed.reverse();
+        assert_eq!(split(&windows, 2), split(&reversed, 2));
+    }
+}
