@@ -4,7 +4,8 @@
 //! Reference") lays it out. OpenCV's own MJPEG writer is not used: on some
 //! frames its entropy-coded data ends early (libjpeg: "Corrupt JPEG data:
 //! premature end of data segment"; the encoder's bug, opencv/opencv#24171),
-//! so footage rendered by it is damaged in ways a camera's is not.
+//! so footage rendered by it is damaged in ways a camera's is not. Frames
+//! carry a restart marker every MCU row ([`super::restart`]).
 
 use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
@@ -70,6 +71,16 @@ pub struct MjpgWriter {
     jpeg: Vector<u8>,
 }
 
+/// A restart marker every MCU row: the MCUs in a row of a `width`-pixel
+/// frame of `channels` channels, as libjpeg encodes it (colour as 4:2:0,
+/// 16-pixel MCUs; gray, 8-pixel blocks). The markers cost two bytes and
+/// some padding a row, and let a reader decode only the rows it needs, and
+/// rows on several threads ([`super::restart`]).
+fn restart_interval(width: i32, channels: i32) -> i32 {
+    let mcu = if channels == 1 { 8 } else { 16 };
+    (width + mcu - 1) / mcu
+}
+
 /// Header bytes before the `movi` list's fourcc: RIFF header (12), hdrl
 /// list (12 + avih 8+56 + strl list 12 + strh 8+56 + strf 8+40), and the
 /// movi list's header (8).
@@ -123,7 +134,12 @@ impl MjpgWriter {
                 want: self.size,
             });
         }
-        let params = Vector::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, self.quality]);
+        let params = Vector::from_slice(&[
+            imgcodecs::IMWRITE_JPEG_QUALITY,
+            self.quality,
+            imgcodecs::IMWRITE_JPEG_RST_INTERVAL,
+            restart_interval(s.width, frame.channels()),
+        ]);
         imgcodecs::imencode(".jpg", frame, &mut self.jpeg, &params)
             .map_err(|source| AviError::Encode { frame: n, source })?;
         let data = self.jpeg.to_vec();
@@ -273,5 +289,25 @@ mod tests {
             assert!((v - f64::from(k * 50)).abs() <= 2.0, "frame {k}: {v}");
         }
         assert!(!cap.read(&mut img).unwrap_or(false));
+    }
+
+    /// Every frame has a restart marker every MCU row, colour (4:2:0, 16
+    /// rows) and gray (8 rows), also at widths that are not a whole number
+    /// of MCUs.
+    #[test]
+    fn frames_have_a_restart_marker_every_mcu_row() {
+        use opencv::core::CV_8UC1;
+        let dir = tempfile::tempdir().unwrap();
+        for (typ, rows) in [(CV_8UC3, 16), (CV_8UC1, 8)] {
+            let mut w = MjpgWriter::create(&dir.path().join("v.avi"), (100, 40), 30.0, 90).unwrap();
+            let img = Mat::new_rows_cols_with_default(40, 100, typ, Scalar::all(90.0)).unwrap();
+            w.write(&img).unwrap();
+            let layout = crate::frames::restart::Layout::parse(w.jpeg.as_slice()).expect("restart layout");
+            assert_eq!((layout.width, layout.height), (100, 40));
+            assert_eq!(
+                (layout.band_rows, layout.bands()),
+                (rows, 40usize.div_ceil(rows as usize))
+            );
+        }
     }
 }

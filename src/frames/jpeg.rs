@@ -1,18 +1,26 @@
 //! A JPEG frame's luma decoded only in the rows that will be read.
 //!
 //! A frame tracked in windows is read only in the windows' rows (in the
-//! bundled 720p fixture, a quarter of them). libjpeg-turbo still has to
-//! entropy-decode every row above the last one wanted (a JPEG without
-//! restart markers cannot be entered in the middle), but it skips the
-//! inverse DCT of the rows between spans (`jpeg_skip_scanlines`) and stops
-//! after the last span. The C side (`jpeg_rows.c`, built by `build.rs`) is
-//! there for libjpeg's error handling, which leaves by `longjmp`.
+//! bundled 720p fixture, a quarter of them).
+//! - A JPEG with restart markers every whole number of MCU rows (as the
+//!   project's renderer writes them) is decoded band by band
+//!   ([`super::restart`]): only the bands holding wanted rows are decoded
+//!   at all, and a large image's bands are shared between two threads.
+//! - Any other JPEG cannot be entered in the middle: libjpeg-turbo still
+//!   entropy-decodes every row above the last one wanted, but skips the
+//!   inverse DCT of the rows between spans (`jpeg_skip_scanlines`) and stops
+//!   after the last span.
+//!
+//! The C side (`jpeg_rows.c`, built by `build.rs`) is there for libjpeg's
+//! error handling, which leaves by `longjmp`.
 
 use std::ffi::{c_char, c_int, c_uchar, c_ulong, CStr};
 use std::ops::Range;
 
 use opencv::core::{Mat, Scalar, CV_8UC1};
 use opencv::prelude::*;
+
+use super::restart::{self, Layout};
 
 unsafe extern "C" {
     fn swarmrig_jpeg_size(
@@ -83,9 +91,17 @@ pub fn size(data: &[u8]) -> Result<(i32, i32), JpegError> {
     }
 }
 
+/// Wanted pixels from which a JPEG's bands are decoded on two threads: more
+/// than a 1080p frame (2 Mpx, about 3 ms on one core here), where waking a
+/// thread (up to 4 ms on this project's 2-core VM) would cost more than it
+/// saves. A 4K frame (8.3 Mpx, 7–9 ms) is decoded in two halves.
+pub const PARALLEL_PX: i64 = 3_000_000;
+
 /// Decode the luma of the JPEG `data`, only in the rows of `spans`
 /// (ascending, disjoint, half-open); the other rows are [`UNDECODED`]. The
 /// decoded rows are exactly those of decoding the whole image to grayscale.
+/// With restart markers only the bands holding wanted rows are read, on two
+/// threads when they are many (the module docs).
 pub fn decode_gray_rows(data: &[u8], spans: &[Range<i32>]) -> Result<Mat, JpegError> {
     let (w, h) = size(data)?;
     if spans
@@ -96,14 +112,87 @@ pub fn decode_gray_rows(data: &[u8], spans: &[Range<i32>]) -> Result<Mat, JpegEr
         return Err(JpegError::Spans(spans.to_vec(), h));
     }
     let mut out = Mat::new_rows_cols_with_default(h, w, CV_8UC1, Scalar::all(f64::from(UNDECODED)))?;
-    let stride = w as usize;
     let bytes = out.data_bytes_mut()?;
+    match Layout::parse(data) {
+        Some(layout) if (layout.width, layout.height) == (w, h) => {
+            decode_bands(data, &layout, bytes, spans, PARALLEL_PX)?
+        }
+        _ => decode_into(data, bytes, w, h, spans)?,
+    }
+    Ok(out)
+}
+
+/// Decode the bands of `layout` holding rows of `spans` into `bytes` (the
+/// whole image's rows), on two threads when they hold `parallel_px` pixels
+/// or more.
+fn decode_bands(
+    data: &[u8],
+    layout: &Layout,
+    bytes: &mut [u8],
+    spans: &[Range<i32>],
+    parallel_px: i64,
+) -> Result<(), JpegError> {
+    let bands = layout.bands_for(spans);
+    let wanted_px = bands.len() as i64 * i64::from(layout.band_rows) * i64::from(layout.width);
+    if wanted_px < parallel_px || bands.len() < 2 {
+        return decode_runs(data, layout, bytes, 0, &restart::runs(&bands), spans);
+    }
+    // Two halves of the bands, the second from the first row of its first band.
+    let (top, bottom) = bands.split_at(bands.len() / 2);
+    let split_row = layout.rows_of(bottom[0]).start;
+    let (top_rows, bottom_rows) = bytes.split_at_mut(split_row as usize * layout.width as usize);
+    let (top_runs, bottom_runs) = (restart::runs(top), restart::runs(bottom));
+    std::thread::scope(|scope| {
+        let lower = scope.spawn(|| decode_runs(data, layout, bottom_rows, split_row, &bottom_runs, spans));
+        let upper = decode_runs(data, layout, top_rows, 0, &top_runs, spans);
+        let lower = lower.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+        upper.and(lower)
+    })
+}
+
+/// Decode each run of bands as a JPEG of its own into `rows`, the image's
+/// rows from `first_row` on.
+fn decode_runs(
+    data: &[u8],
+    layout: &Layout,
+    rows: &mut [u8],
+    first_row: i32,
+    runs: &[Range<usize>],
+    spans: &[Range<i32>],
+) -> Result<(), JpegError> {
+    let stride = layout.width as usize;
+    let mut strip = Vec::new();
+    for run in runs {
+        let band = layout.rows_of(run.start).start..layout.rows_of(run.end - 1).end;
+        let local: Vec<Range<i32>> = spans
+            .iter()
+            .map(|s| s.start.max(band.start) - band.start..s.end.min(band.end) - band.start)
+            .filter(|s| s.start < s.end)
+            .collect();
+        layout.strip(data, run.clone(), &mut strip);
+        let at = (band.start - first_row) as usize * stride;
+        let len = band.len() * stride;
+        decode_into(
+            &strip,
+            &mut rows[at..at + len],
+            layout.width,
+            band.end - band.start,
+            &local,
+        )?;
+    }
+    Ok(())
+}
+
+/// Decode the rows of `spans` (checked: ascending, disjoint, inside `h`) of
+/// the `w` × `h` JPEG `data` into `bytes`, `h` rows of `w` bytes.
+fn decode_into(data: &[u8], bytes: &mut [u8], w: i32, h: i32, spans: &[Range<i32>]) -> Result<(), JpegError> {
+    let stride = w as usize;
+    assert!(bytes.len() >= stride * h as usize, "the output holds the image");
     let flat: Vec<c_int> = spans.iter().flat_map(|s| [s.start, s.end]).collect();
     let mut msg = [0u8; 200];
-    // SAFETY: `bytes` is `h` rows of `stride` bytes (a continuous 8-bit
-    // image of `w` × `h`), and the C side writes only rows inside the spans,
-    // checked above to lie inside it; `data`, `flat` and `msg` are live
-    // buffers of the lengths passed.
+    // SAFETY: `bytes` holds `h` rows of `stride` bytes (asserted), and the C
+    // side writes only rows inside the spans, which it checks lie inside
+    // them; `data`, `flat` and `msg` are live buffers of the lengths passed.
     let status = unsafe {
         swarmrig_jpeg_gray_rows(
             data.as_ptr(),
@@ -119,7 +208,7 @@ pub fn decode_gray_rows(data: &[u8], spans: &[Range<i32>]) -> Result<Mat, JpegEr
         )
     };
     match status {
-        0 => Ok(out),
+        0 => Ok(()),
         3 => Err(JpegError::Spans(spans.to_vec(), h)),
         _ => Err(JpegError::Unreadable(message(&msg))),
     }
@@ -157,6 +246,15 @@ mod tests {
         buf
     }
 
+    /// `jpeg` with a restart marker every MCU row, as the renderer writes it.
+    fn jpeg_restarts(w: i32, h: i32) -> Vector<u8> {
+        let img = imgcodecs::imdecode(&jpeg(w, h), imgcodecs::IMREAD_COLOR).unwrap();
+        let params = Vector::from_slice(&[imgcodecs::IMWRITE_JPEG_RST_INTERVAL, (w + 15) / 16]);
+        let mut buf = Vector::new();
+        imgcodecs::imencode(".jpg", &img, &mut buf, &params).unwrap();
+        buf
+    }
+
     fn full_gray(data: &Vector<u8>) -> Mat {
         imgcodecs::imdecode(data, imgcodecs::IMREAD_GRAYSCALE).unwrap()
     }
@@ -185,6 +283,48 @@ mod tests {
         let out = decode_gray_rows(data.as_slice(), &[]).unwrap();
         assert_eq!(opencv::core::count_non_zero(&out).unwrap(), 160 * 123);
         assert_eq!(opencv::core::mean_def(&out).unwrap()[0], f64::from(UNDECODED));
+    }
+
+    /// Decoded band by band, on one thread or two, the rows are those of
+    /// the whole image, and the rows outside the spans stay flat, in bands
+    /// with wanted rows too.
+    #[test]
+    fn with_restart_markers_the_bands_decode_as_the_whole_image() {
+        let data = jpeg_restarts(168, 123);
+        let layout = Layout::parse(data.as_slice()).expect("restart markers every MCU row");
+        assert_eq!((layout.band_rows, layout.bands()), (16, 8));
+        let whole = full_gray(&data);
+        let check = |out: &Mat, spans: &[Range<i32>]| {
+            for y in 0..123 {
+                let (ours, theirs) = (out.at_row::<u8>(y).unwrap(), whole.at_row::<u8>(y).unwrap());
+                if spans.iter().any(|s| s.contains(&y)) {
+                    assert_eq!(ours, theirs, "row {y} of {spans:?}");
+                } else {
+                    assert!(ours.iter().all(|&v| v == UNDECODED), "row {y} of {spans:?} not decoded");
+                }
+            }
+        };
+        for spans in [
+            vec![3..21, 40..41, 57..90, 122..123],
+            vec![0..123],
+            vec![100..101],
+            vec![],
+        ] {
+            check(&decode_gray_rows(data.as_slice(), &spans).unwrap(), &spans);
+            for parallel_px in [0, i64::MAX] {
+                let mut out =
+                    Mat::new_rows_cols_with_default(123, 168, CV_8UC1, Scalar::all(f64::from(UNDECODED))).unwrap();
+                decode_bands(
+                    data.as_slice(),
+                    &layout,
+                    out.data_bytes_mut().unwrap(),
+                    &spans,
+                    parallel_px,
+                )
+                .unwrap();
+                check(&out, &spans);
+            }
+        }
     }
 
     #[test]

@@ -29,6 +29,7 @@ mod mjpg;
 mod pace;
 mod read;
 pub mod request;
+pub mod restart;
 mod source;
 pub mod v4l2;
 mod video;

@@ -226,12 +226,37 @@ fn default_fixture() -> (std::path::PathBuf, config::Settings, Calibration, std:
 /// The rows a frame's windows need, decoded alone (recorded MJPG read in
 /// line, as a session at real time reads it; the sweeps from the frames'
 /// JPEG images), give the vision stage exactly what whole frames give it,
-/// and leave most rows undecoded.
+/// and leave most rows undecoded. The bundled fixture has no restart
+/// markers (libjpeg skips the rows between spans).
 #[test]
 fn decoding_only_the_windows_rows_localises_as_whole_frames_do() {
     let (dir, settings, calib, cal_path) = default_fixture();
-    let mut whole = Vision::new(&settings.vision(), calib.clone(), &cal_path).unwrap();
-    let mut parts = Vision::new(&settings.vision(), calib, &cal_path).unwrap();
+    rows_against_whole_frames(&dir, &settings, &calib, &cal_path, false);
+}
+
+/// The same with footage as the renderer writes it now, a restart marker
+/// every MCU row: only the bands holding wanted rows are decoded.
+#[test]
+fn decoding_only_the_windows_bands_localises_as_whole_frames_do() {
+    let (_, settings, calib, cal_path) = default_fixture();
+    let scenario = swarmrig::fixture::Scenario::load(&common::path("fixtures/scenarios/default.toml")).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    swarmrig::fixture::render_to_dir(&scenario, tmp.path()).unwrap();
+    rows_against_whole_frames(tmp.path(), &settings, &calib, &cal_path, true);
+}
+
+/// Run the vision stage over `dir`'s video twice, on whole frames and on
+/// frames decoded only in their windows' rows, and compare every frame;
+/// `restarts`: whether the video's frames have restart markers.
+fn rows_against_whole_frames(
+    dir: &std::path::Path,
+    settings: &config::Settings,
+    calib: &Calibration,
+    cal_path: &std::path::Path,
+    restarts: bool,
+) {
+    let mut whole = Vision::new(&settings.vision(), calib.clone(), cal_path).unwrap();
+    let mut parts = Vision::new(&settings.vision(), calib.clone(), cal_path).unwrap();
     let open = || {
         let mut s = FrameSource::open_video(&dir.join("video.avi")).unwrap();
         s.set_gray_only(true);
@@ -252,6 +277,9 @@ fn decoding_only_the_windows_rows_localises_as_whole_frames_do() {
         frames += 1;
         if let Some(spans) = &spans {
             partial += 1;
+            let jpeg = fb.jpeg.as_ref().expect("a frame decoded in part keeps its JPEG image");
+            let layout = swarmrig::frames::restart::Layout::parse(jpeg.data_bytes().unwrap());
+            assert_eq!(layout.is_some(), restarts, "frame {}: restart markers", fa.index);
             for y in 0..fb.gray.rows() {
                 let (ours, theirs) = (fb.gray.at_row::<u8>(y).unwrap(), fa.gray.at_row::<u8>(y).unwrap());
                 if spans.iter().any(|s| s.contains(&y)) {
