@@ -364,9 +364,18 @@ impl FrameSource {
     }
 
     /// When the source's clock started: live frames are stamped with the
-    /// time since then.
+    /// time since then, and at real time recorded frames fall due from it.
     pub fn epoch(&self) -> Instant {
         self.started
+    }
+
+    /// Start a recorded source's clock now, so that at real time its first
+    /// frame is due now (not when it was opened: building what reads it
+    /// takes time). A live source keeps its clock, which stamps its frames.
+    pub fn start_clock(&mut self) {
+        if !self.is_live() {
+            self.started = Instant::now();
+        }
     }
 
     /// Open a video file by path.

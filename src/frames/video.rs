@@ -231,6 +231,20 @@ mod tests {
         out
     }
 
+    /// A recorded source's clock starts when asked, not when it was opened:
+    /// its frames keep their times, and fall due from the new start.
+    #[test]
+    fn a_recorded_source_starts_its_clock_when_asked() {
+        let (_dir, path) = video(2);
+        let mut s = FrameSource::open_video(&path).unwrap();
+        let opened = s.epoch();
+        std::thread::sleep(Duration::from_millis(20));
+        s.start_clock();
+        assert!(s.epoch() >= opened + Duration::from_millis(20));
+        let f = s.next_frame().unwrap().unwrap();
+        assert_eq!((f.index, f.t), (0, Duration::ZERO));
+    }
+
     #[test]
     fn decoding_ahead_gives_the_frames_read_in_line() {
         let (_dir, path) = video(12);

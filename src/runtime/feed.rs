@@ -148,7 +148,7 @@ pub(super) fn start_log(
 
 /// Open the camera (or the virtual rig's camera) and calibration, check
 /// they agree, and start the vision thread.
-pub(super) fn start_vision(
+pub(super) async fn start_vision(
     settings: &Settings,
     speed: Speed,
     rig: Option<&crate::rig::VirtualRig>,
@@ -172,32 +172,55 @@ pub(super) fn start_vision(
         calib.check_size(&calib_path, source.describe(), size)?;
     }
     let desc = source.describe().to_string();
-    let epoch = tokio::time::Instant::from_std(source.epoch());
-    let pacing = match speed {
-        Speed::Realtime(k) => Some((epoch, k)),
-        Speed::Max => None,
-    };
     let (tx, rx) = mpsc::channel(2);
     let settings = settings.clone();
     let frames = recorder.filter(|r| r.wants_frames());
     // Only a recording of the camera's frames needs them in colour.
     source.set_gray_only(frames.is_none());
-    if pacing.is_none() {
+    if matches!(speed, Speed::Max) {
         // As fast as it goes: decode the next frames while this one is localised.
         source.decode_ahead(2)?;
     }
+    // The vision stage is built on its thread (its detectors are not
+    // `Send`) before time zero: a recorded source's clock starts once it is
+    // built, so that at real time the first frames are not late for it.
+    let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
     let thread = std::thread::Builder::new()
         .name("vision".into())
         .spawn(move || {
+            let mut vision = match Vision::new(&settings.vision(), calib.clone(), &calib_path) {
+                Ok(v) => v,
+                Err(e) => {
+                    let _ = ready_tx.send(Err(e));
+                    return;
+                }
+            };
+            source.start_clock();
+            let epoch = tokio::time::Instant::from_std(source.epoch());
+            let pacing = match speed {
+                Speed::Realtime(k) => Some((epoch, k)),
+                Speed::Max => None,
+            };
+            if ready_tx.send(Ok(epoch)).is_err() {
+                return;
+            }
             let out = Outlet {
                 tx,
                 pacing,
                 counts,
                 frames,
             };
-            vision_thread(settings, calib, calib_path, source, out)
+            vision_thread(&mut vision, calib, calib_path, source, out)
         })
         .map_err(RuntimeError::Thread)?;
+    let epoch = match ready_rx.await {
+        Ok(Ok(epoch)) => epoch,
+        Ok(Err(e)) => {
+            let _ = thread.join();
+            return Err(e.into());
+        }
+        Err(_) => return Err(RuntimeError::VisionGone),
+    };
     Ok((
         Started {
             source: desc,
@@ -219,7 +242,7 @@ struct Outlet {
     frames: Option<crate::record::Recorder>,
 }
 
-fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mut source: FrameSource, out: Outlet) {
+fn vision_thread(vision: &mut Vision, calib: Calibration, calib_path: PathBuf, mut source: FrameSource, out: Outlet) {
     let Outlet {
         tx,
         pacing,
@@ -232,13 +255,6 @@ fn vision_thread(settings: Settings, calib: Calibration, calib_path: PathBuf, mu
         None => (None, None),
     };
     let mut pacer = Pacer::new(source.is_live(), source.fps(), speed);
-    let mut vision = match Vision::new(&settings.vision(), calib.clone(), &calib_path) {
-        Ok(v) => v,
-        Err(e) => {
-            let _ = tx.blocking_send(VisionMsg::Failed(e.into()));
-            return;
-        }
-    };
     if pacing.is_some() || source.is_live() {
         vision.in_real_time();
     }

@@ -62,6 +62,9 @@ pub enum RuntimeError {
     /// A thread could not be started.
     #[error("cannot start a thread")]
     Thread(#[source] std::io::Error),
+    /// The vision thread ended before its stage was built (it panicked).
+    #[error("the vision thread ended before the vision stage was built")]
+    VisionGone,
     /// A recording's tracks (`replay --log`) went wrong part-way.
     #[error("{0}")]
     Log(String),

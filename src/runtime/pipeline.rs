@@ -264,13 +264,16 @@ pub async fn run_session(
         (None, Some(start_ns)) => start_remote(settings, start_ns, opts.refusals.clone()),
         (None, None) => match &opts.rig {
             Some(rig) if opts.sim => super::sim_feed::start_sim(rig.clone(), settings.controller.period(), opts.speed),
-            _ => start_vision(
-                settings,
-                opts.speed,
-                opts.rig.as_deref(),
-                counts.clone(),
-                opts.recorder.clone(),
-            ),
+            _ => {
+                start_vision(
+                    settings,
+                    opts.speed,
+                    opts.rig.as_deref(),
+                    counts.clone(),
+                    opts.recorder.clone(),
+                )
+                .await
+            }
         },
     };
     let (started, mut rx) = match source {
