@@ -91,10 +91,11 @@ pub fn size(data: &[u8]) -> Result<(i32, i32), JpegError> {
     }
 }
 
-/// Wanted pixels from which a JPEG's bands are decoded on two threads: more
-/// than a 1080p frame (2 Mpx, about 3 ms on one core here), where waking a
-/// thread (up to 4 ms on this project's 2-core VM) would cost more than it
-/// saves. A 4K frame (8.3 Mpx, 7–9 ms) is decoded in two halves.
+/// Wanted pixels from which a JPEG's bands are decoded on two threads (the
+/// second spawned for the image, scoped): more than a 1080p frame (2 Mpx,
+/// about 3 ms on one core here), where starting a thread (up to 4 ms on
+/// this project's 2-core VM) could cost more than it saves. A 4K frame
+/// (8.3 Mpx, 7–9 ms) is decoded in two halves.
 pub const PARALLEL_PX: i64 = 3_000_000;
 
 /// Decode the luma of the JPEG `data`, only in the rows of `spans`

@@ -44,6 +44,10 @@ impl Layout {
     /// scan of every component, no restart interval, an interval that is
     /// not a whole number of MCU rows, or markers missing, out of sequence
     /// or in excess (corrupt data is left to the decoder of whole images).
+    /// Also `None` when a band's gray rows could depend on its neighbours:
+    /// gray output upsamples every component it uses, across band borders,
+    /// so components must share one sampling, or the image be YCbCr (only
+    /// its luma is used) with the luma at the full sampling.
     pub fn parse(data: &[u8]) -> Option<Self> {
         if data.get(..2)? != [0xFF, 0xD8] {
             return None;
@@ -51,6 +55,9 @@ impl Layout {
         let mut at = 2;
         let (mut size, mut interval, mut components) = (None, 0usize, 0usize);
         let mut sampling = (1usize, 1usize);
+        // Whether some component is subsampled, and the luma is not at the
+        // full sampling or the image is not YCbCr (Adobe transform 0: RGB).
+        let (mut mixed, mut luma_full, mut rgb) = (false, true, false);
         let scan_start = loop {
             // Markers may be preceded by fill bytes 0xFF.
             while *data.get(at)? == 0xFF && *data.get(at + 1)? == 0xFF {
@@ -73,11 +80,18 @@ impl Layout {
                     if w == 0 || h == 0 || n == 0 || b.len() < 6 + 3 * n {
                         return None;
                     }
+                    let hv = |c: usize| (usize::from(b[6 + 3 * c + 1] >> 4), usize::from(b[6 + 3 * c + 1] & 0x0F));
                     for c in 0..n {
-                        let hv = b[6 + 3 * c + 1];
-                        sampling.0 = sampling.0.max(usize::from(hv >> 4));
-                        sampling.1 = sampling.1.max(usize::from(hv & 0x0F));
+                        let (h, v) = hv(c);
+                        if h == 0 || v == 0 {
+                            return None;
+                        }
+                        sampling = (sampling.0.max(h), sampling.1.max(v));
+                        mixed |= hv(c) != hv(0);
                     }
+                    luma_full = hv(0) == sampling;
+                    // Component ids 'R', 'G', 'B' mark RGB coding (libjpeg).
+                    rgb |= n == 3 && (0..3).map(|c| b[6 + 3 * c]).eq(*b"RGB");
                     if n == 1 {
                         // A single component is not interleaved: one block per MCU.
                         sampling = (1, 1);
@@ -88,6 +102,8 @@ impl Layout {
                 // Any other frame type (progressive, lossless, arithmetic).
                 0xC2..=0xC3 | 0xC5..=0xC7 | 0xC9..=0xCB | 0xCD..=0xCF => return None,
                 0xDD => interval = be16(data, at + 4)?,
+                // Adobe: colour transform 0 codes RGB (or CMYK) unconverted.
+                0xEE => rgb |= data[body.clone()].starts_with(b"Adobe") && data.get(at + 4 + 11) == Some(&0),
                 0xDA => {
                     if usize::from(*data.get(at + 4)?) != components {
                         return None;
@@ -101,6 +117,9 @@ impl Layout {
             at = body.end;
         };
         let (width, height, height_at) = size?;
+        if mixed && (!luma_full || rgb || components != 3) {
+            return None;
+        }
         let (mcu_w, mcu_h) = (8 * sampling.0, 8 * sampling.1);
         let per_row = width.div_ceil(mcu_w);
         if interval == 0 || interval % per_row != 0 {
@@ -158,24 +177,32 @@ impl Layout {
         start..(start + self.band_rows).min(self.height)
     }
 
-    /// The bands holding any row of `spans`, ascending, without repeats.
+    /// The bands holding any row of `spans` (inside the image), ascending,
+    /// without repeats, whatever the spans' order.
     pub fn bands_for(&self, spans: &[Range<i32>]) -> Vec<usize> {
         let mut bands: Vec<usize> = Vec::new();
-        for s in spans.iter().filter(|s| s.start < s.end) {
-            let first = (s.start.max(0) / self.band_rows) as usize;
-            let last = ((s.end.min(self.height) - 1) / self.band_rows) as usize;
-            for b in first..=last.min(self.bands().saturating_sub(1)) {
-                if bands.last() != Some(&b) {
-                    bands.push(b);
-                }
+        for s in spans {
+            let (start, end) = (s.start.max(0), s.end.min(self.height));
+            if start >= end {
+                continue;
             }
+            let (first, last) = ((start / self.band_rows) as usize, ((end - 1) / self.band_rows) as usize);
+            bands.extend(first..=last);
         }
+        bands.sort_unstable();
+        bands.dedup();
         bands
     }
 
-    /// Write bands `run` (consecutive) of `data` as a JPEG of their rows into
+    /// Write bands `run` (consecutive, not empty, of this layout) of `data`
+    /// (the image this layout was parsed from) as a JPEG of their rows into
     /// `out` (cleared first).
     pub fn strip(&self, data: &[u8], run: Range<usize>, out: &mut Vec<u8>) {
+        assert!(
+            run.start < run.end && run.end <= self.bands(),
+            "bands {run:?} of {}",
+            self.bands()
+        );
         out.clear();
         let rows = self.rows_of(run.start).start..self.rows_of(run.end - 1).end;
         out.extend_from_slice(&data[..self.scan_start]);
@@ -318,6 +345,88 @@ mod tests {
         assert_eq!(partial[sos..sos + 5], [0xFF, 0xDA, 0, 12, 3]);
         partial[sos + 4] = 1;
         assert_eq!(Layout::parse(&partial), None);
+    }
+
+    /// Headers a colleague's file could carry: never a panic, no layout.
+    #[test]
+    fn broken_headers_have_no_layout() {
+        let (good, _) = image(64, 40, 4, 3, 0);
+        // Every cut of a valid image, and every byte of it set to 0xFF.
+        for cut in 0..good.len() {
+            assert_eq!(Layout::parse(&good[..cut]), None, "cut at {cut}");
+        }
+        for at in 0..good.len() {
+            let mut d = good.clone();
+            d[at] = 0xFF;
+            let _ = Layout::parse(&d);
+        }
+        // A segment length below 2; no components; a sampling factor of 0.
+        let mut d = good.clone();
+        d[5] = 1;
+        d[4] = 0;
+        assert_eq!(Layout::parse(&d), None);
+        let mut d = header(64, 40, 0, 0x22, 4);
+        d.extend([1, 2, 0xFF, 0xD9]);
+        assert_eq!(Layout::parse(&d), None);
+        let mut d = good.clone();
+        d[2 + 4 + 6 + 1] = 0x20;
+        assert_eq!(Layout::parse(&d), None);
+        // The scan before any frame header.
+        let mut d = vec![
+            0xFF, 0xD8, 0xFF, 0xDA, 0, 12, 3, 1, 0, 2, 0, 3, 0, 0, 63, 0, 1, 2, 0xFF, 0xD9,
+        ];
+        assert_eq!(Layout::parse(&d), None);
+        d.truncate(d.len() - 1);
+        assert_eq!(Layout::parse(&d), None);
+    }
+
+    /// A band decodes alone only if its gray rows need no neighbour's: the
+    /// luma at full sampling in YCbCr, or one sampling for every component.
+    #[test]
+    fn subsampled_images_whose_gray_rows_need_neighbouring_bands_have_no_layout() {
+        let with = |hv: [u8; 3], ids: [u8; 3]| {
+            let (mut d, _) = image(64, 40, 4, 3, 0);
+            // SOF0 component entries start 10 bytes into its segment.
+            let sof = 2;
+            assert_eq!(d[sof..sof + 2], [0xFF, 0xC0]);
+            for c in 0..3 {
+                d[sof + 10 + 3 * c] = ids[c];
+                d[sof + 10 + 3 * c + 1] = hv[c];
+            }
+            d
+        };
+        let yuv420 = [0x22, 0x11, 0x11];
+        assert!(Layout::parse(&with(yuv420, [1, 2, 3])).is_some());
+        // Luma subsampled beside a full-sampled chroma component.
+        assert_eq!(Layout::parse(&with([0x11, 0x22, 0x11], [1, 2, 3])), None);
+        // RGB coding with subsampled components; without, a layout.
+        assert_eq!(Layout::parse(&with(yuv420, *b"RGB")), None);
+        assert!(Layout::parse(&with([0x22; 3], *b"RGB")).is_some());
+        // Adobe's transform 0 (RGB) with subsampling: none; with transform 1
+        // (YCbCr): a layout.
+        let adobe = |transform: u8| {
+            let d = with(yuv420, [1, 2, 3]);
+            let mut out = d[..2].to_vec();
+            out.extend([0xFF, 0xEE, 0, 14]);
+            out.extend(b"Adobe");
+            out.extend([0, 100, 0, 0, 0, 0, transform]);
+            out.extend(&d[2..]);
+            out
+        };
+        assert_eq!(Layout::parse(&adobe(0)), None);
+        assert!(Layout::parse(&adobe(1)).is_some());
+    }
+
+    #[test]
+    fn bands_for_any_spans_are_sorted_and_strips_check_their_run() {
+        let (data, _) = image(64, 40, 4, 3, 0);
+        let l = Layout::parse(&data).expect("layout");
+        assert_eq!(l.bands_for(&[33..35, 0..20, 5..10, -40..-17, 38..400]), vec![0, 1, 2]);
+        let mut out = Vec::new();
+        for run in [0..0, 2..4] {
+            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| l.strip(&data, run.clone(), &mut out)));
+            assert!(r.is_err(), "{run:?}");
+        }
     }
 
     #[test]

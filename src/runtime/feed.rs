@@ -216,10 +216,22 @@ pub(super) async fn start_vision(
     let epoch = match ready_rx.await {
         Ok(Ok(epoch)) => epoch,
         Ok(Err(e)) => {
-            let _ = thread.join();
+            // The thread ends at once; its source may join capture threads.
+            let _ = tokio::task::spawn_blocking(move || thread.join()).await;
             return Err(e.into());
         }
-        Err(_) => return Err(RuntimeError::VisionGone),
+        Err(_) => {
+            let panic = tokio::task::spawn_blocking(move || thread.join()).await;
+            let why = match panic {
+                Ok(Err(payload)) => payload
+                    .downcast_ref::<&str>()
+                    .map(|s| s.to_string())
+                    .or_else(|| payload.downcast_ref::<String>().cloned())
+                    .unwrap_or_else(|| "no message".into()),
+                _ => "no message".into(),
+            };
+            return Err(RuntimeError::VisionGone(why));
+        }
     };
     Ok((
         Started {

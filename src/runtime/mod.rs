@@ -62,9 +62,10 @@ pub enum RuntimeError {
     /// A thread could not be started.
     #[error("cannot start a thread")]
     Thread(#[source] std::io::Error),
-    /// The vision thread ended before its stage was built (it panicked).
-    #[error("the vision thread ended before the vision stage was built")]
-    VisionGone,
+    /// The vision thread ended before its stage was built (it panicked:
+    /// the panic's message).
+    #[error("the vision thread ended before the vision stage was built: {0}")]
+    VisionGone(String),
     /// A recording's tracks (`replay --log`) went wrong part-way.
     #[error("{0}")]
     Log(String),

@@ -6,7 +6,8 @@
 //! printed bottom-left corner). [`crate::camera::apriltag_to_opencv`] converts.
 //!
 //! The AprilTag detector is not `Send`: a [`TagDetector`] lives on the thread
-//! that created it.
+//! that created it (only [`super::split`] lends single-threaded ones to
+//! other threads, one call at a time).
 
 use opencv::core::{Mat, Rect};
 use opencv::prelude::*;

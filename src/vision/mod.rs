@@ -113,8 +113,8 @@ fn window_detector(d: &DetectorSettings) -> Result<Option<TagDetector>, detect::
 }
 
 /// Window pixels above which a frame's windows are split between the
-/// configured threads ([`split`]) rather than detected on one. Waking a
-/// thread costs up to 4 ms on this project's 2-core VM (where the other
+/// configured threads ([`split`]) rather than detected on one. Starting
+/// or waking a thread costs up to 4 ms on this project's 2-core VM (where the other
 /// core was idle), which made the p99 of 12 windows at 720p (29 000 px,
 /// 2.8 ms on one thread) worse on two threads (6.7 against 5 ms); from about
 /// 90 000 px (8 ms on one thread, at 90 ns/px) the halved time outweighs it.

@@ -6,12 +6,14 @@
 //! on a small VM each wake-up can cost milliseconds. [`SplitDetector`]
 //! instead splits the windows into parts of about equal area
 //! ([`split`]), gives each part its own single-threaded detector, and
-//! detects the parts at the same time on scoped threads: the calling thread
-//! does one part, and each other part wakes one thread once.
+//! detects the parts at the same time: the calling thread does one part,
+//! and each other part runs on a thread spawned for the frame (scoped).
 //!
-//! Each window's pixels go through the same pipeline as in one mosaic, and
-//! a tag is still reported in the window holding its centre, so the split
-//! finds the same tags.
+//! Each window is packed into its part's mosaic as it would be into one
+//! mosaic, and a tag is still reported in the window holding its centre, so
+//! the split finds the same tags. Their corners can differ by hundredths of
+//! a pixel: the library's local threshold looks a few pixels past a window's
+//! edge, into its neighbours in the mosaic, and those differ.
 
 use opencv::core::{Mat, Rect};
 
@@ -57,7 +59,8 @@ impl SplitDetector {
 
     /// Detect tags in `windows` of `gray` (as [`TagDetector::detect_windows`]:
     /// frame coordinates, windows that do not overlap), the parts at once.
-    /// Detections come part by part, in the order of the parts.
+    /// Detections come sorted by id, as the library gives them, whatever the
+    /// number of parts.
     pub fn detect_windows(&mut self, gray: &Mat, windows: &[Rect]) -> Result<Vec<Detection>, DetectError> {
         let groups = split(windows, self.parts.len());
         let (first, rest) = self.parts.split_first_mut().expect("at least two parts");
@@ -79,6 +82,7 @@ impl SplitDetector {
         for r in results {
             found.extend(r?);
         }
+        found.sort_by_key(|d| d.id);
         Ok(found)
     }
 }
@@ -182,7 +186,8 @@ mod tests {
             v
         };
         let whole = by_id(one.detect_windows(&page, &windows).expect("one"));
-        let parts = by_id(split.detect_windows(&page, &windows).expect("split"));
+        // Sorted by id already, as the library sorts one call's.
+        let parts = split.detect_windows(&page, &windows).expect("split");
         assert_eq!(
             whole.iter().map(|d| d.id).collect::<Vec<_>>(),
             (0..9).collect::<Vec<_>>()
