@@ -260,6 +260,19 @@ mod tests {
         imgcodecs::imdecode(data, imgcodecs::IMREAD_GRAYSCALE).unwrap()
     }
 
+    /// Every row of `out` in `spans` is that row of `whole`; every other is
+    /// flat [`UNDECODED`].
+    fn assert_rows_as_whole(out: &Mat, whole: &Mat, spans: &[Range<i32>]) {
+        for y in 0..whole.rows() {
+            let (ours, theirs) = (out.at_row::<u8>(y).unwrap(), whole.at_row::<u8>(y).unwrap());
+            if spans.iter().any(|s| s.contains(&y)) {
+                assert_eq!(ours, theirs, "row {y} of {spans:?}");
+            } else {
+                assert!(ours.iter().all(|&v| v == UNDECODED), "row {y} of {spans:?} not decoded");
+            }
+        }
+    }
+
     #[test]
     fn the_rows_decoded_are_those_of_the_whole_image_and_the_rest_are_flat() {
         let data = jpeg(160, 123);
@@ -268,14 +281,7 @@ mod tests {
         let spans = [3..21, 40..41, 57..90, 122..123];
         let out = decode_gray_rows(data.as_slice(), &spans).unwrap();
         assert_eq!((out.cols(), out.rows()), (160, 123));
-        for y in 0..123 {
-            let (ours, theirs) = (out.at_row::<u8>(y).unwrap(), whole.at_row::<u8>(y).unwrap());
-            if spans.iter().any(|s| s.contains(&y)) {
-                assert_eq!(ours, theirs, "row {y}");
-            } else {
-                assert!(ours.iter().all(|&v| v == UNDECODED), "row {y} not decoded");
-            }
-        }
+        assert_rows_as_whole(&out, &whole, &spans);
         // Every row: the whole image; none: a flat one.
         let out = decode_gray_rows(data.as_slice(), &[0..123]).unwrap();
         assert_eq!(opencv::core::norm2_def(&out, &whole).unwrap(), 0.0);
@@ -295,16 +301,7 @@ mod tests {
         let layout = Layout::parse(data.as_slice()).expect("restart markers every MCU row");
         assert_eq!((layout.band_rows, layout.bands()), (16, 8));
         let whole = full_gray(&data);
-        let check = |out: &Mat, spans: &[Range<i32>]| {
-            for y in 0..123 {
-                let (ours, theirs) = (out.at_row::<u8>(y).unwrap(), whole.at_row::<u8>(y).unwrap());
-                if spans.iter().any(|s| s.contains(&y)) {
-                    assert_eq!(ours, theirs, "row {y} of {spans:?}");
-                } else {
-                    assert!(ours.iter().all(|&v| v == UNDECODED), "row {y} of {spans:?} not decoded");
-                }
-            }
-        };
+        let check = |out: &Mat, spans: &[Range<i32>]| assert_rows_as_whole(out, &whole, spans);
         for spans in [
             vec![3..21, 40..41, 57..90, 122..123],
             vec![0..123],

@@ -203,9 +203,10 @@ impl Vision {
                 let collect = std::time::Instant::now();
                 let swept = sweeper.collect(self.collect)?;
                 waited = collect.elapsed();
-                let planned = planner.plan_background(width, height, self.missing, self.lost_apart, !sweeper.pending());
+                let busy = sweeper.pending();
+                let planned = planner.plan_background(width, height, self.missing, self.lost_apart, !busy);
                 let (mut windows, mut search) = (planned.tracked, planned.lost);
-                if windows.is_empty() || sweeper.pending() {
+                if windows.is_empty() || busy {
                     // Every robot lost, or the sweep thread busy (it would not
                     // take the search): look where they were in line.
                     windows.append(&mut search);
