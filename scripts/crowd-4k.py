@@ -103,6 +103,10 @@ family = "tag36h11"
 quad_decimate = 2.0
 refine_edges = true
 threads = 2
+# Sweeps only find the tags (windows measure them): at decimate 3 they found
+# every tag of this scene, in a third less time than at 2, so the first frame
+# is done before the next is late; at 4 they missed 4 % (docs/results.md).
+sweep_decimate = 3.0
 
 [[teams]]
 name = "A"

@@ -109,6 +109,9 @@ struct ViewReport {
 struct DetectorReport {
     family: String,
     quad_decimate: f32,
+    /// The sweeps' decimation as used (`DetectorSettings::sweep_decimation`),
+    /// with ROI tracking (without it every frame is detected whole).
+    sweep_decimate: Option<f32>,
     quad_sigma: f32,
     refine_edges: bool,
     threads: u8,
@@ -235,6 +238,7 @@ impl Report {
             detector: DetectorReport {
                 family: d.family.clone(),
                 quad_decimate: d.quad_decimate,
+                sweep_decimate: d.roi_tracking.then(|| d.sweep_decimation()),
                 quad_sigma: d.quad_sigma,
                 refine_edges: d.refine_edges,
                 threads: d.threads,
@@ -354,8 +358,13 @@ impl fmt::Display for Report {
         let d = &self.detector;
         writeln!(
             f,
-            "detector   {} decimate {} sigma {} refine_edges {} threads {}",
-            d.family, d.quad_decimate, d.quad_sigma, d.refine_edges, d.threads
+            "detector   {} decimate {}{} sigma {} refine_edges {} threads {}",
+            d.family,
+            d.quad_decimate,
+            d.sweep_decimate.map(|s| format!(" (sweeps {s})")).unwrap_or_default(),
+            d.quad_sigma,
+            d.refine_edges,
+            d.threads
         )?;
         let c = &self.controller;
         writeln!(

@@ -88,12 +88,12 @@ pub struct Vision {
     lost_apart: bool,
 }
 
-/// The full-frame detector: as configured, or coarse (decimate ≥ 2) when it
-/// only sweeps for ROI tracking.
+/// The full-frame detector: as configured, or coarse (`sweep_decimate`)
+/// when it only sweeps for ROI tracking.
 fn sweep_detector(d: &DetectorSettings) -> Result<TagDetector, detect::DetectError> {
     let mut s = d.clone();
     if d.roi_tracking {
-        s.quad_decimate = d.quad_decimate.max(2.0);
+        s.quad_decimate = d.sweep_decimation();
     }
     TagDetector::new(&s)
 }
@@ -148,7 +148,7 @@ fn sweeper(d: &DetectorSettings) -> Result<Option<sweep::Sweeper>, VisionError> 
         return Ok(None);
     }
     let mut s = d.clone();
-    s.quad_decimate = d.quad_decimate.max(2.0);
+    s.quad_decimate = d.sweep_decimation();
     // One thread: the other cores stay with the frames' critical path.
     s.threads = 1;
     // Searches for lost robots measure as the windows do.
@@ -232,7 +232,7 @@ impl Vision {
                 }
                 (windows, search, in_line, sweep_due)
             }
-            // A sweep finds the tags coarsely (the sweep detector: decimate 2,
+            // A sweep finds the tags coarsely (the sweep detector: `sweep_decimate`,
             // all threads) and measures them in windows like tracked frames.
             None => match planner.plan(width, height, self.missing) {
                 roi::Plan::Full => (Vec::new(), Vec::new(), true, false),

@@ -33,6 +33,8 @@ pub struct DetectorSection {
     pub full_sweep_every: u32,
     /// Run the sweeps on their own thread.
     pub sweep_in_background: bool,
+    /// `quad_decimate` of the full-frame sweeps with ROI tracking.
+    pub sweep_decimate: f64,
 }
 
 impl Default for DetectorSection {
@@ -50,6 +52,7 @@ impl Default for DetectorSection {
             roi_tracking: d.roi_tracking,
             full_sweep_every: d.full_sweep_every,
             sweep_in_background: d.sweep_in_background,
+            sweep_decimate: d.sweep_decimate as f64,
         }
     }
 }
@@ -62,6 +65,9 @@ impl DetectorSection {
         }
         if !(self.quad_decimate.is_finite() && self.quad_decimate >= 1.0) {
             p.add("quad_decimate", "must be 1 or more");
+        }
+        if !(self.sweep_decimate.is_finite() && self.sweep_decimate >= 1.0) {
+            p.add("sweep_decimate", "must be 1 or more");
         }
         p.non_negative("quad_sigma", self.quad_sigma);
         if self.threads == 0 || self.threads > 64 {
@@ -89,6 +95,7 @@ impl DetectorSection {
             roi_tracking: self.roi_tracking,
             full_sweep_every: self.full_sweep_every.max(1),
             sweep_in_background: self.sweep_in_background,
+            sweep_decimate: self.sweep_decimate as f32,
         }
     }
 }
@@ -121,6 +128,22 @@ pub struct DetectorSettings {
     /// (a sweep's tags join the next frame's windows, or at real time the
     /// first frame after the sweep is done: see [`super::sweep`]).
     pub sweep_in_background: bool,
+    /// With ROI tracking, the `quad_decimate` of the full-frame sweeps,
+    /// which only find markers (windows around them measure them): never
+    /// finer than `quad_decimate` ([`DetectorSettings::sweep_decimation`]).
+    /// A sweep costs less the coarser it is, but must still find every
+    /// tag: in the 4K crowd (tags about 45 px wide) all were found at 3,
+    /// and 4 % of them missed at 4 (docs/results.md).
+    pub sweep_decimate: f32,
+}
+
+impl DetectorSettings {
+    /// The decimation sweeps run at: `sweep_decimate`, or `quad_decimate`
+    /// if that is coarser (a sweep finer than the windows would find tags
+    /// they cannot measure).
+    pub fn sweep_decimation(&self) -> f32 {
+        self.sweep_decimate.max(self.quad_decimate)
+    }
 }
 
 impl Default for DetectorSettings {
@@ -137,6 +160,7 @@ impl Default for DetectorSettings {
             roi_tracking: true,
             full_sweep_every: 15,
             sweep_in_background: true,
+            sweep_decimate: 2.0,
         }
     }
 }
@@ -175,10 +199,24 @@ mod tests {
     }
 
     #[test]
+    fn sweeps_are_never_finer_than_the_windows() {
+        let d = |quad_decimate, sweep_decimate| DetectorSettings {
+            quad_decimate,
+            sweep_decimate,
+            ..Default::default()
+        };
+        assert_eq!(DetectorSettings::default().sweep_decimation(), 2.0);
+        assert_eq!(d(2.0, 3.0).sweep_decimation(), 3.0);
+        assert_eq!(d(3.0, 2.0).sweep_decimation(), 3.0);
+        assert_eq!(d(1.0, 1.0).sweep_decimation(), 1.0);
+    }
+
+    #[test]
     fn each_bad_field_is_named() {
         let section = DetectorSection {
             family: "tag99".into(),
             quad_decimate: f64::NAN,
+            sweep_decimate: 0.5,
             threads: 0,
             max_hamming: 3,
             full_sweep_every: 0,
@@ -192,6 +230,7 @@ mod tests {
             [
                 "detector.family",
                 "detector.quad_decimate",
+                "detector.sweep_decimate",
                 "detector.threads",
                 "detector.max_hamming",
                 "detector.full_sweep_every"

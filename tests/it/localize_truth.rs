@@ -214,6 +214,34 @@ fn roi_tracking_sees_what_full_frame_detection_sees() {
     assert!((roi.median_mm - full.median_mm).abs() < 0.2, "{roi:?} vs {full:?}");
 }
 
+/// The first frame is swept whole at `sweep_decimate`: at the default (2)
+/// it finds every robot of the bundled fixture; at 16 (its tags about 1 px
+/// wide after decimation) none, and the windows, which only look where a
+/// sweep found something, find none either.
+#[test]
+fn the_first_frame_is_swept_at_the_sweep_decimation() {
+    let (dir, mut settings, calib, cal_path) = default_fixture();
+    let robots = settings.robots.len();
+    let mut seen_in_first_frame = |sweep_decimate: f32| {
+        settings.detector.sweep_decimate = sweep_decimate;
+        let mut vision = Vision::new(&settings.vision(), calib.clone(), &cal_path).unwrap();
+        let f = FrameSource::open_video(&dir.join("video.avi"))
+            .unwrap()
+            .next_frame()
+            .unwrap()
+            .unwrap();
+        vision
+            .step(&f.gray, f.t)
+            .unwrap()
+            .tracks
+            .iter()
+            .filter(|t| t.seen)
+            .count()
+    };
+    assert_eq!(seen_in_first_frame(2.0), robots);
+    assert_eq!(seen_in_first_frame(16.0), 0);
+}
+
 /// The default fixture's folder, the demo settings, and its calibration with its path.
 fn default_fixture() -> (std::path::PathBuf, config::Settings, Calibration, std::path::PathBuf) {
     let dir = common::path("fixtures/default");
