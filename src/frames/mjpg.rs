@@ -24,9 +24,17 @@ pub(super) fn packets_mode(cap: &mut VideoCapture) -> bool {
 
 /// Decode one packet: `(image, gray)`, the image empty unless `colour`;
 /// `None` when the packet is not a JPEG libjpeg can read (a damaged frame).
+/// Gray only, it is decoded as [`decode_rows`] decodes every row (a large
+/// image with restart markers on two threads: a 4K frame in half the time).
 pub(super) fn decode(packet: &Mat, colour: bool) -> Result<Option<(Mat, Mat)>, opencv::Error> {
     if packet.empty() {
         return Ok(None);
+    }
+    if !colour {
+        if let Ok(gray) = super::jpeg::decode_gray_whole(packet.data_bytes()?) {
+            return Ok(Some((Mat::default(), gray)));
+        }
+        // Not for the row decoder (or damaged): as OpenCV decodes it.
     }
     let flag = if colour {
         imgcodecs::IMREAD_COLOR
@@ -63,5 +71,55 @@ pub(super) fn decode_rows(packet: &Mat, spans: &[std::ops::Range<i32>]) -> Resul
             tracing::debug!(error = %e, "packet not decoded");
             Ok(None)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use opencv::core::{Scalar, Vec3b, Vector, CV_8UC3};
+
+    /// A `w × h` colour JPEG packet, with a restart marker every `restart`
+    /// MCUs (0: none), as a one-row `Mat` the way the capture hands it out.
+    fn packet(w: i32, h: i32, restart: i32) -> Mat {
+        let mut img = Mat::new_rows_cols_with_default(h, w, CV_8UC3, Scalar::all(0.0)).unwrap();
+        for y in 0..h {
+            for x in 0..w {
+                *img.at_2d_mut::<Vec3b>(y, x).unwrap() =
+                    Vec3b::from([(x * 7 % 256) as u8, ((x * y) % 251) as u8, ((x ^ y) % 256) as u8]);
+            }
+        }
+        let params = Vector::from_slice(&[imgcodecs::IMWRITE_JPEG_RST_INTERVAL, restart]);
+        let mut buf = Vector::<u8>::new();
+        imgcodecs::imencode(".jpg", &img, &mut buf, &params).unwrap();
+        Mat::from_slice(buf.as_slice()).unwrap().try_clone().unwrap()
+    }
+
+    #[test]
+    fn a_gray_frame_is_opencvs_gray_decoding_with_or_without_restart_markers() {
+        for restart in [0, 200 / 16 + 1] {
+            let p = packet(200, 120, restart);
+            let (image, gray) = decode(&p, false).unwrap().unwrap();
+            assert!(image.empty());
+            let theirs = imgcodecs::imdecode(&p, imgcodecs::IMREAD_GRAYSCALE).unwrap();
+            assert_eq!(
+                opencv::core::norm2_def(&gray, &theirs).unwrap(),
+                0.0,
+                "restart {restart}"
+            );
+            let (image, gray) = decode(&p, true).unwrap().unwrap();
+            assert_eq!((image.cols(), image.rows(), gray.cols()), (200, 120, 200));
+        }
+    }
+
+    #[test]
+    fn a_packet_that_is_no_jpeg_is_none() {
+        let junk = Mat::from_slice(&[0xffu8, 0xd8, 0xff, 0x00, 1, 2, 3])
+            .unwrap()
+            .try_clone()
+            .unwrap();
+        assert!(decode(&junk, false).unwrap().is_none());
+        assert!(decode(&junk, true).unwrap().is_none());
+        assert!(decode(&Mat::default(), false).unwrap().is_none());
     }
 }
