@@ -1,5 +1,6 @@
-//! MJPG video read as its JPEG packets and decoded by libjpeg through
-//! `imdecode`. OpenCV's FFmpeg backend hands out a video's packets
+//! MJPG video read as its JPEG packets and decoded by libjpeg: in colour
+//! through `imdecode`, in grayscale through [`super::jpeg`]'s row decoder
+//! (OpenCV's `imdecode` for what that one refuses). OpenCV's FFmpeg backend hands out a video's packets
 //! undecoded when `CAP_PROP_FORMAT` is −1 (its "raw stream" mode); an MJPG
 //! packet is one JPEG image. A frame wanted in grayscale only is then
 //! decoded from its luma plane alone: no chroma, no colour conversion and
@@ -25,16 +26,22 @@ pub(super) fn packets_mode(cap: &mut VideoCapture) -> bool {
 /// Decode one packet: `(image, gray)`, the image empty unless `colour`;
 /// `None` when the packet is not a JPEG libjpeg can read (a damaged frame).
 /// Gray only, it is decoded as [`decode_rows`] decodes every row (a large
-/// image with restart markers on two threads: a 4K frame in half the time).
+/// image with restart markers on two threads: a 4K frame in 6–9 ms
+/// against 10–11 ms), or by OpenCV when the row decoder refuses it.
 pub(super) fn decode(packet: &Mat, colour: bool) -> Result<Option<(Mat, Mat)>, opencv::Error> {
+    if !colour && !packet.empty() {
+        match super::jpeg::decode_gray_whole(packet.data_bytes()?) {
+            Ok(gray) => return Ok(Some((Mat::default(), gray))),
+            Err(e) => tracing::debug!(error = %e, "packet not decoded by the row decoder; OpenCV's turn"),
+        }
+    }
+    decode_with_opencv(packet, colour)
+}
+
+/// [`decode`] by OpenCV's `imdecode` alone.
+pub(super) fn decode_with_opencv(packet: &Mat, colour: bool) -> Result<Option<(Mat, Mat)>, opencv::Error> {
     if packet.empty() {
         return Ok(None);
-    }
-    if !colour {
-        if let Ok(gray) = super::jpeg::decode_gray_whole(packet.data_bytes()?) {
-            return Ok(Some((Mat::default(), gray)));
-        }
-        // Not for the row decoder (or damaged): as OpenCV decodes it.
     }
     let flag = if colour {
         imgcodecs::IMREAD_COLOR
@@ -99,6 +106,12 @@ mod tests {
     fn a_gray_frame_is_opencvs_gray_decoding_with_or_without_restart_markers() {
         for restart in [0, 200 / 16 + 1] {
             let p = packet(200, 120, restart);
+            if restart > 0 {
+                let layout = super::super::restart::Layout::parse(p.data_bytes().unwrap());
+                assert!(layout.is_some(), "a restart marker every MCU row");
+            }
+            // By the row decoder (not by the fallback, which gives the same).
+            super::super::jpeg::decode_gray_whole(p.data_bytes().unwrap()).unwrap();
             let (image, gray) = decode(&p, false).unwrap().unwrap();
             assert!(image.empty());
             let theirs = imgcodecs::imdecode(&p, imgcodecs::IMREAD_GRAYSCALE).unwrap();

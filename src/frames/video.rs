@@ -116,8 +116,8 @@ impl Video {
         Ok(match self.cap.read(&mut packet) {
             Ok(true) => match mjpg::decode_rows(&packet, spans)? {
                 Some(gray) => Read::Rows { gray, jpeg: packet },
-                // Not for the row decoder: whole, as `read` decodes it.
-                None => match mjpg::decode(&packet, false)? {
+                // Not for the row decoder: whole, by OpenCV.
+                None => match mjpg::decode_with_opencv(&packet, false)? {
                     Some((image, gray)) => Read::Frame { image, gray },
                     None => Read::Unreadable,
                 },

@@ -476,6 +476,25 @@ mod tests {
     }
 
     #[test]
+    fn the_sessions_sweeper_sweeps_at_the_sweep_decimation() {
+        // The tag's black square is 80 px wide: 40 px after decimating by
+        // 2, 5 px by 16 (too small to be found).
+        let found = |sweep_decimate| {
+            let d = DetectorSettings {
+                sweep_decimate,
+                ..Default::default()
+            };
+            let mut sweeper = crate::vision::sweeper(&d)
+                .unwrap()
+                .expect("background sweeps by default");
+            sweeper.submit(Handed::Gray(&frame_with_tag()), Task::Sweep).unwrap();
+            sweeper.collect(Collect::Wait).unwrap().unwrap().detections.len()
+        };
+        assert_eq!(found(2.0), 1);
+        assert_eq!(found(16.0), 0);
+    }
+
+    #[test]
     fn a_search_finds_a_tag_in_its_windows_only() {
         let coarse = DetectorSettings {
             quad_decimate: 2.0,

@@ -38,6 +38,34 @@ fn the_shipped_configs_are_valid() {
     }
 }
 
+/// The sweeps' decimation is listed as used (never finer than the
+/// windows'), and a bad one is an error at its line.
+#[test]
+fn the_sweep_decimation_is_listed_and_checked() {
+    let out = swarmrig(&["check-config", "configs/crowd-4k.toml"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = common::stdout(&out);
+    assert!(text.contains("detector   tag36h11 decimate 2 (sweeps 3) "), "{text}");
+    let finer = base().replace("quad_decimate = 1.0", "quad_decimate = 3.0\nsweep_decimate = 2.0");
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(dir.path(), "lab.toml", &finer);
+    let out = swarmrig(&["check-config", p.to_str().unwrap()]);
+    assert!(
+        common::stdout(&out).contains("decimate 3 (sweeps 3) "),
+        "{}",
+        common::stdout(&out)
+    );
+    let text = base().replace("[detector]\n", "[detector]\nsweep_decimate = 0.5\n");
+    let (code, err) = check(&text);
+    assert_eq!(code, 2, "{err}");
+    let line = line_of(&text, "sweep_decimate", 0);
+    assert!(err.contains(&format!("lab.toml:{line}:")), "{err}");
+    assert!(
+        err.contains("detector.sweep_decimate") && err.contains("must be 1 or more"),
+        "{err}"
+    );
+}
+
 #[test]
 fn unknown_key_is_an_error_with_location() {
     let text = base().replace("margin = 0.05", "margin = 0.05\nmargn = 0.1");
