@@ -100,7 +100,9 @@ pub const PARALLEL_PX: i64 = 3_000_000;
 
 /// Decode the luma of the JPEG `data`, only in the rows of `spans`
 /// (ascending, disjoint, half-open); the other rows are [`UNDECODED`]. The
-/// decoded rows are exactly those of decoding the whole image to grayscale.
+/// decoded rows are exactly those of decoding the whole image to grayscale
+/// (of an image whose data is cut short, libjpeg's: the rows after the cut
+/// come out flat, where OpenCV may leave them undefined).
 /// With restart markers only the bands holding wanted rows are read, on two
 /// threads when they are many (the module docs).
 pub fn decode_gray_rows(data: &[u8], spans: &[Range<i32>]) -> Result<Mat, JpegError> {

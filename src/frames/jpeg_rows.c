@@ -111,7 +111,10 @@ int swarmrig_jpeg_gray_rows(const unsigned char *data, unsigned long len, unsign
         while (cinfo.output_scanline < end) {
             JSAMPROW row = out + (size_t)cinfo.output_scanline * stride;
             if (jpeg_read_scanlines(&cinfo, &row, 1) != 1) {
-                /* Suspended: the data ran out (a truncated packet). */
+                /* Suspended. Not from the memory source used here: for a
+                 * truncated image it supplies an end marker (a warning) and
+                 * the missing rows come out flat. Kept in case of a source
+                 * that suspends. */
                 snprintf(message, message_len, "the image data ends at row %u", cinfo.output_scanline);
                 status = 1;
                 break;
