@@ -225,14 +225,14 @@ pub fn decode_gray_whole(data: &[u8]) -> Result<Mat, JpegError> {
 
 #[cfg(test)]
 #[allow(clippy::single_range_in_vec_init)] // lists of row spans, some of one span
-mod tests {
+pub(super) mod tests {
     use super::*;
     use opencv::core::{Vector, CV_8UC3};
     use opencv::imgcodecs;
 
     /// A colour 4:2:0 JPEG (libjpeg's default, as MJPG cameras send) of a
     /// pattern with detail in every 8 × 8 block.
-    fn jpeg(w: i32, h: i32) -> Vector<u8> {
+    pub(in crate::frames) fn jpeg(w: i32, h: i32) -> Vector<u8> {
         let mut img = Mat::new_rows_cols_with_default(h, w, CV_8UC3, Scalar::all(0.0)).unwrap();
         for y in 0..h {
             for x in 0..w {
@@ -250,7 +250,7 @@ mod tests {
     }
 
     /// `jpeg` with a restart marker every MCU row, as the renderer writes it.
-    fn jpeg_restarts(w: i32, h: i32) -> Vector<u8> {
+    pub(in crate::frames) fn jpeg_restarts(w: i32, h: i32) -> Vector<u8> {
         let img = imgcodecs::imdecode(&jpeg(w, h), imgcodecs::IMREAD_COLOR).unwrap();
         let params = Vector::from_slice(&[imgcodecs::IMWRITE_JPEG_RST_INTERVAL, (w + 15) / 16]);
         let mut buf = Vector::new();

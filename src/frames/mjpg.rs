@@ -29,10 +29,9 @@ pub(super) fn packets_mode(cap: &mut VideoCapture) -> bool {
 /// image with restart markers on two threads: a 4K frame in 6–9 ms
 /// against 10–11 ms), or by OpenCV when the row decoder refuses it.
 pub(super) fn decode(packet: &Mat, colour: bool) -> Result<Option<(Mat, Mat)>, opencv::Error> {
-    if !colour && !packet.empty() {
-        match super::jpeg::decode_gray_whole(packet.data_bytes()?) {
-            Ok(gray) => return Ok(Some((Mat::default(), gray))),
-            Err(e) => tracing::debug!(error = %e, "packet not decoded by the row decoder; OpenCV's turn"),
+    if !colour {
+        if let Some(gray) = by_row_decoder(packet, super::jpeg::decode_gray_whole)? {
+            return Ok(Some((Mat::default(), gray)));
         }
     }
     decode_with_opencv(packet, colour)
@@ -67,15 +66,23 @@ pub(super) fn decode_with_opencv(packet: &Mat, colour: bool) -> Result<Option<(M
 /// flat, [`super::jpeg::UNDECODED`]); `None` when the packet is not a JPEG
 /// libjpeg can read (a damaged frame).
 pub(super) fn decode_rows(packet: &Mat, spans: &[std::ops::Range<i32>]) -> Result<Option<Mat>, opencv::Error> {
+    by_row_decoder(packet, |data| super::jpeg::decode_gray_rows(data, spans))
+}
+
+/// One packet through the row decoder `decode`; `None` (logged) when the
+/// decoder refuses it. Any failure is the packet's (a damaged header can ask
+/// for an image too large to make): the caller decodes it by OpenCV instead.
+fn by_row_decoder(
+    packet: &Mat,
+    decode: impl FnOnce(&[u8]) -> Result<Mat, super::jpeg::JpegError>,
+) -> Result<Option<Mat>, opencv::Error> {
     if packet.empty() {
         return Ok(None);
     }
-    // Any failure is this packet's (a damaged header can ask for an image
-    // too large to make); the caller decodes it whole instead.
-    match super::jpeg::decode_gray_rows(packet.data_bytes()?, spans) {
+    match decode(packet.data_bytes()?) {
         Ok(gray) => Ok(Some(gray)),
         Err(e) => {
-            tracing::debug!(error = %e, "packet not decoded");
+            tracing::debug!(error = %e, "packet not decoded by the row decoder");
             Ok(None)
         }
     }
@@ -84,29 +91,23 @@ pub(super) fn decode_rows(packet: &Mat, spans: &[std::ops::Range<i32>]) -> Resul
 #[cfg(test)]
 mod tests {
     use super::*;
-    use opencv::core::{Scalar, Vec3b, Vector, CV_8UC3};
+    use crate::frames::jpeg::tests::{jpeg, jpeg_restarts};
 
-    /// A `w × h` colour JPEG packet, with a restart marker every `restart`
-    /// MCUs (0: none), as a one-row `Mat` the way the capture hands it out.
-    fn packet(w: i32, h: i32, restart: i32) -> Mat {
-        let mut img = Mat::new_rows_cols_with_default(h, w, CV_8UC3, Scalar::all(0.0)).unwrap();
-        for y in 0..h {
-            for x in 0..w {
-                *img.at_2d_mut::<Vec3b>(y, x).unwrap() =
-                    Vec3b::from([(x * 7 % 256) as u8, ((x * y) % 251) as u8, ((x ^ y) % 256) as u8]);
-            }
-        }
-        let params = Vector::from_slice(&[imgcodecs::IMWRITE_JPEG_RST_INTERVAL, restart]);
-        let mut buf = Vector::<u8>::new();
-        imgcodecs::imencode(".jpg", &img, &mut buf, &params).unwrap();
-        Mat::from_slice(buf.as_slice()).unwrap().try_clone().unwrap()
+    /// A JPEG image as a one-row `Mat`, the way the capture hands a packet out.
+    fn packet(data: &[u8]) -> Mat {
+        Mat::from_slice(data).unwrap().try_clone().unwrap()
     }
 
     #[test]
     fn a_gray_frame_is_opencvs_gray_decoding_with_or_without_restart_markers() {
-        for restart in [0, 200 / 16 + 1] {
-            let p = packet(200, 120, restart);
-            if restart > 0 {
+        for restart in [false, true] {
+            let data = if restart {
+                jpeg_restarts(200, 120)
+            } else {
+                jpeg(200, 120)
+            };
+            let p = packet(data.as_slice());
+            if restart {
                 let layout = super::super::restart::Layout::parse(p.data_bytes().unwrap());
                 assert!(layout.is_some(), "a restart marker every MCU row");
             }
@@ -127,10 +128,7 @@ mod tests {
 
     #[test]
     fn a_packet_that_is_no_jpeg_is_none() {
-        let junk = Mat::from_slice(&[0xffu8, 0xd8, 0xff, 0x00, 1, 2, 3])
-            .unwrap()
-            .try_clone()
-            .unwrap();
+        let junk = packet(&[0xff, 0xd8, 0xff, 0x00, 1, 2, 3]);
         assert!(decode(&junk, false).unwrap().is_none());
         assert!(decode(&junk, true).unwrap().is_none());
         assert!(decode(&Mat::default(), false).unwrap().is_none());
