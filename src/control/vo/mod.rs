@@ -17,9 +17,11 @@
 //! "no collision ahead" is T = ∞ (penalty 0); entering a group's shape within
 //! one step is entering it now (its T is taken as at least `dt`, so its ω/T is
 //! at most ω/dt; a neighbour's RVO is not clamped); robots avoid
-//! each other at the avoidance radius (physical radius × `margin`); a robot
-//! overlapping neighbours at that radius considers only them, ignores its
-//! preferred velocity and escapes by moving apart ([`escape_penalty`]).
+//! each other at the avoidance radius (physical radius × `margin`, grown by
+//! the distance the pair needs to stop at its closing speed under a_max:
+//! [`VoParams::stopping_band`]); a robot overlapping neighbours at that
+//! radius considers only them, ignores its preferred velocity and escapes by
+//! moving apart ([`escape_penalty`]).
 //!
 //! A robot already inside another team's grown shape is in collision with that
 //! group obstacle now (T = 0), where eq. 4.14 is infinite for every candidate
@@ -142,6 +144,18 @@ pub struct VoParams {
     /// at the same relative speed, before candidates are scored.
     #[serde(default)]
     pub steer: bool,
+    /// Grow each pair's avoidance radius by the distance the pair needs to
+    /// stop at its closing speed, both braking at a_max, after one step
+    /// ([`stopping_distance`]), for the RVOs and the overlap rule alike. A
+    /// velocity obstacle takes a new velocity as reached at once; under the
+    /// a_max of eq. 4.12 a pair closing faster than it can stop within the
+    /// margin touches whatever it picks (false: the bare margin).
+    #[serde(default = "stopping_band_default")]
+    pub stopping_band: bool,
+}
+
+fn stopping_band_default() -> bool {
+    true
 }
 
 impl VoParams {
@@ -170,6 +184,7 @@ impl VoParams {
             side_bias: 0.0,
             side_reference: SideReference::Robot,
             steer: false,
+            stopping_band: true,
         }
     }
 
@@ -385,15 +400,19 @@ fn robot_update(
     let mut overlapping: Vec<usize> = Vec::new();
     let mut rvos: Vec<Rvo> = Vec::with_capacity(k);
     for &(d2, j) in &near[..k] {
-        // The controller works with the avoidance radius (physical × margin)
-        // throughout, overlap rule included; collisions are counted elsewhere
-        // at the physical radius.
-        let rr = (ri + state.radius[j]) * p.margin;
+        // The controller works with the avoidance radius (physical × margin,
+        // grown by the stopping band) throughout, overlap rule included;
+        // collisions are counted elsewhere at the physical radius.
+        let w = qi - state.q[j];
+        let mut rr = (ri + state.radius[j]) * p.margin;
+        if p.stopping_band {
+            rr += stopping_distance(closing_speed(w, vi - state.v[j]), p.max_accel, dt);
+        }
         if d2 < rr * rr {
             overlapping.push(j);
         }
         rvos.push(Rvo {
-            w: qi - state.q[j],
+            w,
             base: -vi - state.v[j],
             cc: d2 - rr * rr,
         });
@@ -478,6 +497,10 @@ fn robot_update(
     for v in candidates {
         let penalty = if !overlapping.is_empty() {
             // Escape from every overlap ([`escape_penalty`]), the worst one counting.
+            // The disc escaped is the bare margin's: a robot that overlaps a
+            // neighbour only by the stopping band is outside it, where every
+            // candidate that moves apart costs 0 and the first of them wins
+            // (the preferred velocity, then the current one, if they move apart).
             overlapping
                 .iter()
                 .map(|&j| {
@@ -551,6 +574,27 @@ fn robot_update(
         Sampling::Admissible => best.1,
         Sampling::SpeedDisc => admissible(best.1, vi, p.max_speed, max_dv),
     }
+}
+
+/// The speed at which a robot at offset `w` from another closes on it, at
+/// relative velocity `rel` (its own less the other's): the part of `rel`
+/// along the line of centres towards the other, 0 if they move apart.
+pub fn closing_speed(w: Vec2, rel: Vec2) -> f64 {
+    let d = w.norm();
+    if d > 1e-9 {
+        (-w.dot(&rel) / d).max(0.0)
+    } else {
+        0.0
+    }
+}
+
+/// The stopping band: how much nearer a pair closing at `closing` m/s comes
+/// before it has stopped, when both brake at `max_accel` (the closing speed
+/// falls by 2·a_max a second) after one more step of `dt` at that speed:
+/// c²/(4·a_max) + c·dt. At 0.7 m/s, a_max 2 and dt 0.1 it is 13 cm, where the
+/// margin of 1.07 leaves 7 cm between two robots of radius 0.5.
+pub fn stopping_distance(closing: f64, max_accel: f64, dt: f64) -> f64 {
+    closing * closing / (4.0 * max_accel) + closing * dt
 }
 
 /// `v` for a robot at `q`, turned if its motion relative to a disc of

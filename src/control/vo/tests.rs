@@ -89,6 +89,48 @@ fn overlapping_robots_closing_head_on_brake() {
     }
 }
 
+/// Known answers: c²/(4·a_max) + c·dt, and the closing speed along the line of centres.
+#[test]
+fn the_stopping_band_is_the_distance_a_closing_pair_needs_to_stop() {
+    assert!((stopping_distance(0.7, 2.0, 0.1) - (0.49 / 8.0 + 0.07)).abs() < 1e-12);
+    assert_eq!(stopping_distance(0.0, 2.0, 0.1), 0.0);
+    // Robot 1.2 m to the left of the other, relative velocity +x 1.6: closing at 1.6.
+    let w = Vec2::new(-1.2, 0.0);
+    assert!((closing_speed(w, Vec2::new(1.6, 0.0)) - 1.6).abs() < 1e-12);
+    // Moving apart, or sideways: not closing.
+    assert_eq!(closing_speed(w, Vec2::new(-1.6, 0.0)), 0.0);
+    assert!(closing_speed(w, Vec2::new(0.0, 1.0)).abs() < 1e-12);
+    // At 45°: the part along the line of centres.
+    assert!((closing_speed(w, Vec2::new(1.0, 1.0)) - 1.0).abs() < 1e-12);
+}
+
+/// A robot escaping a teammate it overlaps (1.0 m away, inside the 1.07 m
+/// avoidance disc) while a robot of another team, 1.2 m ahead and outside
+/// that disc, closes on it at 1.6 m/s: the stopping band (0.48 m at that
+/// speed) puts the closing robot in the overlap rule too, so the escape
+/// brakes instead of driving on into it. Without the band the escape looks at
+/// the teammate alone: the contacts of the four-team jam (docs/results.md).
+#[test]
+fn a_robot_escaping_one_neighbour_brakes_for_another_closing_fast() {
+    let s = state(
+        &[(0.0, 0.0), (0.0, 1.0), (1.2, 0.0)],
+        &[(0.8, 0.0), (0.0, 0.0), (-0.8, 0.0)],
+        &[0, 0, 1],
+        &[(10.0, 0.0), (0.0, 1.0), (-10.0, 0.0)],
+    );
+    let bare = VoParams {
+        stopping_band: false,
+        ..VoParams::vgvo()
+    };
+    for seed in 1..=5 {
+        // As hard as a_max allows (0.2 m/s a step): about 0.6 m/s.
+        let v = step(&s, &VoParams::vgvo(), 0.1, seed, 0)[0];
+        assert!(v.x < 0.65, "seed {seed}: {v:?}");
+        let v = step(&s, &bare, 0.1, seed, 0)[0];
+        assert!(v.x > 0.75 && v.y < -0.15, "seed {seed}, no band: {v:?}");
+    }
+}
+
 #[test]
 fn group_obstacle_blocks_the_way_into_another_team() {
     // Robot 0 (team 0) heads for a gap in a sparse line of team 1: the RVOs
