@@ -76,11 +76,16 @@ fn clustering_writes_series_csv() {
 /// 60 samples, 900 steps, seeds 1–8), with the run's invariants checked so
 /// that a verdict means something: no void run, M and the margins present.
 fn small_crossroad(controller: &str, params: &[&str]) -> Vec<bool> {
+    crossroad("40", controller, params)
+}
+
+/// As [`small_crossroad`], with `robots` robots.
+fn crossroad(robots: &str, controller: &str, params: &[&str]) -> Vec<bool> {
     let mut args = vec![
         "simulate",
         "crossroad",
         "--robots",
-        "40",
+        robots,
         "--controller",
         controller,
         "--samples",
@@ -118,6 +123,12 @@ fn held(runs: &[bool]) -> usize {
 /// VGVO and its variants keep the teams apart on (nearly) every seed, and the group
 /// obstacles are why: the same update without them, and the baselines that
 /// do not aim at segregation, break eq. 4.16 on most seeds.
+///
+/// Without the obstacles VGVO's flocking alone keeps 20-robot teams apart
+/// on some seeds (half of seeds 1–8, two thirds of 1–24, with the stopping
+/// band; a third without it), so the ablation is also run at the
+/// dissertation's 2 × 100, where it fails on most (2 of 8 held, against 6
+/// of 8 with the obstacles at these 60 samples).
 #[test]
 fn small_crossroad_segregates_with_group_obstacles_only() {
     for variant in ["vgvo", "vgvo-social", "vgvo-fast", "vgvo-steer"] {
@@ -125,7 +136,12 @@ fn small_crossroad_segregates_with_group_obstacles_only() {
         assert!(held(&runs) >= 7, "{variant}: {runs:?}");
     }
     let without = small_crossroad("vgvo", &["group_obstacles=false"]);
-    assert!(held(&without) <= 3, "vgvo without group obstacles: {without:?}");
+    assert!(held(&without) <= 5, "vgvo without group obstacles: {without:?}");
+    let without = crossroad("200", "vgvo", &["group_obstacles=false"]);
+    assert!(
+        held(&without) <= 3,
+        "vgvo without group obstacles, 2 × 100: {without:?}"
+    );
     let rvo = small_crossroad("rvo", &[]);
     assert!(held(&rvo) <= 2, "rvo: {rvo:?}");
     let apf = small_crossroad("apf", &[]);
