@@ -78,6 +78,9 @@ pub struct Vision {
     /// configured threads, for frames whose windows cover more than
     /// [`WIDE_WINDOW_PX`] (a crowd in a 4K view).
     wide_window_detector: Option<split::SplitDetector>,
+    /// With background sweeps: a frame swept in line is split into bands
+    /// of rows between the configured threads, at the sweep decimation.
+    band_sweep_detector: Option<split::SplitDetector>,
     /// With ROI tracking and background sweeps: the sweep thread.
     sweeper: Option<sweep::Sweeper>,
     /// Whether a frame waits for a background sweep that is not done.
@@ -127,6 +130,29 @@ fn wide_window_detector(d: &DetectorSettings) -> Result<Option<split::SplitDetec
         return Ok(None);
     }
     split::SplitDetector::new(d)
+}
+
+/// With background sweeps, a frame is swept in line only when nothing is
+/// tracked (the first frame, or every robot lost), and nothing else runs:
+/// one single-threaded detector per band of rows beats the library's own
+/// worker pool there. The first frame of the 4K crowd at decimate 3, on two
+/// cores, ten calls after two: median 22.8 ms (22.4–23.2) against 29.2 ms
+/// (23.3–33.1) for the pool and 31.9 ms for one thread.
+fn band_sweep_detector(d: &DetectorSettings) -> Result<Option<split::SplitDetector>, detect::DetectError> {
+    if !(d.roi_tracking && d.sweep_in_background) {
+        return Ok(None);
+    }
+    let mut s = d.clone();
+    s.quad_decimate = d.sweep_decimation();
+    split::SplitDetector::new(&s)
+}
+
+/// Rows by which the bands of an in-line sweep overlap: an eighth of the
+/// frame (270 rows at 4K, 90 at 720p), so that a tag up to that wide is
+/// whole in the band owning its centre. A larger tag cut by a band's edge
+/// is found by the next background sweep instead.
+fn band_overlap(height: i32) -> i32 {
+    height / 8
 }
 
 /// The localiser, warning once when it has only a homography.
@@ -282,7 +308,11 @@ impl Vision {
         let started = std::time::Instant::now();
         let searched = planned.search.len();
         let windows = if planned.in_line {
-            roi::windows_around(&self.detector.detect(gray)?, size.width, size.height, 0)
+            let swept = match self.band_sweep_detector.as_mut() {
+                Some(bands) => bands.detect_bands(gray, band_overlap(size.height))?,
+                None => self.detector.detect(gray)?,
+            };
+            roi::windows_around(&swept, size.width, size.height, 0)
         } else {
             let task = match (planned.sweep_due, planned.search.is_empty()) {
                 (true, _) => Some(sweep::Task::Sweep),
@@ -353,6 +383,7 @@ impl Vision {
             missing: true,
             window_detector: window_detector(&settings.detector)?,
             wide_window_detector: wide_window_detector(&settings.detector)?,
+            band_sweep_detector: band_sweep_detector(&settings.detector)?,
             sweeper: sweeper(&settings.detector)?,
             collect: sweep::Collect::Wait,
             planned: None,
@@ -382,6 +413,7 @@ impl Vision {
             missing: true,
             window_detector: window_detector(detector)?,
             wide_window_detector: wide_window_detector(detector)?,
+            band_sweep_detector: band_sweep_detector(detector)?,
             sweeper: sweeper(detector)?,
             collect: sweep::Collect::Wait,
             planned: None,

@@ -14,8 +14,15 @@
 //! the split finds the same tags. Their corners can differ by hundredths of
 //! a pixel: the library's local threshold looks a few pixels past a window's
 //! edge, into its neighbours in the mosaic, and those differ.
+//!
+//! A whole frame swept in line (the first one, or any with every robot
+//! lost) is split the same way into bands of rows ([`bands`]), which overlap
+//! so that a tag cut by one band's edge lies whole in its neighbour.
+
+use std::ops::Range;
 
 use opencv::core::{Mat, Rect};
+use opencv::prelude::MatTraitConst;
 
 use super::detect::{DetectError, Detection, TagDetector};
 use super::settings::DetectorSettings;
@@ -63,14 +70,43 @@ impl SplitDetector {
     /// number of parts.
     pub fn detect_windows(&mut self, gray: &Mat, windows: &[Rect]) -> Result<Vec<Detection>, DetectError> {
         let groups = split(windows, self.parts.len());
+        self.on_parts(&groups, |detector, group| detector.detect_windows(gray, group))
+    }
+
+    /// Detect tags in the whole of `gray`, one band of rows per part
+    /// ([`bands`], overlapping by `overlap` rows), the parts at once. A tag
+    /// is reported by the band that owns the row of its centre, so a tag in
+    /// an overlap is reported once; one whose extent is under `overlap` is
+    /// whole in that band. Sorted by id.
+    pub fn detect_bands(&mut self, gray: &Mat, overlap: i32) -> Result<Vec<Detection>, DetectError> {
+        let size = gray.size()?;
+        let bands = bands(size.height, self.parts.len(), overlap);
+        self.on_parts(&bands, |detector, band| {
+            let rows = &band.read;
+            let found = detector.detect_roi(gray, Rect::new(0, rows.start, size.width, rows.end - rows.start))?;
+            let owned = f64::from(band.owned.start)..f64::from(band.owned.end);
+            Ok(found.into_iter().filter(|d| owned.contains(&d.center[1])).collect())
+        })
+    }
+
+    /// Run `detect` on each part with its job, the calling thread doing the
+    /// first and a scoped thread each of the others; the detections of all,
+    /// sorted by id.
+    fn on_parts<J: Sync>(
+        &mut self,
+        jobs: &[J],
+        detect: impl Fn(&mut TagDetector, &J) -> Result<Vec<Detection>, DetectError> + Sync,
+    ) -> Result<Vec<Detection>, DetectError> {
+        assert_eq!(jobs.len(), self.parts.len(), "one job per part");
         let (first, rest) = self.parts.split_first_mut().expect("at least two parts");
+        let detect = &detect;
         let results: Vec<Result<Vec<Detection>, DetectError>> = std::thread::scope(|scope| {
             let others: Vec<_> = rest
                 .iter_mut()
-                .zip(&groups[1..])
-                .map(|(part, group)| scope.spawn(move || part.0.detect_windows(gray, group)))
+                .zip(&jobs[1..])
+                .map(|(part, job)| scope.spawn(move || detect(&mut part.0, job)))
                 .collect();
-            let mut results = vec![first.0.detect_windows(gray, &groups[0])];
+            let mut results = vec![detect(&mut first.0, &jobs[0])];
             results.extend(
                 others
                     .into_iter()
@@ -85,6 +121,32 @@ impl SplitDetector {
         found.sort_by_key(|d| d.id);
         Ok(found)
     }
+}
+
+/// One part's rows of a frame swept in bands.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Band {
+    /// The rows the part reads.
+    pub read: Range<i32>,
+    /// The rows whose tags it reports (the centre's row): the bands' owned
+    /// rows tile the frame.
+    pub owned: Range<i32>,
+}
+
+/// Cut `height` rows into `parts` bands of about equal height, each read
+/// `overlap` rows past its owned rows on either side (within the frame).
+pub fn bands(height: i32, parts: usize, overlap: i32) -> Vec<Band> {
+    let parts = parts.max(1) as i64;
+    let edge = |k: i64| (i64::from(height) * k / parts) as i32;
+    (0..parts)
+        .map(|k| {
+            let owned = edge(k)..edge(k + 1);
+            Band {
+                read: (owned.start - overlap).max(0)..(owned.end + overlap).min(height),
+                owned,
+            }
+        })
+        .collect()
 }
 
 /// Split `windows` into `parts` groups of about equal area: largest first,
@@ -206,6 +268,79 @@ mod tests {
         assert!(SplitDetector::new(&DetectorSettings { threads: 1, ..settings })
             .expect("one")
             .is_none());
+    }
+
+    #[test]
+    fn bands_tile_the_frame_and_overlap_within_it() {
+        let b = bands(2160, 2, 270);
+        assert_eq!(
+            b,
+            vec![
+                Band {
+                    read: 0..1350,
+                    owned: 0..1080
+                },
+                Band {
+                    read: 810..2160,
+                    owned: 1080..2160
+                },
+            ]
+        );
+        let b = bands(721, 3, 90);
+        assert_eq!(
+            b.iter().map(|b| b.owned.clone()).collect::<Vec<_>>(),
+            vec![0..240, 240..480, 480..721]
+        );
+        assert_eq!(b[1].read, 150..570);
+        assert_eq!(
+            bands(100, 1, 30),
+            vec![Band {
+                read: 0..100,
+                owned: 0..100
+            }]
+        );
+    }
+
+    /// A page 240 rows tall with tags above, below and across the cut
+    /// between two bands (row 120): each is found once, as by one detector
+    /// on the whole page.
+    #[test]
+    fn band_detection_finds_each_tag_once_even_across_the_cut() {
+        let cell = 6;
+        let mut page = Mat::new_rows_cols_with_default(240, 400, opencv::core::CV_8UC1, 255.into()).expect("page");
+        // (id, left, top): tag 1's 60 px square spans rows 95-154, its centre
+        // below the cut; tag 2's spans 75-134, its centre above. Both have
+        // black border rows past the cut, so a band cut there cannot read them.
+        for (id, x0, y0) in [(0u32, 20, 20), (1, 120, 95), (2, 220, 75), (3, 320, 160)] {
+            let bits = super::super::detect::tag_bitmap("tag36h11", id).expect("bitmap");
+            for (r, row) in bits.iter().enumerate() {
+                for (c, &white) in row.iter().enumerate() {
+                    for y in 0..cell {
+                        for x in 0..cell {
+                            *page
+                                .at_2d_mut::<u8>(y0 + r as i32 * cell + y, x0 + c as i32 * cell + x)
+                                .expect("pixel") = if white { 255 } else { 0 };
+                        }
+                    }
+                }
+            }
+        }
+        let settings = DetectorSettings::default();
+        let mut split = SplitDetector::new(&settings)
+            .expect("detectors")
+            .expect("two threads split");
+        let mut one = TagDetector::new(&settings).expect("detector");
+        let ids = |v: &[Detection]| v.iter().map(|d| d.id).collect::<Vec<_>>();
+        let mut whole = one.detect(&page).expect("whole");
+        whole.sort_by_key(|d| d.id);
+        assert_eq!(ids(&whole), vec![0, 1, 2, 3]);
+        let banded = split.detect_bands(&page, 45).expect("bands");
+        assert_eq!(ids(&banded), vec![0, 1, 2, 3]);
+        for (a, b) in whole.iter().zip(&banded) {
+            assert!((a.center[0] - b.center[0]).abs() < 0.05 && (a.center[1] - b.center[1]).abs() < 0.05);
+        }
+        // With too little overlap the tags across the cut are whole in neither band.
+        assert_eq!(ids(&split.detect_bands(&page, 5).expect("bands")), vec![0, 3]);
     }
 
     #[test]
