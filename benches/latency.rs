@@ -8,7 +8,7 @@
 //! bundled 720p fixture (3 s), the default scenario rendered for 10 s at
 //! 720p and 1080p, and the lab-session footage (`lab-exit`: a robot out of
 //! view for good, two hidden by a hand, one spinning; 8 s) at 720p and
-//! 1080p, all at 30 fps.
+//! 1080p, and the 4K crowd of 100 robots (10 s), all at 30 fps.
 
 use std::path::Path;
 
@@ -58,12 +58,13 @@ fn main() {
     let lab_seconds: f64 = if quick { 0.3 } else { 8.0 };
     let lab_sd = support::render_scaled(lab, tmp.path(), 1280, 30.0, lab_seconds);
     let lab_hd = support::render_scaled(lab, tmp.path(), 1920, 30.0, lab_seconds);
+    // The crowd for ten seconds too (its scenario's length; about 110 MB).
     let crowd = support::render_scaled(
         Path::new("fixtures/scenarios/crowd-4k.toml"),
         tmp.path(),
         3840,
         30.0,
-        lab_seconds.min(4.0),
+        seconds,
     );
     let demo = Path::new("configs/demo.toml");
     if quick {
