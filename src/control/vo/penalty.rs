@@ -41,6 +41,10 @@ const CLOSING: f64 = 1e9;
 /// faster the sooner: under a_max a robot that cannot turn back in one step
 /// then drives on into the robot it overlaps (with convex-hull shapes, four
 /// teams, tuning seeds 21–40, 49 contact events came from it; 5 with this rule).
+///
+/// A robot in the overlap rule only by the stopping band
+/// ([`super::VoParams::stopping_band`]) is outside the disc: every candidate
+/// that moves apart then costs 0.
 pub fn escape_penalty(q: Vec2, rel: Vec2, other: Vec2, radius: f64) -> f64 {
     let w = q - other;
     let apart = w.dot(&rel);

@@ -388,3 +388,13 @@ fn steering_acts_on_the_preferred_velocity() {
         assert!(step(&east, &steering, 0.1, seed, 0)[0].y < -0.02, "seed {seed}");
     }
 }
+
+/// From outside the disc (a robot in the overlap rule by the stopping band
+/// only), moving apart costs 0 and closing still costs more than any of it.
+#[test]
+fn outside_the_disc_every_way_apart_costs_nothing() {
+    let (q, other, r) = (Vec2::zeros(), Vec2::new(1.2, 0.0), 1.07);
+    assert_eq!(escape_penalty(q, Vec2::new(-1.0, 0.0), other, r), 0.0);
+    assert_eq!(escape_penalty(q, Vec2::new(-0.1, 1.0), other, r), 0.0);
+    assert!(escape_penalty(q, Vec2::new(0.1, 1.0), other, r) > 1e8);
+}
