@@ -137,7 +137,9 @@ fn wide_window_detector(d: &DetectorSettings) -> Result<Option<split::SplitDetec
 /// one single-threaded detector per band of rows beats the library's own
 /// worker pool there. The first frame of the 4K crowd at decimate 3, on two
 /// cores, ten calls after two: median 22.8 ms (22.4–23.2) against 29.2 ms
-/// (23.3–33.1) for the pool and 31.9 ms for one thread.
+/// (23.3–33.1) for the pool and 31.9 ms for one thread. (In a session the
+/// first frame's sweep is the detectors' first call, slower either way:
+/// 38–52 ms against 46–52, docs/results.md.)
 fn band_sweep_detector(d: &DetectorSettings) -> Result<Option<split::SplitDetector>, detect::DetectError> {
     if !(d.roi_tracking && d.sweep_in_background) {
         return Ok(None);
