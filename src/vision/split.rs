@@ -200,6 +200,22 @@ mod tests {
         assert_eq!(split(&[], 2), vec![Vec::<Rect>::new(), Vec::new()]);
     }
 
+    /// Draw tag36h11 `id` on `page`, `cell` px per bit, its top-left corner at (`x0`, `y0`).
+    fn draw_tag(page: &mut Mat, id: u32, x0: i32, y0: i32, cell: i32) {
+        let bits = super::super::detect::tag_bitmap("tag36h11", id).expect("bitmap");
+        for (r, row) in bits.iter().enumerate() {
+            for (c, &white) in row.iter().enumerate() {
+                for y in 0..cell {
+                    for x in 0..cell {
+                        *page
+                            .at_2d_mut::<u8>(y0 + r as i32 * cell + y, x0 + c as i32 * cell + x)
+                            .expect("pixel") = if white { 255 } else { 0 };
+                    }
+                }
+            }
+        }
+    }
+
     /// Tags 0..n drawn 6 px per cell, each in its own 100 px cell of a
     /// white page, with the windows around them.
     fn page_of_tags(n: i32) -> (Mat, Vec<Rect>) {
@@ -209,21 +225,10 @@ mod tests {
                 .expect("page");
         let mut windows = Vec::new();
         for id in 0..n {
-            let bits = super::super::detect::tag_bitmap("tag36h11", id as u32).expect("bitmap");
             // Each tag a little off its cell's centre, so no two sit alike
             // on the library's threshold tiles.
             let (x0, y0) = ((id / 2) * side + 17 + id % 3, (id % 2) * side + 19 + id % 5);
-            for (r, row) in bits.iter().enumerate() {
-                for (c, &white) in row.iter().enumerate() {
-                    for y in 0..cell {
-                        for x in 0..cell {
-                            *page
-                                .at_2d_mut::<u8>(y0 + r as i32 * cell + y, x0 + c as i32 * cell + x)
-                                .expect("pixel") = if white { 255 } else { 0 };
-                        }
-                    }
-                }
-            }
+            draw_tag(&mut page, id as u32, x0, y0, cell);
             windows.push(Rect::new(x0 - 8, y0 - 8, 10 * cell + 16, 10 * cell + 16));
         }
         (page, windows)
@@ -312,18 +317,7 @@ mod tests {
         // below the cut; tag 2's spans 75-134, its centre above. Both have
         // black border rows past the cut, so a band cut there cannot read them.
         for (id, x0, y0) in [(0u32, 20, 20), (1, 120, 95), (2, 220, 75), (3, 320, 160)] {
-            let bits = super::super::detect::tag_bitmap("tag36h11", id).expect("bitmap");
-            for (r, row) in bits.iter().enumerate() {
-                for (c, &white) in row.iter().enumerate() {
-                    for y in 0..cell {
-                        for x in 0..cell {
-                            *page
-                                .at_2d_mut::<u8>(y0 + r as i32 * cell + y, x0 + c as i32 * cell + x)
-                                .expect("pixel") = if white { 255 } else { 0 };
-                        }
-                    }
-                }
-            }
+            draw_tag(&mut page, id, x0, y0, cell);
         }
         let settings = DetectorSettings::default();
         let mut split = SplitDetector::new(&settings)
