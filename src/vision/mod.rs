@@ -59,7 +59,9 @@ pub struct VisionOutput {
 
 /// The vision stage for one camera.
 pub struct Vision {
-    detector: TagDetector,
+    /// Whole-frame detection: every frame without ROI tracking, the sweeps
+    /// in line with it.
+    detector: FullFrame,
     localizer: Localizer,
     tracker: Tracker,
     heights: HashMap<u32, f64>,
@@ -78,9 +80,6 @@ pub struct Vision {
     /// configured threads, for frames whose windows cover more than
     /// [`WIDE_WINDOW_PX`] (a crowd in a 4K view).
     wide_window_detector: Option<split::SplitDetector>,
-    /// With background sweeps: a frame swept in line is split into bands
-    /// of rows between the configured threads, at the sweep decimation.
-    band_sweep_detector: Option<split::SplitDetector>,
     /// With ROI tracking and background sweeps: the sweep thread.
     sweeper: Option<sweep::Sweeper>,
     /// Whether a frame waits for a background sweep that is not done.
@@ -132,21 +131,43 @@ fn wide_window_detector(d: &DetectorSettings) -> Result<Option<split::SplitDetec
     split::SplitDetector::new(d)
 }
 
-/// With background sweeps, a frame is swept in line only when nothing is
-/// tracked (the first frame, or every robot lost), and nothing else runs:
-/// one single-threaded detector per band of rows beats the library's own
-/// worker pool there. The first frame of the 4K crowd at decimate 3, on two
+/// Whole-frame detection: one detector, or, with background sweeps, bands
+/// of rows between the configured threads. With background sweeps a frame
+/// is swept in line only when nothing is tracked (the first frame, or every
+/// robot lost), and nothing else runs: one single-threaded detector per band
+/// of rows beats the library's own worker pool there. The first frame of the 4K crowd at decimate 3, on two
 /// cores, ten calls after two: median 22.8 ms (22.4–23.2) against 29.2 ms
 /// (23.3–33.1) for the pool and 31.9 ms for one thread. (In a session the
 /// first frame's sweep is the detectors' first call, slower either way:
 /// 38–52 ms against 46–52, docs/results.md.)
-fn band_sweep_detector(d: &DetectorSettings) -> Result<Option<split::SplitDetector>, detect::DetectError> {
-    if !(d.roi_tracking && d.sweep_in_background) {
-        return Ok(None);
+enum FullFrame {
+    /// The library's detector ([`sweep_detector`]).
+    Whole(TagDetector),
+    /// One band of rows per configured thread, at the sweep decimation.
+    Bands(split::SplitDetector),
+}
+
+impl FullFrame {
+    fn new(d: &DetectorSettings) -> Result<Self, detect::DetectError> {
+        if d.roi_tracking && d.sweep_in_background {
+            let mut s = d.clone();
+            s.quad_decimate = d.sweep_decimation();
+            if let Some(bands) = split::SplitDetector::new(&s)? {
+                return Ok(Self::Bands(bands));
+            }
+        }
+        sweep_detector(d).map(Self::Whole)
     }
-    let mut s = d.clone();
-    s.quad_decimate = d.sweep_decimation();
-    split::SplitDetector::new(&s)
+
+    fn detect(&mut self, gray: &Mat) -> Result<Vec<Detection>, detect::DetectError> {
+        match self {
+            Self::Whole(d) => d.detect(gray),
+            Self::Bands(b) => {
+                use opencv::prelude::MatTraitConst;
+                b.detect_bands(gray, band_overlap(gray.rows()))
+            }
+        }
+    }
 }
 
 /// Rows by which the bands of an in-line sweep overlap: an eighth of the
@@ -310,11 +331,7 @@ impl Vision {
         let started = std::time::Instant::now();
         let searched = planned.search.len();
         let windows = if planned.in_line {
-            let swept = match self.band_sweep_detector.as_mut() {
-                Some(bands) => bands.detect_bands(gray, band_overlap(size.height))?,
-                None => self.detector.detect(gray)?,
-            };
-            roi::windows_around(&swept, size.width, size.height, 0)
+            roi::windows_around(&self.detector.detect(gray)?, size.width, size.height, 0)
         } else {
             let task = match (planned.sweep_due, planned.search.is_empty()) {
                 (true, _) => Some(sweep::Task::Sweep),
@@ -375,7 +392,7 @@ impl Vision {
         let tags: Vec<u32> = settings.markers.iter().map(|m| m.tag).collect();
         let offsets: Vec<f64> = settings.markers.iter().map(|m| m.heading_offset).collect();
         Ok(Self {
-            detector: sweep_detector(&settings.detector)?,
+            detector: FullFrame::new(&settings.detector)?,
             tracker: Tracker::new(&tags, &offsets, &refs, settings.loss_timeout),
             heights: settings.markers.iter().map(|m| (m.tag, m.height)).collect(),
             default_height: None,
@@ -385,7 +402,6 @@ impl Vision {
             missing: true,
             window_detector: window_detector(&settings.detector)?,
             wide_window_detector: wide_window_detector(&settings.detector)?,
-            band_sweep_detector: band_sweep_detector(&settings.detector)?,
             sweeper: sweeper(&settings.detector)?,
             collect: sweep::Collect::Wait,
             planned: None,
@@ -405,7 +421,7 @@ impl Vision {
         let refs: Vec<u32> = calib.references.iter().map(|m| m.id).collect();
         let localizer = located(calib, calib_path)?;
         Ok(Self {
-            detector: sweep_detector(detector)?,
+            detector: FullFrame::new(detector)?,
             tracker: Tracker::discovering(&refs, loss_timeout),
             heights: HashMap::new(),
             default_height: Some(marker_height),
@@ -415,7 +431,6 @@ impl Vision {
             missing: true,
             window_detector: window_detector(detector)?,
             wide_window_detector: wide_window_detector(detector)?,
-            band_sweep_detector: band_sweep_detector(detector)?,
             sweeper: sweeper(detector)?,
             collect: sweep::Collect::Wait,
             planned: None,
