@@ -106,8 +106,10 @@ impl CameraNode {
         };
         let half_diagonal = 0.5 * (calib.image_width as f64).hypot(calib.image_height as f64);
         let mut vision = Vision::new(&one.vision(), calib, &calib_path)?;
-        // A node always plays at real time.
+        // A node always plays at real time: its first frame comes on the
+        // lab clock, so the detectors are warmed before it.
         vision.in_real_time();
+        vision.warm_up()?;
         let robots: HashMap<u32, String> = one.robots.iter().map(|r| (r.tag, r.name.clone())).collect();
         let poses = session
             .declare_publisher(format!("{key}/poses"))

@@ -188,7 +188,9 @@ pub(super) async fn start_vision(
     let thread = std::thread::Builder::new()
         .name("vision".into())
         .spawn(move || {
-            let mut vision = match Vision::new(&settings.vision(), calib.clone(), &calib_path) {
+            let built =
+                Vision::new(&settings.vision(), calib.clone(), &calib_path).and_then(|mut v| v.warm_up().map(|()| v));
+            let mut vision = match built {
                 Ok(v) => v,
                 Err(e) => {
                     let _ = ready_tx.send(Err(e));

@@ -14,6 +14,7 @@ pub mod settings;
 pub mod split;
 pub mod sweep;
 pub mod track;
+pub mod warm;
 
 use std::collections::HashMap;
 use std::ops::Range;
@@ -88,6 +89,17 @@ pub struct Vision {
     planned: Option<Planned>,
     /// Lost robots are searched for on the sweep thread.
     lost_apart: bool,
+    /// The tag family, for the warm-up frame.
+    family: String,
+    /// A frame swept in line is measured by its sweep: with ROI tracking,
+    /// when sweeps detect at the windows' decimation (so with their
+    /// settings), a window pass would only detect the same tags again.
+    sweep_measures: bool,
+}
+
+/// Whether a sweep detects with the windows' settings ([`Vision::detect`]).
+fn sweep_measures(d: &DetectorSettings) -> bool {
+    d.roi_tracking && d.sweep_decimation() == d.quad_decimate
 }
 
 /// The full-frame detector: as configured, or coarse (`sweep_decimate`)
@@ -138,8 +150,9 @@ fn wide_window_detector(d: &DetectorSettings) -> Result<Option<split::SplitDetec
 /// of rows beats the library's own worker pool there. The first frame of the 4K crowd at decimate 3, on two
 /// cores, ten calls after two: median 22.8 ms (22.4–23.2) against 29.2 ms
 /// (23.3–33.1) for the pool and 31.9 ms for one thread. (In a session the
-/// first frame's sweep is the detectors' first call, slower either way:
-/// 38–52 ms against 46–52, docs/results.md.)
+/// first frame's sweep was the detectors' first call, slower either way:
+/// 38–52 ms against 46–52, docs/results.md; [`Vision::warm_up`] now makes
+/// those calls before time zero.)
 enum FullFrame {
     /// The library's detector ([`sweep_detector`]).
     Whole(TagDetector),
@@ -330,8 +343,13 @@ impl Vision {
         };
         let started = std::time::Instant::now();
         let searched = planned.search.len();
+        // A frame swept in line with the windows' settings is measured.
+        let mut measured = None;
         let windows = if planned.in_line {
-            roi::windows_around(&self.detector.detect(gray)?, size.width, size.height, 0)
+            let swept = self.detector.detect(gray)?;
+            let windows = roi::windows_around(&swept, size.width, size.height, 0);
+            measured = self.sweep_measures.then_some(swept);
+            windows
         } else {
             let task = match (planned.sweep_due, planned.search.is_empty()) {
                 (true, _) => Some(sweep::Task::Sweep),
@@ -355,15 +373,18 @@ impl Vision {
         let window_px: i64 = windows.iter().map(|r| i64::from(r.width) * i64::from(r.height)).sum();
         // Windows are disjoint after merging, so a tag is found at most once;
         // the same id twice is two physical markers (flagged by the tracker).
-        let found = match self.wide_window_detector.as_mut() {
-            Some(wide) if window_px > WIDE_WINDOW_PX => wide.detect_windows(gray, &windows)?,
-            _ => windowed.detect_windows(gray, &windows)?,
+        let measured_by_sweep = measured.is_some();
+        let found = match (measured, self.wide_window_detector.as_mut()) {
+            (Some(swept), _) => swept,
+            (None, Some(wide)) if window_px > WIDE_WINDOW_PX => wide.detect_windows(gray, &windows)?,
+            (None, _) => windowed.detect_windows(gray, &windows)?,
         };
         tracing::trace!(
             windows = windows.len(),
             window_px,
             sweep_wait_us = planned.waited.as_micros() as u64,
             in_line_sweep = planned.in_line,
+            measured_by_sweep,
             sweep_due = planned.sweep_due,
             searched,
             plan_us = planned_us,
@@ -406,6 +427,8 @@ impl Vision {
             collect: sweep::Collect::Wait,
             planned: None,
             lost_apart: false,
+            family: settings.detector.family.clone(),
+            sweep_measures: sweep_measures(&settings.detector),
         })
     }
 
@@ -435,6 +458,8 @@ impl Vision {
             collect: sweep::Collect::Wait,
             planned: None,
             lost_apart: false,
+            family: detector.family.clone(),
+            sweep_measures: sweep_measures(detector),
         })
     }
 

@@ -133,7 +133,9 @@ pub struct DetectorSettings {
     /// finer than `quad_decimate` ([`DetectorSettings::sweep_decimation`]).
     /// A sweep costs less the coarser it is, but must still find every
     /// tag: in the 4K crowd (tags about 45 px wide) all were found at 3,
-    /// and 4 % of them missed at 4 (docs/results.md).
+    /// and 4 % of them missed at 4 (docs/results.md). At `quad_decimate`
+    /// a sweep detects with the windows' settings, and a frame swept in
+    /// line (the first) is measured by it, with no window pass after it.
     pub sweep_decimate: f32,
 }
 

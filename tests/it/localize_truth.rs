@@ -242,6 +242,49 @@ fn the_first_frame_is_swept_at_the_sweep_decimation() {
     assert_eq!(seen_in_first_frame(16.0), 0);
 }
 
+/// A first frame swept at the windows' decimation is measured by its sweep:
+/// its detections are the whole-frame detector's, to the last digit, where
+/// a window pass after the sweep (the sweep coarser than the windows)
+/// measures them again in its mosaic, a little differently. One thread, so
+/// that the sweep is the library's detector on the whole frame, as the
+/// reference is.
+#[test]
+fn a_first_frame_swept_at_the_windows_decimation_is_measured_by_its_sweep() {
+    use swarmrig::vision::{Detection, TagDetector};
+    let (dir, mut settings, calib, cal_path) = default_fixture();
+    settings.detector.threads = 1;
+    let f = FrameSource::open_video(&dir.join("video.avi"))
+        .unwrap()
+        .next_frame()
+        .unwrap()
+        .unwrap();
+    let by_id = |mut found: Vec<Detection>| {
+        found.sort_by_key(|d| d.id);
+        found
+    };
+    let reference = by_id(TagDetector::new(&settings.detector).unwrap().detect(&f.gray).unwrap());
+    let robots = settings.robots.len();
+    let first_frame = |sweep_decimate: f32| {
+        let mut s = settings.clone();
+        s.detector.sweep_decimate = sweep_decimate;
+        let mut vision = Vision::new(&s.vision(), calib.clone(), &cal_path).unwrap();
+        vision.warm_up().unwrap();
+        let out = vision.step(&f.gray, f.t).unwrap();
+        assert_eq!(
+            out.tracks.iter().filter(|t| t.seen).count(),
+            robots,
+            "at {sweep_decimate}"
+        );
+        by_id(out.detections)
+    };
+    let ids = |found: &[Detection]| found.iter().map(|d| d.id).collect::<Vec<_>>();
+
+    assert_eq!(first_frame(settings.detector.quad_decimate), reference);
+    let coarse = first_frame(2.0 * settings.detector.quad_decimate);
+    assert_eq!(ids(&coarse), ids(&reference), "the same tags");
+    assert_ne!(coarse, reference, "measured again in the windows");
+}
+
 /// The default fixture's folder, the demo settings, and its calibration with its path.
 fn default_fixture() -> (std::path::PathBuf, config::Settings, Calibration, std::path::PathBuf) {
     let dir = common::path("fixtures/default");
