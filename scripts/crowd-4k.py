@@ -100,15 +100,16 @@ height = 2160
 
 [detector]
 family = "tag36h11"
-# Tags here are about 45 px wide: windows detected at half resolution with
-# their edges refined on the full image cost half as much as at full
-# resolution and, against the truth, are as accurate (docs/results.md).
-quad_decimate = 2.0
+# Tags here are about 45 px wide: windows detected at a third of the
+# resolution with their edges refined on the full image cost a quarter less
+# than at half resolution and, against the truth, are as accurate
+# (docs/results.md: this scene chose it, another render checked it).
+quad_decimate = 3.0
 refine_edges = true
 threads = 2
-# Sweeps only find the tags (windows measure them): at decimate 3 they found
-# every tag of this scene, in a third less time than at 2, so the first frame
-# is done before the next is late; at 4 they missed 4 % (docs/results.md).
+# Sweeps at the windows' decimation: at 3 they found every tag of this
+# scene, and a frame swept whole (the first) is measured by its sweep; at 4
+# they missed 4 % (docs/results.md).
 sweep_decimate = 3.0
 
 [[teams]]
