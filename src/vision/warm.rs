@@ -4,12 +4,12 @@
 //! later ones, although they do the same work: the allocator grows its heap
 //! and the caches are cold. At real time that cost falls on the first frame,
 //! which is also the slowest (nothing is tracked yet, so it is swept whole):
-//! the 4K crowd's first in-line sweep took 30–41 ms in sessions, its third
-//! call on the same frame 21–24 ms (`RUST_LOG=swarmrig::vision=trace`, on
-//! this project's 2-core machine). Two calls on a frame of the camera's
-//! size with tags drawn on it, before time zero, bring the first real
-//! sweep to 22–24 ms; on a blank frame (no quads to fit or decode) it took
-//! three calls to do the same, and one or two left it at 27–36 ms.
+//! the 4K crowd's first in-line sweep took 30–41 ms in sessions, and swept
+//! again, the same frame took 28–31 ms, then 21–24 ms (a probe timing each
+//! call, on this project's 2-core machine; docs/results.md). Two calls on a
+//! frame of the camera's size with tags drawn on it, before time zero,
+//! bring the first real sweep to 23–24 ms; on a blank frame (no quads to
+//! fit or decode) two calls left it at 27–36 ms, and it took three.
 //! [`super::Vision::warm_up`] does this; [`frame`] draws the frame.
 
 use opencv::core::Mat;
