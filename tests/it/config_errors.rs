@@ -45,16 +45,20 @@ fn the_sweep_decimation_is_listed_and_checked() {
     let out = swarmrig(&["check-config", "configs/crowd-4k.toml"]);
     assert!(out.status.success(), "{}", stderr(&out));
     let text = common::stdout(&out);
-    assert!(text.contains("detector   tag36h11 decimate 2 (sweeps 3) "), "{text}");
-    let finer = base().replace("quad_decimate = 1.0", "quad_decimate = 3.0\nsweep_decimate = 2.0");
+    assert!(text.contains("detector   tag36h11 decimate 3 (sweeps 3) "), "{text}");
     let dir = tempfile::tempdir().unwrap();
-    let p = write(dir.path(), "lab.toml", &finer);
-    let out = swarmrig(&["check-config", p.to_str().unwrap()]);
-    assert!(
-        common::stdout(&out).contains("decimate 3 (sweeps 3) "),
-        "{}",
-        common::stdout(&out)
-    );
+    for (windows, sweeps, listed) in [
+        ("2.0", "3.0", "decimate 2 (sweeps 3) "),
+        ("3.0", "2.0", "decimate 3 (sweeps 3) "),
+    ] {
+        let text = base().replace(
+            "quad_decimate = 1.0",
+            &format!("quad_decimate = {windows}\nsweep_decimate = {sweeps}"),
+        );
+        let p = write(dir.path(), "lab.toml", &text);
+        let out = swarmrig(&["check-config", p.to_str().unwrap()]);
+        assert!(common::stdout(&out).contains(listed), "{}", common::stdout(&out));
+    }
     let text = base().replace("[detector]\n", "[detector]\nsweep_decimate = 0.5\n");
     let (code, err) = check(&text);
     assert_eq!(code, 2, "{err}");
