@@ -97,19 +97,24 @@ pub struct Vision {
     sweep_measures: bool,
 }
 
-/// Whether a sweep detects with the windows' settings ([`Vision::detect`]).
-fn sweep_measures(d: &DetectorSettings) -> bool {
-    d.roi_tracking && d.sweep_decimation() == d.quad_decimate
-}
-
-/// The full-frame detector: as configured, or coarse (`sweep_decimate`)
-/// when it only sweeps for ROI tracking.
-fn sweep_detector(d: &DetectorSettings) -> Result<TagDetector, detect::DetectError> {
+/// The settings full-frame detection runs with: as configured, or at the
+/// sweep decimation when it only sweeps for ROI tracking.
+fn sweep_settings(d: &DetectorSettings) -> DetectorSettings {
     let mut s = d.clone();
     if d.roi_tracking {
         s.quad_decimate = d.sweep_decimation();
     }
-    TagDetector::new(&s)
+    s
+}
+
+/// Whether a sweep detects with the windows' settings ([`Vision::detect`]).
+fn sweep_measures(d: &DetectorSettings) -> bool {
+    d.roi_tracking && sweep_settings(d).quad_decimate == d.quad_decimate
+}
+
+/// The full-frame detector ([`sweep_settings`]).
+fn sweep_detector(d: &DetectorSettings) -> Result<TagDetector, detect::DetectError> {
+    TagDetector::new(&sweep_settings(d))
 }
 
 fn window_detector(d: &DetectorSettings) -> Result<Option<TagDetector>, detect::DetectError> {
@@ -163,9 +168,7 @@ enum FullFrame {
 impl FullFrame {
     fn new(d: &DetectorSettings) -> Result<Self, detect::DetectError> {
         if d.roi_tracking && d.sweep_in_background {
-            let mut s = d.clone();
-            s.quad_decimate = d.sweep_decimation();
-            if let Some(bands) = split::SplitDetector::new(&s)? {
+            if let Some(bands) = split::SplitDetector::new(&sweep_settings(d))? {
                 return Ok(Self::Bands(bands));
             }
         }
@@ -209,8 +212,7 @@ fn sweeper(d: &DetectorSettings) -> Result<Option<sweep::Sweeper>, VisionError> 
     if !(d.roi_tracking && d.sweep_in_background) {
         return Ok(None);
     }
-    let mut s = d.clone();
-    s.quad_decimate = d.sweep_decimation();
+    let mut s = sweep_settings(d);
     // One thread: the other cores stay with the frames' critical path.
     s.threads = 1;
     // Searches for lost robots measure as the windows do.
