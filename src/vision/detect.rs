@@ -253,6 +253,29 @@ pub fn tag_bitmap(family: &str, id: u32) -> Result<Vec<Vec<bool>>, DetectError> 
     }
 }
 
+/// Paint a tag's `bits` ([`tag_bitmap`]) into the 8-bit pixels of an image
+/// whose rows are `stride` bytes apart, `cell` px per cell, its top-left
+/// corner at `(x0, y0)`, white cells in `white` and black ones in `black`.
+/// The tag must fit in the image.
+pub fn paint_bitmap(
+    pixels: &mut [u8],
+    stride: usize,
+    bits: &[Vec<bool>],
+    (x0, y0): (usize, usize),
+    cell: usize,
+    (black, white): (u8, u8),
+) {
+    for (r, row) in bits.iter().enumerate() {
+        for (c, &is_white) in row.iter().enumerate() {
+            let grey = if is_white { white } else { black };
+            for y in 0..cell {
+                let at = (y0 + r * cell + y) * stride + x0 + c * cell;
+                pixels[at..at + cell].fill(grey);
+            }
+        }
+    }
+}
+
 /// Fraction of the tag's total width taken by the black square (8/10 for tag36h11).
 pub fn black_fraction(family: &str) -> f64 {
     match family {
@@ -287,17 +310,15 @@ mod tests {
         let (cell, pad) = (12, 40);
         let side = 10 * cell + 2 * pad;
         let mut page = Mat::new_rows_cols_with_default(side, side, opencv::core::CV_8UC1, 255.into()).unwrap();
-        for (r, row) in bits.iter().enumerate() {
-            for (c, &white) in row.iter().enumerate() {
-                for y in 0..cell {
-                    for x in 0..cell {
-                        *page
-                            .at_2d_mut::<u8>(pad + r as i32 * cell + y, pad + c as i32 * cell + x)
-                            .unwrap() = if white { 255 } else { 0 };
-                    }
-                }
-            }
-        }
+        let (pad, cell) = (pad as usize, cell as usize);
+        paint_bitmap(
+            page.data_bytes_mut().unwrap(),
+            side as usize,
+            &bits,
+            (pad, pad),
+            cell,
+            (0, 255),
+        );
         page
     }
 

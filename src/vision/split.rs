@@ -203,17 +203,16 @@ mod tests {
     /// Draw tag36h11 `id` on `page`, `cell` px per bit, its top-left corner at (`x0`, `y0`).
     fn draw_tag(page: &mut Mat, id: u32, x0: i32, y0: i32, cell: i32) {
         let bits = super::super::detect::tag_bitmap("tag36h11", id).expect("bitmap");
-        for (r, row) in bits.iter().enumerate() {
-            for (c, &white) in row.iter().enumerate() {
-                for y in 0..cell {
-                    for x in 0..cell {
-                        *page
-                            .at_2d_mut::<u8>(y0 + r as i32 * cell + y, x0 + c as i32 * cell + x)
-                            .expect("pixel") = if white { 255 } else { 0 };
-                    }
-                }
-            }
-        }
+        let stride = page.cols() as usize;
+        let at = (x0 as usize, y0 as usize);
+        super::super::detect::paint_bitmap(
+            page.data_bytes_mut().expect("pixels"),
+            stride,
+            &bits,
+            at,
+            cell as usize,
+            (0, 255),
+        );
     }
 
     /// Tags 0..n drawn 6 px per cell, each in its own 100 px cell of a

@@ -15,7 +15,7 @@
 use opencv::core::Mat;
 use opencv::prelude::*;
 
-use super::detect::{tag_bitmap, DetectError};
+use super::detect::{paint_bitmap, tag_bitmap, DetectError};
 use super::{Vision, VisionError};
 
 /// Calls of the whole-frame detector on the warm-up frame.
@@ -60,15 +60,7 @@ pub fn frame(family: &str, width: usize, height: usize) -> Result<Mat, DetectErr
                 continue;
             }
             id += 1;
-            for (r, row) in bits.iter().enumerate() {
-                for (c, &white) in row.iter().enumerate() {
-                    let grey = if white { WHITE } else { BLACK };
-                    for y in 0..CELL_PX {
-                        let at = (y0 + r * CELL_PX + y) * width + x0 + c * CELL_PX;
-                        pixels[at..at + CELL_PX].fill(grey);
-                    }
-                }
-            }
+            paint_bitmap(pixels, width, &bits, (x0, y0), CELL_PX, (BLACK, WHITE));
         }
     }
     Ok(frame)
