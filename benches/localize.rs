@@ -2,7 +2,8 @@
 //! three ways in one run, ROI tracking (decimate 1, windows around predicted
 //! markers, periodic full sweeps; as configured by default, sweeps on their
 //! own thread, and with sweeps in line) against full-frame detection at
-//! decimate 2 on all cores; frames per second, their ratio, and recall (visible
+//! decimate 2 on all cores (in bands of rows, with the library's contrast
+//! threshold); frames per second, their ratio, and recall (visible
 //! robot-frames localised) for both: the bundled 720p fixture (12 fps, 3 s)
 //! and the default scenario re-rendered at 30 fps (a lab camera's rate) for
 //! 4 s at 1280×720 and 1920×1080. Five interleaved passes
@@ -14,7 +15,8 @@
 //! 8 s, at 720p and 1080p): `swarmrig`'s path (`FrameSource`, grayscale
 //! only, then `Vision::step`) against OpenCV's decoding to BGR, the gray
 //! conversion and the C library on the full frame at decimate 2 on all
-//! cores, each timed end to end over the file, with recall and peak memory.
+//! cores (its worker pool, its default contrast threshold; and again with
+//! ours), each timed end to end over the file, with recall and peak memory.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -23,7 +25,7 @@ use swarmrig::camera::Calibration;
 use swarmrig::config::{self, Overrides};
 use swarmrig::fixture::read_truth;
 use swarmrig::frames::FrameSource;
-use swarmrig::vision::DetectorSettings;
+use swarmrig::vision::{DetectorSettings, LIBRARY_MIN_WHITE_BLACK_DIFF};
 use swarmrig::vision::{TagDetector, Vision};
 
 mod support;
@@ -143,16 +145,20 @@ fn whole_swarmrig(dir: &Path, config: &Path, quick: bool) -> Whole {
 }
 
 /// The baseline: OpenCV decodes each frame to BGR, converts it to gray, and
-/// the C library detects on the whole frame at decimate 2 on all cores.
-fn whole_baseline(dir: &Path, config: &Path, quick: bool) -> Whole {
+/// the C library detects on the whole frame at decimate 2 on all cores
+/// (its own worker pool).
+/// `contrast` is the detector's `min_white_black_diff`: the library's own
+/// (the baseline as shipped), or ours (what the threshold alone buys).
+fn whole_baseline(dir: &Path, config: &Path, quick: bool, contrast: u8) -> Whole {
     use opencv::prelude::*;
     let (rows, _) = visible(dir, config);
     support::reset_peak_rss();
     let t0 = Instant::now();
-    let mut detector = TagDetector::new(&DetectorSettings {
+    let mut detector = TagDetector::with_library_pool(&DetectorSettings {
         quad_decimate: 2.0,
         threads: std::thread::available_parallelism().map_or(2, |n| n.get() as u8),
         roi_tracking: false,
+        min_white_black_diff: contrast,
         ..DetectorSettings::default()
     })
     .expect("detector");
@@ -188,9 +194,20 @@ fn decoding_included(tmp: &Path, quick: bool) {
     );
     println!();
     println!("decoding included (lab-exit: a robot out of view, two hidden, one spinning; crowd-4k: 100 robots)");
+    println!("(base: the library's contrast threshold, 5; base 20: ours, so that ratio 20 is what ROI tracking buys)");
     println!(
-        "{:<14} {:>6} {:>9} {:>9} {:>6} {:>9} {:>9} {:>8} {:>8}",
-        "video", "frames", "ours fps", "base fps", "ratio", "ours rec", "base rec", "ours MB", "base MB"
+        "{:<14} {:>6} {:>9} {:>9} {:>6} {:>9} {:>8} {:>9} {:>9} {:>8} {:>8}",
+        "video",
+        "frames",
+        "ours fps",
+        "base fps",
+        "ratio",
+        "base20 fps",
+        "ratio 20",
+        "ours rec",
+        "base rec",
+        "ours MB",
+        "base MB"
     );
     let passes = if quick { 1 } else { 3 };
     for (name, scenario, config, width) in [
@@ -207,21 +224,25 @@ fn decoding_included(tmp: &Path, quick: bool) {
             .max()
             .unwrap_or(0)
             + 1;
-        let (mut ours, mut base) = (Vec::new(), Vec::new());
+        let (mut ours, mut base, mut base20) = (Vec::new(), Vec::new(), Vec::new());
+        let ours_contrast = DetectorSettings::default().min_white_black_diff;
         for _ in 0..passes {
             ours.push(whole_swarmrig(&dir, config, quick));
-            base.push(whole_baseline(&dir, config, quick));
+            base.push(whole_baseline(&dir, config, quick, LIBRARY_MIN_WHITE_BLACK_DIFF));
+            base20.push(whole_baseline(&dir, config, quick, ours_contrast));
         }
         let med = |v: &mut Vec<Whole>| {
             v.sort_by(|a, b| a.fps.total_cmp(&b.fps));
             v.swap_remove(v.len() / 2)
         };
-        let (o, b) = (med(&mut ours), med(&mut base));
+        let (o, b, b20) = (med(&mut ours), med(&mut base), med(&mut base20));
         println!(
-            "{name:<14} {frames:>6} {:>9.1} {:>9.1} {:>6.2} {:>9.3} {:>9.3} {:>8.0} {:>8.0}",
+            "{name:<14} {frames:>6} {:>9.1} {:>9.1} {:>6.2} {:>9.1} {:>8.2} {:>9.3} {:>9.3} {:>8.0} {:>8.0}",
             o.fps,
             b.fps,
             o.fps / b.fps,
+            b20.fps,
+            o.fps / b20.fps,
             o.recall,
             b.recall,
             o.peak_mb,
@@ -237,10 +258,13 @@ fn main() {
         sweep_in_background: false,
         ..DetectorSettings::default()
     };
+    // Full-frame detection in bands of rows on all cores (sessions never use
+    // the library's worker pool), with the library's contrast threshold.
     let full = DetectorSettings {
         quad_decimate: 2.0,
         threads: std::thread::available_parallelism().map_or(2, |n| n.get() as u8),
         roi_tracking: false,
+        min_white_black_diff: LIBRARY_MIN_WHITE_BLACK_DIFF,
         ..DetectorSettings::default()
     };
     let tmp = tempfile::tempdir().expect("tempdir");

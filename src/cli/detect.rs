@@ -15,8 +15,9 @@ use serde::Serialize;
 
 use super::{BadInput, Format};
 use crate::frames::{is_image_path, to_gray, FrameSource};
-use crate::vision::DetectorSettings;
+use crate::vision::split::SplitDetector;
 use crate::vision::{Detection, TagDetector};
+use crate::vision::{DetectorSettings, LIBRARY_MIN_WHITE_BLACK_DIFF};
 
 /// Arguments.
 #[derive(Debug, clap::Args)]
@@ -39,9 +40,14 @@ pub struct Args {
     /// Do not refine quad edges.
     #[arg(long)]
     pub no_refine_edges: bool,
-    /// Detector threads.
+    /// Detector threads: with more than one, each image is cut into as many
+    /// bands of rows (overlapping by an eighth of its height), detected at once.
     #[arg(long, default_value_t = 1)]
     pub threads: u8,
+    /// AprilTag min_white_black_diff, grey levels (the library's default,
+    /// like its regression test; sessions default to 20).
+    #[arg(long, default_value_t = LIBRARY_MIN_WHITE_BLACK_DIFF)]
+    pub min_white_black_diff: u8,
     /// Output format.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
@@ -88,12 +94,18 @@ pub fn run(args: Args) -> Result<()> {
         threads: args.threads.max(1),
         max_hamming: 2,
         min_decision_margin: 0.0,
+        min_white_black_diff: args.min_white_black_diff,
         ..DetectorSettings::default()
     };
     if !args.quad_decimate.is_finite() || args.quad_decimate < 1.0 {
         return Err(BadInput(format!("--quad-decimate must be 1 or more, got {}", args.quad_decimate)).into());
     }
-    let mut detector = TagDetector::new(&settings).map_err(|e| BadInput(e.to_string()))?;
+    let mut one = TagDetector::new(&settings).map_err(|e| BadInput(e.to_string()))?;
+    let mut bands = SplitDetector::new(&settings).map_err(|e| BadInput(e.to_string()))?;
+    let mut detect = |gray: &Mat| match bands.as_mut() {
+        Some(bands) => bands.detect_frame(gray),
+        None => one.detect(gray),
+    };
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     let mut corrupt = 0u64;
@@ -106,7 +118,7 @@ pub fn run(args: Args) -> Result<()> {
             if img.empty() {
                 return Err(BadInput(format!("{}: not an image OpenCV can read", path.display())).into());
             }
-            let dets = detector.detect(&img)?;
+            let dets = detect(&img)?;
             emit(&mut out, args.format, path, 0, &dets)?;
         } else {
             let mut src = FrameSource::open_video(path).with_context(|| format!("reading {}", path.display()))?;
@@ -115,7 +127,7 @@ pub fn run(args: Args) -> Result<()> {
                 super::progress_bar_beside_output(src.frame_count().unwrap_or(0), format!("detect {}", path.display()));
             while let Some(frame) = src.next_frame()? {
                 let gray = to_gray(&frame.gray)?;
-                let dets = detector.detect(&gray)?;
+                let dets = detect(&gray)?;
                 emit(&mut out, args.format, path, frame.index, &dets)?;
                 bar.inc(1);
             }

@@ -74,6 +74,23 @@ fn table_bits(s: &DetectorSettings) -> usize {
     s.bits_corrected.min(s.max_hamming as usize)
 }
 
+/// `detector` with its quad thresholds' `min_white_black_diff` set to
+/// `diff`, the other thresholds left at the library's defaults. (The
+/// crate's `set_thresholds` writes every field, and in apriltag 0.4 it
+/// writes `cos_critical_rad` as an angle in radians, not its cosine.)
+fn with_min_white_black_diff(detector: apriltag::Detector, diff: u8) -> apriltag::Detector {
+    let mut ptr = detector.into_raw();
+    // SAFETY: `ptr` is the live detector `into_raw` released: no other
+    // reference to it exists. Writing one plain `int` field of its
+    // parameters is what the C API expects callers to do before detecting,
+    // and `from_raw` takes ownership back (the pointer came from
+    // `apriltag_detector_create` through the crate's builder).
+    unsafe {
+        ptr.as_mut().qtp.min_white_black_diff = i32::from(diff);
+        apriltag::Detector::from_raw(ptr.as_ptr())
+    }
+}
+
 /// An AprilTag detector configured from [`DetectorSettings`].
 pub struct TagDetector {
     detector: apriltag::Detector,
@@ -98,7 +115,11 @@ impl TagDetector {
         detector.set_decimation(s.quad_decimate);
         detector.set_sigma(s.quad_sigma);
         detector.set_refine_edges(s.refine_edges);
-        detector.set_thread_number(s.threads);
+        // One thread: the library's worker pool can crash the process
+        // ([`TagDetector::with_library_pool`]); several cores are used by
+        // splitting the work between detectors ([`super::split`]).
+        detector.set_thread_number(1);
+        let detector = with_min_white_black_diff(detector, s.min_white_black_diff);
         Ok(Self {
             detector,
             family: s.family.clone(),
@@ -106,6 +127,20 @@ impl TagDetector {
             min_margin: s.min_decision_margin,
             buffer: None,
         })
+    }
+
+    /// A detector running the library's own worker pool with `s.threads`
+    /// workers: only for the benchmarks' baseline, the library as shipped.
+    /// Never in a session: in the library's source that apriltag-sys 0.3
+    /// bundles, a worker woken spuriously can take a task while the tasks'
+    /// array is reallocated and call through a stale pointer
+    /// (AprilRobotics/apriltag pull request 339, fixed upstream in 2024).
+    /// A test making two dozen pooled detectors crashed about once in 40
+    /// runs with a worker's stack in `worker_thread`.
+    pub fn with_library_pool(s: &DetectorSettings) -> Result<Self, DetectError> {
+        let mut d = Self::new(s)?;
+        d.detector.set_thread_number(s.threads.max(1));
+        Ok(d)
     }
 
     /// Detect tags in a whole grayscale frame.
@@ -289,6 +324,7 @@ pub fn black_fraction(family: &str) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::vision::LIBRARY_MIN_WHITE_BLACK_DIFF;
 
     #[test]
     fn tag_bitmap_has_white_border_and_black_ring() {
@@ -347,5 +383,81 @@ mod tests {
         };
         assert_eq!(table_bits(&two), 2);
         assert_eq!(found(&mut TagDetector::new(&two).unwrap(), &[(4, 4), (6, 5)]), [(5, 2)]);
+    }
+
+    /// Tag 5 drawn 6 px per cell, its black and white `contrast` grey
+    /// levels apart around mid-grey, on a page of the same mid-grey with
+    /// faint noise (a smooth floor and a camera's noise, ±3 levels).
+    fn page_of_contrast(contrast: u8) -> Mat {
+        let bits = tag_bitmap("tag36h11", 5).unwrap();
+        let (cell, pad, side) = (6usize, 30usize, 120usize);
+        let mut page =
+            Mat::new_rows_cols_with_default(side as i32, side as i32, opencv::core::CV_8UC1, 128.into()).unwrap();
+        let pixels = page.data_bytes_mut().unwrap();
+        let mut state = 12345u32;
+        for p in pixels.iter_mut() {
+            state = state.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            *p = (125 + (state >> 16) % 7) as u8;
+        }
+        let half = contrast / 2;
+        paint_bitmap(
+            pixels,
+            side,
+            &bits,
+            (pad, pad),
+            cell,
+            (128 - half, 128 + (contrast - half)),
+        );
+        page
+    }
+
+    /// `min_white_black_diff` reaches the library, and a tag the decision
+    /// margin keeps is found with the same corners at the library's 5 and
+    /// at our 20: its margin is under its contrast, so every tag above
+    /// `min_decision_margin` 20 has a contrast over 20.
+    #[test]
+    fn the_contrast_threshold_drops_only_tags_the_margin_rejects() {
+        let detector = |diff: u8, margin: f32| {
+            TagDetector::new(&DetectorSettings {
+                min_white_black_diff: diff,
+                min_decision_margin: margin,
+                ..DetectorSettings::default()
+            })
+            .unwrap()
+        };
+        let ids = |d: &[Detection]| d.iter().map(|d| d.id).collect::<Vec<_>>();
+        // A faint tag (14 levels): found with the library's threshold when
+        // no margin is asked, not with ours, and never with margin 20.
+        let faint = page_of_contrast(14);
+        let found = detector(LIBRARY_MIN_WHITE_BLACK_DIFF, 0.0).detect(&faint).unwrap();
+        assert_eq!(ids(&found), [5]);
+        assert!(found[0].decision_margin < 20.0, "margin {}", found[0].decision_margin);
+        assert_eq!(ids(&detector(20, 0.0).detect(&faint).unwrap()), Vec::<u32>::new());
+        assert_eq!(
+            ids(&detector(LIBRARY_MIN_WHITE_BLACK_DIFF, 20.0).detect(&faint).unwrap()),
+            Vec::<u32>::new()
+        );
+        // Once the margin passes 20 (contrast 24: 21.5), both thresholds
+        // find the tag, with the same corners.
+        for contrast in [24, 48, 200] {
+            let page = page_of_contrast(contrast);
+            let library = detector(LIBRARY_MIN_WHITE_BLACK_DIFF, 20.0).detect(&page).unwrap();
+            let ours = detector(20, 20.0).detect(&page).unwrap();
+            assert_eq!(ids(&library), [5], "contrast {contrast}");
+            assert_eq!(library, ours, "contrast {contrast}");
+        }
+        // The margin stays under the contrast (about 0.9 of it, with the
+        // library's decode sharpening): a tag under 20 levels, which our
+        // threshold drops, has a margin under 20.
+        for contrast in (10..=36).step_by(2) {
+            let found = detector(LIBRARY_MIN_WHITE_BLACK_DIFF, 0.0)
+                .detect(&page_of_contrast(contrast))
+                .unwrap();
+            assert_eq!(ids(&found), [5], "contrast {contrast}");
+            assert!(
+                found[0].decision_margin < f32::from(contrast),
+                "contrast {contrast}: {found:?}"
+            );
+        }
     }
 }

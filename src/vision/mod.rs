@@ -26,7 +26,7 @@ use crate::camera::{Calibration, CameraError};
 
 pub use detect::{Detection, TagDetector};
 pub use localize::{Localizer, MarkerPose};
-pub use settings::{DetectorSection, DetectorSettings, RobotMarker, VisionSettings};
+pub use settings::{DetectorSection, DetectorSettings, RobotMarker, VisionSettings, LIBRARY_MIN_WHITE_BLACK_DIFF};
 pub use track::{Track, TrackEvents, Tracker};
 
 /// Vision errors.
@@ -77,8 +77,8 @@ pub struct Vision {
     /// one thread), while `detector` does the coarse sweeps. Two detectors,
     /// so that neither changes its settings between calls.
     window_detector: Option<TagDetector>,
-    /// With background sweeps: window detection split between the
-    /// configured threads, for frames whose windows cover more than
+    /// With ROI tracking and two threads or more: window detection split
+    /// between the configured threads, for frames whose windows cover more than
     /// [`WIDE_WINDOW_PX`] (a crowd in a 4K view).
     wide_window_detector: Option<split::SplitDetector>,
     /// With ROI tracking and background sweeps: the sweep thread.
@@ -121,13 +121,10 @@ fn window_detector(d: &DetectorSettings) -> Result<Option<TagDetector>, detect::
     if !d.roi_tracking {
         return Ok(None);
     }
-    // With sweeps in the background, windows are detected on one thread:
-    // they are small, and a worker pool sharing cores with the sweep thread
-    // makes the latency's tail.
+    // Windows are small and detected on one thread; a crowd's windows are
+    // split between the threads (`wide_window_detector`).
     let mut s = d.clone();
-    if d.sweep_in_background {
-        s.threads = 1;
-    }
+    s.threads = 1;
     TagDetector::new(&s).map(Some)
 }
 
@@ -142,24 +139,26 @@ fn window_detector(d: &DetectorSettings) -> Result<Option<TagDetector>, detect::
 pub const WIDE_WINDOW_PX: i64 = 150_000;
 
 fn wide_window_detector(d: &DetectorSettings) -> Result<Option<split::SplitDetector>, detect::DetectError> {
-    if !(d.roi_tracking && d.sweep_in_background) {
+    if !d.roi_tracking {
         return Ok(None);
     }
     split::SplitDetector::new(d)
 }
 
-/// Whole-frame detection: one detector, or, with background sweeps, bands
-/// of rows between the configured threads. With background sweeps a frame
-/// is swept in line only when nothing is tracked (the first frame, or every
-/// robot lost), and nothing else runs: one single-threaded detector per band
-/// of rows beats the library's own worker pool there. The first frame of the 4K crowd at decimate 3, on two
-/// cores, ten calls after two: median 22.8 ms (22.4–23.2) against 29.2 ms
-/// (23.3–33.1) for the pool and 31.9 ms for one thread. (In a session the
-/// first frame's sweep was the detectors' first call, slower either way:
-/// 38–52 ms against 46–52, docs/results.md; [`Vision::warm_up`] now makes
-/// those calls before time zero.)
+/// Whole-frame detection: one detector, or with two threads or more, bands
+/// of rows between the configured threads ([`split::SplitDetector::detect_frame`]).
+/// The library's own worker pool is never used (it can crash the process:
+/// [`TagDetector::with_library_pool`]), and one single-threaded detector per
+/// band of rows beats it anyway: the first frame of the 4K crowd at decimate
+/// 3, on two cores, ten calls after two: median 22.8 ms (22.4–23.2) against
+/// 29.2 ms (23.3–33.1) for the pool and 31.9 ms for one thread (with the
+/// library's contrast threshold, before ours: [`DetectorSettings::min_white_black_diff`]).
+/// With background sweeps a frame is swept in line only when nothing is
+/// tracked (the first frame, or every robot lost), and nothing else runs.
+/// A tag wider than the bands' overlap and cut by a band's edge is missed
+/// in that frame (with ROI tracking the next background sweep finds it).
 enum FullFrame {
-    /// The library's detector ([`sweep_detector`]).
+    /// One detector ([`sweep_detector`]), with one thread configured.
     Whole(TagDetector),
     /// One band of rows per configured thread, at the sweep decimation.
     Bands(split::SplitDetector),
@@ -167,31 +166,18 @@ enum FullFrame {
 
 impl FullFrame {
     fn new(d: &DetectorSettings) -> Result<Self, detect::DetectError> {
-        if d.roi_tracking && d.sweep_in_background {
-            if let Some(bands) = split::SplitDetector::new(&sweep_settings(d))? {
-                return Ok(Self::Bands(bands));
-            }
+        match split::SplitDetector::new(&sweep_settings(d))? {
+            Some(bands) => Ok(Self::Bands(bands)),
+            None => sweep_detector(d).map(Self::Whole),
         }
-        sweep_detector(d).map(Self::Whole)
     }
 
     fn detect(&mut self, gray: &Mat) -> Result<Vec<Detection>, detect::DetectError> {
         match self {
             Self::Whole(d) => d.detect(gray),
-            Self::Bands(b) => {
-                use opencv::prelude::MatTraitConst;
-                b.detect_bands(gray, band_overlap(gray.rows()))
-            }
+            Self::Bands(b) => b.detect_frame(gray),
         }
     }
-}
-
-/// Rows by which the bands of an in-line sweep overlap: an eighth of the
-/// frame (270 rows at 4K, 90 at 720p), so that a tag up to that wide is
-/// whole in the band owning its centre. A larger tag cut by a band's edge
-/// is found by the next background sweep instead.
-fn band_overlap(height: i32) -> i32 {
-    height / 8
 }
 
 /// The localiser, warning once when it has only a homography.

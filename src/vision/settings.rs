@@ -19,7 +19,7 @@ pub struct DetectorSection {
     pub quad_sigma: f64,
     /// AprilTag `refine_edges`.
     pub refine_edges: bool,
-    /// Worker threads.
+    /// Threads detection is split between.
     pub threads: u32,
     /// Bits the decoder may correct.
     pub bits_corrected: u32,
@@ -27,6 +27,8 @@ pub struct DetectorSection {
     pub max_hamming: u32,
     /// Smallest accepted decision margin.
     pub min_decision_margin: f64,
+    /// AprilTag `min_white_black_diff`, grey levels.
+    pub min_white_black_diff: u32,
     /// Detect in windows around the predicted markers between full sweeps.
     pub roi_tracking: bool,
     /// Full-frame sweep every this many frames.
@@ -49,6 +51,7 @@ impl Default for DetectorSection {
             bits_corrected: d.bits_corrected as u32,
             max_hamming: d.max_hamming,
             min_decision_margin: d.min_decision_margin as f64,
+            min_white_black_diff: u32::from(d.min_white_black_diff),
             roi_tracking: d.roi_tracking,
             full_sweep_every: d.full_sweep_every,
             sweep_in_background: d.sweep_in_background,
@@ -80,6 +83,9 @@ impl DetectorSection {
             p.add("max_hamming", "cannot exceed detector.bits_corrected");
         }
         p.non_negative("min_decision_margin", self.min_decision_margin);
+        if self.min_white_black_diff > 255 {
+            p.add("min_white_black_diff", "must be between 0 and 255 (grey levels)");
+        }
         if self.full_sweep_every == 0 {
             p.add("full_sweep_every", "must be at least 1");
         }
@@ -92,6 +98,7 @@ impl DetectorSection {
             bits_corrected: self.bits_corrected.min(3) as usize,
             max_hamming: self.max_hamming,
             min_decision_margin: self.min_decision_margin as f32,
+            min_white_black_diff: self.min_white_black_diff.min(255) as u8,
             roi_tracking: self.roi_tracking,
             full_sweep_every: self.full_sweep_every.max(1),
             sweep_in_background: self.sweep_in_background,
@@ -111,7 +118,9 @@ pub struct DetectorSettings {
     pub quad_sigma: f32,
     /// AprilTag `refine_edges`.
     pub refine_edges: bool,
-    /// Worker threads.
+    /// Threads detection is split between: a whole frame's bands of rows,
+    /// a crowd's windows (`split`). The library's own worker pool is not
+    /// used (`TagDetector::with_library_pool`).
     pub threads: u8,
     /// Bits the decoder may correct.
     pub bits_corrected: usize,
@@ -119,6 +128,21 @@ pub struct DetectorSettings {
     pub max_hamming: u32,
     /// Smallest accepted decision margin.
     pub min_decision_margin: f32,
+    /// AprilTag `min_white_black_diff`: image regions whose local contrast
+    /// (brightest minus darkest grey level around them) is below this are
+    /// not segmented into quad candidates. The library's default is 5
+    /// ([`LIBRARY_MIN_WHITE_BLACK_DIFF`]); ours is 20. A tag's decision
+    /// margin comes out under its black-to-white contrast (about 0.9 of it
+    /// with the library's decode sharpening, `detect`'s tests), so with
+    /// `min_decision_margin` 20 a tag this drops would be rejected anyway.
+    /// The tags kept are the same, with the same corners (every tag of the
+    /// 4K crowd's first frame at decimate 1, 2 and 3, and every localised
+    /// pose of the crowd's and lab-exit's footage), while a smooth floor's
+    /// texture and the camera's noise no longer make thousands of
+    /// candidates: one thread took 11 ms instead of 32 on a whole 4K crowd
+    /// frame at decimate 3, and 2.2 ms instead of 11 on a 720p frame at
+    /// decimate 2 (docs/results.md). Lower it only with a lower margin.
+    pub min_white_black_diff: u8,
     /// Detect in windows around the predicted markers between full sweeps.
     pub roi_tracking: bool,
     /// Full-frame sweep every this many frames; after a robot goes missing,
@@ -138,6 +162,10 @@ pub struct DetectorSettings {
     /// line (the first) is measured by it, with no window pass after it.
     pub sweep_decimate: f32,
 }
+
+/// The AprilTag library's own `min_white_black_diff` (`apriltag.c`,
+/// `apriltag_detector_create`): the benchmarks' baseline detects with it.
+pub const LIBRARY_MIN_WHITE_BLACK_DIFF: u8 = 5;
 
 impl DetectorSettings {
     /// The decimation sweeps run at: `sweep_decimate`, or `quad_decimate`
@@ -159,6 +187,7 @@ impl Default for DetectorSettings {
             bits_corrected: 2,
             max_hamming: 1,
             min_decision_margin: 20.0,
+            min_white_black_diff: 20,
             roi_tracking: true,
             full_sweep_every: 15,
             sweep_in_background: true,

@@ -73,6 +73,12 @@ impl SplitDetector {
         self.on_parts(&groups, |detector, group| detector.detect_windows(gray, group))
     }
 
+    /// Detect tags in the whole of `gray`, one band of rows per part,
+    /// overlapping by [`band_overlap`].
+    pub fn detect_frame(&mut self, gray: &Mat) -> Result<Vec<Detection>, DetectError> {
+        self.detect_bands(gray, band_overlap(gray.rows()))
+    }
+
     /// Detect tags in the whole of `gray`, one band of rows per part
     /// ([`bands`], overlapping by `overlap` rows), the parts at once. A tag
     /// is reported by the band that owns the row of its centre, so a tag in
@@ -131,6 +137,14 @@ pub struct Band {
     /// The rows whose tags it reports (the centre's row): the bands' owned
     /// rows tile the frame.
     pub owned: Range<i32>,
+}
+
+/// Rows by which the bands of a whole frame overlap: an eighth of the
+/// frame (270 rows at 4K, 90 at 720p), so that a tag up to that wide is
+/// whole in the band owning its centre. In a session a larger tag cut by a
+/// band's edge is found by the next background sweep instead.
+pub fn band_overlap(height: i32) -> i32 {
+    height / 8
 }
 
 /// Cut `height` rows into `parts` bands of about equal height, each read
