@@ -7,7 +7,8 @@
 //!
 //! The AprilTag detector is not `Send`: a [`TagDetector`] lives on the thread
 //! that created it (only [`super::split`] lends single-threaded ones to
-//! other threads, one call at a time).
+//! other threads, one call at a time). Each runs the library on one thread
+//! ([`TagDetector::with_library_pool`] says why).
 
 use opencv::core::{Mat, Rect};
 use opencv::prelude::*;
@@ -91,12 +92,29 @@ fn with_min_white_black_diff(detector: apriltag::Detector, diff: u8) -> apriltag
     }
 }
 
+/// The library's threshold grid at `decimate`, in frame pixels: it
+/// decimates by keeping every `decimate`-th pixel (1.5: two of every three)
+/// and thresholds the result in tiles of 4 × 4, counted from the image's
+/// first pixel. An image cut from a frame at a multiple of this is
+/// decimated and thresholded in the frame's own tiles. (Its detections can
+/// still differ a little: the library orders a cluster's points by a hash
+/// of where its pixels lie.)
+pub fn grid(decimate: f32) -> i32 {
+    if decimate == 1.5 {
+        6
+    } else {
+        4 * (decimate as i32).max(1)
+    }
+}
+
 /// An AprilTag detector configured from [`DetectorSettings`].
 pub struct TagDetector {
     detector: apriltag::Detector,
     family: String,
     max_hamming: u32,
     min_margin: f32,
+    /// [`grid`] at its decimation.
+    grid: i32,
     /// Reused image buffer, resized on demand.
     buffer: Option<apriltag::Image>,
 }
@@ -125,8 +143,14 @@ impl TagDetector {
             family: s.family.clone(),
             max_hamming: s.max_hamming,
             min_margin: s.min_decision_margin,
+            grid: grid(s.quad_decimate),
             buffer: None,
         })
+    }
+
+    /// The threshold grid of its decimation ([`grid`]).
+    pub fn grid(&self) -> i32 {
+        self.grid
     }
 
     /// A detector running the library's own worker pool with `s.threads`

@@ -2,8 +2,9 @@
 //!
 //! A frame whose windows cover many pixels (a hundred robots in a 4K view)
 //! is too slow on one thread. The AprilTag library's own worker pool scales
-//! it poorly: one call wakes the workers once per stage of the pipeline, and
-//! on a small VM each wake-up can cost milliseconds. [`SplitDetector`]
+//! it poorly (one call wakes the workers once per stage of the pipeline, and
+//! on a small VM each wake-up can cost milliseconds), and it can crash the
+//! process ([`super::TagDetector::with_library_pool`]). [`SplitDetector`]
 //! instead splits the windows into parts of about equal area
 //! ([`split`]), gives each part its own single-threaded detector, and
 //! detects the parts at the same time: the calling thread does one part,
@@ -15,9 +16,10 @@
 //! a pixel: the library's local threshold looks a few pixels past a window's
 //! edge, into its neighbours in the mosaic, and those differ.
 //!
-//! A whole frame swept in line (the first one, or any with every robot
-//! lost) is split the same way into bands of rows ([`bands`]), which overlap
-//! so that a tag cut by one band's edge lies whole in its neighbour.
+//! A whole frame (swept in line: the first one, or any with every robot
+//! lost; or every frame without ROI tracking) is split the same way into
+//! bands of rows ([`bands`]), which overlap so that a tag cut by one band's
+//! edge lies whole in its neighbour.
 
 use std::ops::Range;
 
@@ -86,7 +88,7 @@ impl SplitDetector {
     /// whole in that band. Sorted by id.
     pub fn detect_bands(&mut self, gray: &Mat, overlap: i32) -> Result<Vec<Detection>, DetectError> {
         let size = gray.size()?;
-        let bands = bands(size.height, self.parts.len(), overlap);
+        let bands = bands(size.height, self.parts.len(), overlap, self.parts[0].0.grid());
         self.on_parts(&bands, |detector, band| {
             let rows = &band.read;
             let found = detector.detect_roi(gray, Rect::new(0, rows.start, size.width, rows.end - rows.start))?;
@@ -148,15 +150,22 @@ pub fn band_overlap(height: i32) -> i32 {
 }
 
 /// Cut `height` rows into `parts` bands of about equal height, each read
-/// `overlap` rows past its owned rows on either side (within the frame).
-pub fn bands(height: i32, parts: usize, overlap: i32) -> Vec<Band> {
+/// `overlap` rows past its owned rows on either side (within the frame),
+/// from a multiple of `align` rows (the detector's threshold grid,
+/// [`super::detect::grid`]). On the bundled fixture at decimate 1 with
+/// edges unrefined, two bands then found every tag at the whole frame's
+/// corners to 3e-5 px; started anywhere, corners moved by up to 0.1 px.
+/// (Windows are not aligned so: at 4K, aligned windows missed as many tags
+/// at decimate 4, 963 against 940 robot-frames of 30 000.)
+pub fn bands(height: i32, parts: usize, overlap: i32, align: i32) -> Vec<Band> {
+    let align = align.max(1);
     let parts = parts.max(1) as i64;
     let edge = |k: i64| (i64::from(height) * k / parts) as i32;
     (0..parts)
         .map(|k| {
             let owned = edge(k)..edge(k + 1);
             Band {
-                read: (owned.start - overlap).max(0)..(owned.end + overlap).min(height),
+                read: (owned.start - overlap).max(0) / align * align..(owned.end + overlap).min(height),
                 owned,
             }
         })
@@ -290,7 +299,7 @@ mod tests {
 
     #[test]
     fn bands_tile_the_frame_and_overlap_within_it() {
-        let b = bands(2160, 2, 270);
+        let b = bands(2160, 2, 270, 12);
         assert_eq!(
             b,
             vec![
@@ -299,19 +308,19 @@ mod tests {
                     owned: 0..1080
                 },
                 Band {
-                    read: 810..2160,
+                    read: 804..2160,
                     owned: 1080..2160
                 },
             ]
         );
-        let b = bands(721, 3, 90);
+        let b = bands(721, 3, 90, 4);
         assert_eq!(
             b.iter().map(|b| b.owned.clone()).collect::<Vec<_>>(),
             vec![0..240, 240..480, 480..721]
         );
-        assert_eq!(b[1].read, 150..570);
+        assert_eq!(b[1].read, 148..570);
         assert_eq!(
-            bands(100, 1, 30),
+            bands(100, 1, 30, 4),
             vec![Band {
                 read: 0..100,
                 owned: 0..100

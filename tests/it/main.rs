@@ -15,6 +15,7 @@ mod camera_nodes;
 mod capture;
 mod closed_loop;
 mod config_errors;
+mod detect;
 mod external;
 mod external_rig;
 mod fixtures;
