@@ -102,8 +102,10 @@ height = 2160
 family = "tag36h11"
 # Tags here are about 45 px wide: windows detected at a third of the
 # resolution with their edges refined on the full image cost a quarter less
-# than at half resolution and, against the truth, are as accurate
-# (docs/results.md: this scene chose it, another render checked it).
+# than at half resolution, with the same median error against the truth but
+# a larger largest (1.3-1.5 mm against 0.7), and keep the p99 latency under
+# 25 ms when this machine runs slow (docs/results.md: this scene chose it,
+# another render checked it).
 quad_decimate = 3.0
 refine_edges = true
 threads = 2
