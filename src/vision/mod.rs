@@ -121,11 +121,10 @@ fn window_detector(d: &DetectorSettings) -> Result<Option<TagDetector>, detect::
     if !d.roi_tracking {
         return Ok(None);
     }
-    // Windows are small and detected on one thread; a crowd's windows are
-    // split between the threads (`wide_window_detector`).
-    let mut s = d.clone();
-    s.threads = 1;
-    TagDetector::new(&s).map(Some)
+    // Windows are small and detected on one thread (as every `TagDetector`
+    // runs the library); a crowd's windows are split between the threads
+    // (`wide_window_detector`).
+    TagDetector::new(d).map(Some)
 }
 
 /// Window pixels above which a frame's windows are split between the
@@ -198,13 +197,12 @@ fn sweeper(d: &DetectorSettings) -> Result<Option<sweep::Sweeper>, VisionError> 
     if !(d.roi_tracking && d.sweep_in_background) {
         return Ok(None);
     }
-    let mut s = sweep_settings(d);
-    // One thread: the other cores stay with the frames' critical path.
-    s.threads = 1;
-    // Searches for lost robots measure as the windows do.
-    let mut w = d.clone();
-    w.threads = 1;
-    sweep::Sweeper::start(&s, &w).map(Some).map_err(VisionError::Thread)
+    // One thread (each `TagDetector` runs the library on one): the other
+    // cores stay with the frames' critical path. Searches for lost robots
+    // measure as the windows do.
+    sweep::Sweeper::start(&sweep_settings(d), d)
+        .map(Some)
+        .map_err(VisionError::Thread)
 }
 
 fn planner(d: &DetectorSettings) -> Option<roi::RoiPlanner> {
