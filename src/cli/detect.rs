@@ -15,9 +15,7 @@ use serde::Serialize;
 
 use super::{BadInput, Format};
 use crate::frames::{is_image_path, to_gray, FrameSource};
-use crate::vision::split::SplitDetector;
-use crate::vision::{Detection, TagDetector};
-use crate::vision::{DetectorSettings, LIBRARY_MIN_WHITE_BLACK_DIFF};
+use crate::vision::{Detection, DetectorSettings, FullFrame, LIBRARY_MIN_WHITE_BLACK_DIFF};
 
 /// Arguments.
 #[derive(Debug, clap::Args)]
@@ -95,17 +93,13 @@ pub fn run(args: Args) -> Result<()> {
         max_hamming: 2,
         min_decision_margin: 0.0,
         min_white_black_diff: args.min_white_black_diff,
+        roi_tracking: false,
         ..DetectorSettings::default()
     };
     if !args.quad_decimate.is_finite() || args.quad_decimate < 1.0 {
         return Err(BadInput(format!("--quad-decimate must be 1 or more, got {}", args.quad_decimate)).into());
     }
-    let mut one = TagDetector::new(&settings).map_err(|e| BadInput(e.to_string()))?;
-    let mut bands = SplitDetector::new(&settings).map_err(|e| BadInput(e.to_string()))?;
-    let mut detect = |gray: &Mat| match bands.as_mut() {
-        Some(bands) => bands.detect_frame(gray),
-        None => one.detect(gray),
-    };
+    let mut detector = FullFrame::new(&settings).map_err(|e| BadInput(e.to_string()))?;
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     let mut corrupt = 0u64;
@@ -118,7 +112,7 @@ pub fn run(args: Args) -> Result<()> {
             if img.empty() {
                 return Err(BadInput(format!("{}: not an image OpenCV can read", path.display())).into());
             }
-            let dets = detect(&img)?;
+            let dets = detector.detect(&img)?;
             emit(&mut out, args.format, path, 0, &dets)?;
         } else {
             let mut src = FrameSource::open_video(path).with_context(|| format!("reading {}", path.display()))?;
@@ -127,7 +121,7 @@ pub fn run(args: Args) -> Result<()> {
                 super::progress_bar_beside_output(src.frame_count().unwrap_or(0), format!("detect {}", path.display()));
             while let Some(frame) = src.next_frame()? {
                 let gray = to_gray(&frame.gray)?;
-                let dets = detect(&gray)?;
+                let dets = detector.detect(&gray)?;
                 emit(&mut out, args.format, path, frame.index, &dets)?;
                 bar.inc(1);
             }

@@ -156,22 +156,25 @@ fn wide_window_detector(d: &DetectorSettings) -> Result<Option<split::SplitDetec
 /// tracked (the first frame, or every robot lost), and nothing else runs.
 /// A tag wider than the bands' overlap and cut by a band's edge is missed
 /// in that frame (with ROI tracking the next background sweep finds it).
-enum FullFrame {
-    /// One detector ([`sweep_detector`]), with one thread configured.
+pub enum FullFrame {
+    /// One detector, with one thread configured.
     Whole(TagDetector),
     /// One band of rows per configured thread, at the sweep decimation.
     Bands(split::SplitDetector),
 }
 
 impl FullFrame {
-    fn new(d: &DetectorSettings) -> Result<Self, detect::DetectError> {
+    /// The whole-frame detector for `d`: at `quad_decimate`, or with ROI
+    /// tracking at the sweep decimation.
+    pub fn new(d: &DetectorSettings) -> Result<Self, detect::DetectError> {
         match split::SplitDetector::new(&sweep_settings(d))? {
             Some(bands) => Ok(Self::Bands(bands)),
             None => sweep_detector(d).map(Self::Whole),
         }
     }
 
-    fn detect(&mut self, gray: &Mat) -> Result<Vec<Detection>, detect::DetectError> {
+    /// Detect tags in the whole of `gray`.
+    pub fn detect(&mut self, gray: &Mat) -> Result<Vec<Detection>, detect::DetectError> {
         match self {
             Self::Whole(d) => d.detect(gray),
             Self::Bands(b) => b.detect_frame(gray),
